@@ -1,0 +1,5 @@
+import sys
+
+from hilgait.cli import main
+
+sys.exit(main())

@@ -1,0 +1,1 @@
+"""One module per ``hilgait`` subcommand, each with ``register(subparsers)``."""

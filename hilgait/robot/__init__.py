@@ -1,0 +1,1 @@
+"""The hardware side: the ``Robot`` and ``Odometer`` boundaries and their drivers."""

@@ -1,0 +1,73 @@
+"""The two hardware boundaries every trial uses: ``Robot`` and ``Odometer``.
+
+Implementations: the PyBullet twin (``hilgait.sim_twin.twin.TwinRobot``) and the
+Dynamixel driver (``hilgait.robot``). The trial runner never knows which one it
+drives. All quantities are SI: rad, rad/s, N m, m, s.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from types import TracebackType
+from typing import Protocol, runtime_checkable
+
+import numpy as np
+
+from hilgait.clock import Clock
+from hilgait.morphology import Morphology
+
+
+@dataclass(frozen=True)
+class JointState:
+    """One reading of every joint, in the robot's joint order."""
+
+    t: float  # s, on the robot's clock
+    position: np.ndarray  # rad
+    velocity: np.ndarray  # rad/s
+    effort: np.ndarray  # N m (servo load); NaN where the robot does not measure it
+
+
+@runtime_checkable
+class Robot(Protocol):
+    """Read joint state, write joint targets; a context manager whose exit turns torque off.
+
+    ``write`` clamps every target to the joint limits before it reaches a servo:
+    no caller can command a joint past its limits.
+    """
+
+    @property
+    def morphology(self) -> Morphology: ...
+
+    @property
+    def clock(self) -> Clock: ...
+
+    def __enter__(self) -> Robot: ...
+
+    def __exit__(
+        self,
+        exc_type: type[BaseException] | None,
+        exc: BaseException | None,
+        tb: TracebackType | None,
+    ) -> None: ...
+
+    def read(self) -> JointState: ...
+
+    def write(self, targets: np.ndarray) -> None: ...
+
+
+@dataclass(frozen=True)
+class HubReading:
+    """Where the robot is on its circle, measured at time ``t``."""
+
+    t: float  # s
+    angle: float  # rad, unwrapped hub angle (positive = walking forward)
+    arc: float  # m, path radius x angle
+    sigma: float  # m, 1-sigma uncertainty of ``arc`` (0 for ground truth)
+    pitch: float = 0.0  # rad, body (beam) pitch; 0 where the rig does not measure it
+
+
+@runtime_checkable
+class Odometer(Protocol):
+    """Timestamped hub position: encoder, camera, fused, or the twin's ground truth."""
+
+    def read(self) -> HubReading: ...

@@ -1,0 +1,110 @@
+"""The hub rig as a URDF built from a ``Morphology``: hub, beam, body and two legs.
+
+Chain: a fixed hub base -> ``hub_yaw`` (continuous, vertical axis) ->
+``hub_pitch`` (revolute, horizontal, +/-0.35 rad, so the body can ride up and
+down) -> the beam (``hub_radius`` long) -> the body, rigidly fixed at the beam's
+end -> per leg ``hip`` -> ``knee`` [-> ``ankle``]. The body therefore stays level
+about its roll axis exactly, and pitches only by the beam's pitch angle
+(asin(dz / 0.55 m): 1 cm of ride height is 1.04 degrees).
+
+The body frame has x forward (tangent to the circle, walking counter-clockwise
+seen from above) and y towards the hub, so the ``left`` leg is the inner one.
+Joint axes follow ``hilgait.morphology``'s sign conventions.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+from hilgait.morphology import Morphology
+
+HUB_JOINTS = ("hub_yaw", "hub_pitch")
+TIP_RADIUS = 0.012  # m, the nofoot shank's rounded tip
+SOLE_THICKNESS = 0.008  # m
+LINK_WIDTH = 0.03  # m, the legs' PLA profile
+
+
+@dataclass(frozen=True)
+class RigLayout:
+    """Where things are in the world, derived from the morphology."""
+
+    pivot_height: float  # m, hub pitch axis above the ground = hip height with the beam level
+    body_size: tuple[float, float, float]  # m, box (forward, lateral, up)
+
+
+def layout(morph: Morphology) -> RigLayout:
+    return RigLayout(pivot_height=morph.stance_height, body_size=(0.12, morph.leg_spacing + 0.04, 0.06))
+
+
+def _inertial(mass: float, ixx: float, iyy: float, izz: float, xyz: str = "0 0 0") -> str:
+    return (
+        f'<inertial><origin xyz="{xyz}"/><mass value="{mass:.6f}"/>'
+        f'<inertia ixx="{ixx:.3e}" ixy="0" ixz="0" iyy="{iyy:.3e}" iyz="0" izz="{izz:.3e}"/></inertial>'
+    )
+
+
+def _box_link(name: str, mass: float, size: tuple[float, float, float], xyz: str, collide: bool = True) -> str:
+    sx, sy, sz = size
+    geom = f'<geometry><box size="{sx} {sy} {sz}"/></geometry>'
+    inertia = _inertial(mass, mass * (sy**2 + sz**2) / 12, mass * (sx**2 + sz**2) / 12, mass * (sx**2 + sy**2) / 12, xyz)
+    collision = f'<collision><origin xyz="{xyz}"/>{geom}</collision>' if collide else ""
+    return f'<link name="{name}">{inertia}<visual><origin xyz="{xyz}"/>{geom}</visual>{collision}</link>'
+
+
+def _joint(name: str, kind: str, parent: str, child: str, xyz: str, axis: str = "0 1 0", rpy: str = "0 0 0", limit: tuple[float, float] | None = None) -> str:
+    lim = f'<limit lower="{limit[0]:.6f}" upper="{limit[1]:.6f}" effort="100" velocity="100"/>' if limit else ""
+    ax = f'<axis xyz="{axis}"/>' if kind != "fixed" else ""
+    return f'<joint name="{name}" type="{kind}"><parent link="{parent}"/><child link="{child}"/><origin xyz="{xyz}" rpy="{rpy}"/>{ax}{lim}</joint>'
+
+
+def _leg(side: str, y: float, morph: Morphology) -> list[str]:
+    w = LINK_WIDTH
+    parts: list[str] = []
+    hip_l, knee_l, ankle_l = (lim for lim in (morph.limits[0], morph.limits[1], morph.limits[-1]))
+    parts.append(_box_link(f"{side}_thigh", morph.thigh_mass, (w, w, morph.thigh), f"0 0 {-morph.thigh / 2}", collide=False))
+    # Hip axis -y: positive q1 swings the foot forward (+x).
+    parts.append(_joint(f"{side}_hip", "revolute", "body", f"{side}_thigh", f"0 {y} 0", "0 -1 0", limit=(hip_l.lower, hip_l.upper)))
+    if morph.has_ankle:
+        parts.append(_box_link(f"{side}_shank", morph.shank_mass, (w, w, morph.shank), f"0 0 {-morph.shank / 2}", collide=False))
+    else:
+        m = morph.shank_mass
+        r = TIP_RADIUS
+        # The shank ends in a sphere whose lowest point is exactly ``shank`` below the knee.
+        parts.append(
+            f'<link name="{side}_shank">{_inertial(m, m * morph.shank**2 / 12, m * morph.shank**2 / 12, m * w**2 / 6, f"0 0 {-morph.shank / 2}")}'
+            f'<visual><origin xyz="0 0 {-morph.shank / 2}"/><geometry><box size="{w} {w} {morph.shank}"/></geometry></visual>'
+            f'<collision><origin xyz="0 0 {-(morph.shank - r)}"/><geometry><sphere radius="{r}"/></geometry></collision></link>'
+        )
+    # Knee axis +y: positive q2 folds the shank backward.
+    parts.append(_joint(f"{side}_knee", "revolute", f"{side}_thigh", f"{side}_shank", f"0 0 {-morph.thigh}", "0 1 0", limit=(knee_l.lower, knee_l.upper)))
+    if morph.has_ankle:
+        length = morph.foot_toe + morph.foot_heel
+        cx = (morph.foot_toe - morph.foot_heel) / 2
+        cz = -(morph.foot_height - SOLE_THICKNESS / 2)
+        parts.append(_box_link(f"{side}_foot", morph.foot_mass, (length, w * 1.5, SOLE_THICKNESS), f"{cx} 0 {cz}"))
+        # Ankle axis -y: positive q3 lifts the toe.
+        parts.append(_joint(f"{side}_ankle", "revolute", f"{side}_shank", f"{side}_foot", f"0 0 {-morph.shank}", "0 -1 0", limit=(ankle_l.lower, ankle_l.upper)))
+    return parts
+
+
+def rig_urdf(morph: Morphology) -> str:
+    """The rig's URDF text for one morphology (SI units, masses from ``morph``)."""
+    lay = layout(morph)
+    r = morph.hub_radius
+    bx, by, bz = lay.body_size
+    tiny = _inertial(0.01, 1e-5, 1e-5, 1e-5)
+    links = [
+        f'<link name="hub"><visual><geometry><cylinder radius="0.03" length="{lay.pivot_height}"/></geometry>'
+        f'<origin xyz="0 0 {lay.pivot_height / 2}"/></visual>{tiny}</link>',
+        f'<link name="yaw">{tiny}</link>',
+        _box_link("beam", morph.beam_mass, (r, 0.015, 0.015), f"{r / 2} 0 0", collide=False),
+        _box_link("body", morph.body_mass, lay.body_size, f"0 0 {bz / 2 + 0.01}"),
+        _joint("hub_yaw", "continuous", "hub", "yaw", f"0 0 {lay.pivot_height}", "0 0 1"),
+        _joint("hub_pitch", "revolute", "yaw", "beam", "0 0 0", "0 1 0", limit=(-0.35, 0.35)),
+        # Body x = beam y (tangent, forward when yaw increases); body y = -beam x (towards the hub).
+        _joint("body_mount", "fixed", "beam", "body", f"{r} 0 0", rpy=f"0 0 {math.pi / 2}"),
+    ]
+    links += _leg("left", morph.leg_spacing / 2, morph)
+    links += _leg("right", -morph.leg_spacing / 2, morph)
+    return f'<?xml version="1.0"?><robot name="hilgait_{morph.name}">{"".join(links)}</robot>'

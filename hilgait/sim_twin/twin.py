@@ -1,0 +1,176 @@
+"""``TwinRobot``: the rig in PyBullet, behind the same ``Robot`` interface as the hardware.
+
+Servos are modelled as AX-18As: position control limited to the AX-18's
+stall torque (1.8 N m) and no-load speed (10.2 rad/s), goals and readings
+quantized to the AX's 0.29-degree tick. Physics runs at 240 Hz; the twin's
+``clock`` advances physics when the runner sleeps, so a trial runs as fast as
+the CPU allows. Each ``TwinRobot`` owns its own ``BulletClient`` (DIRECT by
+default), so twins in one process never share state; ``reset`` rebuilds the
+world from scratch, which makes every episode bit-for-bit repeatable.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import tempfile
+from types import TracebackType
+
+import numpy as np
+import pybullet
+from pybullet_utils.bullet_client import BulletClient
+
+from hilgait.morphology import (
+    AX18_MAX_SPEED_RAD_S,
+    AX18_STALL_TORQUE_NM,
+    AX18_TICK_RAD,
+    Morphology,
+)
+from hilgait.robot.interface import HubReading, JointState
+from hilgait.sim_twin.rig import HUB_JOINTS, layout, rig_urdf
+
+PHYSICS_HZ = 240.0
+FOOT_FRICTION = 0.9
+HUB_FRICTION_NM = 0.02  # bearing friction at the hub yaw axis
+POSITION_GAIN = 0.3  # PyBullet's dimensionless position gain for the servo model
+VELOCITY_GAIN = 1.0
+
+
+def quantize(q: np.ndarray) -> np.ndarray:
+    """Round angles to the AX-18's tick (0.29 deg), as the servo's goal and present position do."""
+    return np.round(np.asarray(q, dtype=float) / AX18_TICK_RAD) * AX18_TICK_RAD
+
+
+class TwinClock:
+    """Simulated time: ``sleep_until`` steps the twin's physics instead of waiting."""
+
+    def __init__(self, twin: TwinRobot) -> None:
+        self._twin = twin
+
+    def now(self) -> float:
+        return self._twin.sim_time
+
+    def sleep_until(self, t: float) -> None:
+        self._twin.step_until(t)
+
+
+class TwinOdometer:
+    """Ground truth: the hub yaw angle (unwrapped by the continuous joint) and the beam pitch."""
+
+    def __init__(self, twin: TwinRobot) -> None:
+        self._twin = twin
+
+    def read(self) -> HubReading:
+        angle, pitch = self._twin.hub_angles()
+        return HubReading(t=self._twin.sim_time, angle=angle, arc=angle * self._twin.morphology.hub_radius, sigma=0.0, pitch=pitch)
+
+
+class TwinRobot:
+    """The PyBullet rig as a ``Robot``; torque is on only inside ``with``."""
+
+    def __init__(self, morph: Morphology, gui: bool = False, client: BulletClient | None = None) -> None:
+        self._morph = morph
+        self._gui = gui
+        self._p = client if client is not None else BulletClient(connection_mode=pybullet.GUI if gui else pybullet.DIRECT)
+        self._urdf = rig_urdf(morph)
+        self.clock = TwinClock(self)
+        self.odometer = TwinOdometer(self)
+        self._lower = np.asarray(morph.lower)
+        self._upper = np.asarray(morph.upper)
+        self._torque = False
+        self.reset()
+
+    # -- world ---------------------------------------------------------------
+    @property
+    def morphology(self) -> Morphology:
+        return self._morph
+
+    @property
+    def sim_time(self) -> float:
+        return self._steps / PHYSICS_HZ
+
+    def reset(self, q0: np.ndarray | None = None) -> None:
+        """Rebuild the world with the joints at ``q0`` (rad, default 0) and the beam level, at rest."""
+        p = self._p
+        p.resetSimulation()
+        p.setGravity(0.0, 0.0, -9.81)
+        p.setTimeStep(1.0 / PHYSICS_HZ)
+        p.setPhysicsEngineParameter(numSolverIterations=50, deterministicOverlappingPairs=1)
+        plane = p.createCollisionShape(pybullet.GEOM_PLANE)
+        self._ground = p.createMultiBody(0, plane)
+        p.changeDynamics(self._ground, -1, lateralFriction=FOOT_FRICTION)
+        fd, path = tempfile.mkstemp(suffix=".urdf", prefix="hilgait_rig_")
+        try:
+            with os.fdopen(fd, "w") as f:
+                f.write(self._urdf)
+            self._body = p.loadURDF(path, useFixedBase=True, flags=pybullet.URDF_USE_INERTIA_FROM_FILE)
+        finally:
+            os.unlink(path)
+        index = {p.getJointInfo(self._body, j)[1].decode(): j for j in range(p.getNumJoints(self._body))}
+        self._hub = [index[n] for n in HUB_JOINTS]
+        self._joints = [index[n] for n in self._morph.joint_names]
+        for j in range(-1, p.getNumJoints(self._body)):
+            p.changeDynamics(self._body, j, lateralFriction=FOOT_FRICTION, linearDamping=0.0, angularDamping=0.0)
+        # The hub axes are free: replace PyBullet's default velocity motors by bearing friction.
+        p.setJointMotorControl2(self._body, self._hub[0], pybullet.VELOCITY_CONTROL, targetVelocity=0.0, force=HUB_FRICTION_NM)
+        p.setJointMotorControl2(self._body, self._hub[1], pybullet.VELOCITY_CONTROL, targetVelocity=0.0, force=0.0)
+        q0 = np.zeros(len(self._joints)) if q0 is None else np.clip(np.asarray(q0, dtype=float), self._lower, self._upper)
+        for j, q in zip(self._joints, q0):
+            p.resetJointState(self._body, j, float(q), 0.0)
+        self._steps = 0
+        self._goal = quantize(q0)
+        self._apply_motors()
+
+    def step_until(self, t: float) -> None:
+        """Advance physics until ``sim_time >= t`` (to the nearest physics step)."""
+        n = math.ceil(t * PHYSICS_HZ - 1e-9) - self._steps
+        for _ in range(n):
+            self._p.stepSimulation()
+        self._steps += max(n, 0)
+
+    def hub_angles(self) -> tuple[float, float]:
+        (yaw, _, _, _), (pitch, _, _, _) = self._p.getJointStates(self._body, self._hub)
+        return float(yaw), float(pitch)
+
+    # -- Robot ---------------------------------------------------------------
+    def __enter__(self) -> TwinRobot:
+        self._torque = True
+        self._apply_motors()
+        return self
+
+    def __exit__(self, exc_type: type[BaseException] | None, exc: BaseException | None, tb: TracebackType | None) -> None:
+        self._torque = False
+        self._apply_motors()
+
+    def close(self) -> None:
+        self._p.disconnect()
+
+    @property
+    def torque_enabled(self) -> bool:
+        return self._torque
+
+    def read(self) -> JointState:
+        states = self._p.getJointStates(self._body, self._joints)
+        q = quantize(np.array([s[0] for s in states]))
+        qd = np.array([s[1] for s in states])
+        tau = np.array([s[3] for s in states])
+        return JointState(t=self.sim_time, position=q, velocity=qd, effort=tau)
+
+    def write(self, targets: np.ndarray) -> None:
+        targets = np.asarray(targets, dtype=float)
+        if targets.shape != (len(self._joints),) or not np.isfinite(targets).all():
+            raise ValueError(f"targets must be {len(self._joints)} finite angles in rad ({', '.join(self._morph.joint_names)}); got {targets!r}")
+        self._goal = quantize(np.clip(targets, self._lower, self._upper))
+        self._apply_motors()
+
+    def _apply_motors(self) -> None:
+        p = self._p
+        for j, goal in zip(self._joints, self._goal):
+            if self._torque:
+                p.setJointMotorControl2(
+                    self._body, j, pybullet.POSITION_CONTROL, targetPosition=float(goal), force=AX18_STALL_TORQUE_NM,
+                    positionGain=POSITION_GAIN, velocityGain=VELOCITY_GAIN, maxVelocity=AX18_MAX_SPEED_RAD_S,
+                )
+            else:
+                # Torque off: the servo back-drives through its gearbox (a little friction, no holding).
+                p.setJointMotorControl2(self._body, j, pybullet.VELOCITY_CONTROL, targetVelocity=0.0, force=0.05)
