@@ -61,7 +61,7 @@ def _joint(name: str, kind: str, parent: str, child: str, xyz: str, axis: str = 
 def _leg(side: str, y: float, morph: Morphology) -> list[str]:
     w = LINK_WIDTH
     parts: list[str] = []
-    hip_l, knee_l, ankle_l = (lim for lim in (morph.limits[0], morph.limits[1], morph.limits[-1]))
+    hip_l, knee_l, ankle_l = morph.limits[0], morph.limits[1], morph.limits[morph.joints_per_leg - 1]
     parts.append(_box_link(f"{side}_thigh", morph.thigh_mass, (w, w, morph.thigh), f"0 0 {-morph.thigh / 2}", collide=False))
     # Hip axis -y: positive q1 swings the foot forward (+x).
     parts.append(_joint(f"{side}_hip", "revolute", "body", f"{side}_thigh", f"0 {y} 0", "0 -1 0", limit=(hip_l.lower, hip_l.upper)))

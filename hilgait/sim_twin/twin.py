@@ -11,14 +11,16 @@ world from scratch, which makes every episode bit-for-bit repeatable.
 
 from __future__ import annotations
 
+import contextlib
+import ctypes
 import math
 import os
+import sys
 import tempfile
+from collections.abc import Iterator
 from types import TracebackType
 
 import numpy as np
-import pybullet
-from pybullet_utils.bullet_client import BulletClient
 
 from hilgait.morphology import (
     AX18_MAX_SPEED_RAD_S,
@@ -28,6 +30,30 @@ from hilgait.morphology import (
 )
 from hilgait.robot.interface import HubReading, JointState
 from hilgait.sim_twin.rig import HUB_JOINTS, layout, rig_urdf
+
+@contextlib.contextmanager
+def _quiet_stdio() -> Iterator[None]:
+    """Silence the C-level banners PyBullet prints on import and connect (fds 1 and 2)."""
+    sys.stdout.flush()
+    sys.stderr.flush()
+    libc = ctypes.CDLL(None)
+    saved = [os.dup(1), os.dup(2)]
+    devnull = os.open(os.devnull, os.O_WRONLY)
+    try:
+        os.dup2(devnull, 1)
+        os.dup2(devnull, 2)
+        yield
+    finally:
+        libc.fflush(None)  # C stdio may buffer the banner: drop it before restoring the fds
+        for fd, copy in zip((1, 2), saved):
+            os.dup2(copy, fd)
+            os.close(copy)
+        os.close(devnull)
+
+
+with _quiet_stdio():  # PyBullet prints its build time on import
+    import pybullet
+    from pybullet_utils.bullet_client import BulletClient
 
 PHYSICS_HZ = 240.0
 FOOT_FRICTION = 0.9
@@ -39,6 +65,19 @@ VELOCITY_GAIN = 1.0
 def quantize(q: np.ndarray) -> np.ndarray:
     """Round angles to the AX-18's tick (0.29 deg), as the servo's goal and present position do."""
     return np.round(np.asarray(q, dtype=float) / AX18_TICK_RAD) * AX18_TICK_RAD
+
+
+def quantize_within(q: np.ndarray, lower: np.ndarray, upper: np.ndarray) -> np.ndarray:
+    """Clamp to the limits, then round to the nearest tick that is still inside them."""
+    lo = np.ceil(lower / AX18_TICK_RAD - 1e-9) * AX18_TICK_RAD
+    hi = np.floor(upper / AX18_TICK_RAD + 1e-9) * AX18_TICK_RAD
+    return np.clip(quantize(np.clip(q, lower, upper)), lo, hi)
+
+
+def connect(gui: bool = False) -> BulletClient:
+    """A private PyBullet client: DIRECT (headless) unless a window is asked for."""
+    with _quiet_stdio():
+        return BulletClient(connection_mode=pybullet.GUI if gui else pybullet.DIRECT)
 
 
 class TwinClock:
@@ -71,7 +110,7 @@ class TwinRobot:
     def __init__(self, morph: Morphology, gui: bool = False, client: BulletClient | None = None) -> None:
         self._morph = morph
         self._gui = gui
-        self._p = client if client is not None else BulletClient(connection_mode=pybullet.GUI if gui else pybullet.DIRECT)
+        self._p = client if client is not None else connect(gui)
         self._urdf = rig_urdf(morph)
         self.clock = TwinClock(self)
         self.odometer = TwinOdometer(self)
@@ -118,7 +157,7 @@ class TwinRobot:
         for j, q in zip(self._joints, q0):
             p.resetJointState(self._body, j, float(q), 0.0)
         self._steps = 0
-        self._goal = quantize(q0)
+        self._goal = quantize_within(q0, self._lower, self._upper)
         self._apply_motors()
 
     def step_until(self, t: float) -> None:
@@ -160,7 +199,7 @@ class TwinRobot:
         targets = np.asarray(targets, dtype=float)
         if targets.shape != (len(self._joints),) or not np.isfinite(targets).all():
             raise ValueError(f"targets must be {len(self._joints)} finite angles in rad ({', '.join(self._morph.joint_names)}); got {targets!r}")
-        self._goal = quantize(np.clip(targets, self._lower, self._upper))
+        self._goal = quantize_within(targets, self._lower, self._upper)
         self._apply_motors()
 
     def _apply_motors(self) -> None:

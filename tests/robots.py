@@ -1,0 +1,43 @@
+"""Every ``Robot`` implementation the conformance suite runs over.
+
+A factory takes a ``Morphology`` and returns a ``RobotUnderTest``: the robot,
+an odometer for the hub, a way to put the robot at rest in a pose, and a probe
+that asks every servo whether its torque is off. Add a hardware-path
+implementation here and the whole suite runs on it too.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+
+from hilgait.morphology import Morphology
+from hilgait.robot.interface import Odometer, Robot
+from hilgait.sim_twin.twin import TwinRobot
+
+
+@dataclass
+class RobotUnderTest:
+    robot: Robot
+    odometer: Odometer
+    start: Callable[[np.ndarray], None]  # put the robot at rest in pose q0 (rad), torque off
+    torque_off: Callable[[], bool]  # True if every servo reports torque disabled
+    close: Callable[[], None]
+
+
+def twin(morph: Morphology) -> RobotUnderTest:
+    robot = TwinRobot(morph)
+    return RobotUnderTest(
+        robot=robot,
+        odometer=robot.odometer,
+        start=robot.reset,
+        torque_off=lambda: not robot.torque_enabled,
+        close=robot.close,
+    )
+
+
+FACTORIES: dict[str, Callable[[Morphology], RobotUnderTest]] = {"twin": twin}
+#: The factories that promise bit-identical results for identical commands (simulators only).
+DETERMINISTIC: tuple[str, ...] = ("twin",)

@@ -1,0 +1,69 @@
+"""The PyBullet twin of the rig: deterministic, level, AX-18-like servos."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from hilgait.gait.genome import default_genome
+from hilgait.morphology import AX18_TICK_RAD, MORPHOLOGIES, morphology
+from hilgait.sim_twin.evaluate import TwinEvaluator
+from hilgait.sim_twin.twin import TwinRobot, quantize_within
+from hilgait.trials.trial import TrialConfig
+
+SHORT = TrialConfig(periods=3, warmup_periods=1)
+
+
+@pytest.mark.parametrize("name", MORPHOLOGIES)
+def test_fresh_twins_give_bit_identical_results(name: str) -> None:
+    genome = default_genome(morphology(name))
+    a, b = TwinEvaluator(name, SHORT), TwinEvaluator(name, SHORT)
+    try:
+        first = a(genome)
+        assert b(genome) == first
+        a(np.clip(genome + 0.2, 0, 1))  # another genome in between changes nothing
+        assert a(genome) == first
+    finally:
+        a.close()
+        b.close()
+
+
+def test_body_rides_level_while_walking() -> None:
+    twin = TwinRobot(morphology("static"))
+    try:
+        from hilgait.gait.controller import joint_trajectory
+
+        genome = default_genome(twin.morphology)
+        times = np.arange(0, 600) / 100
+        traj = joint_trajectory(genome, twin.morphology, times)
+        twin.reset(traj.q[0])
+        pitch = []
+        with twin:
+            for k, q in enumerate(traj.q):
+                twin.write(q)
+                twin.clock.sleep_until(times[k] + 0.01)
+                pitch.append(twin.odometer.read().pitch)
+        assert max(abs(p) for p in pitch) < math.radians(8)  # the beam pitches, the body never rolls
+    finally:
+        twin.close()
+
+
+def test_goals_are_quantized_to_ticks_inside_the_limits() -> None:
+    lower, upper = np.array([-1.0]), np.array([1.0])
+    q = quantize_within(np.array([5.0]), lower, upper)
+    assert q[0] <= upper[0] and (q[0] / AX18_TICK_RAD) == pytest.approx(round(q[0] / AX18_TICK_RAD))
+
+
+def test_servo_speed_is_limited_like_an_ax18() -> None:
+    twin = TwinRobot(morphology("nofoot"))
+    try:
+        with twin:
+            twin.write(np.array([1.5, 0.0, 0.0, 0.0]))
+            twin.clock.sleep_until(0.05)
+            state = twin.read()
+        assert state.velocity[0] <= 10.3  # rad/s: the AX-18's no-load speed
+        assert state.position[0] < 1.5 * 0.6  # a 1.5 rad step takes longer than 50 ms
+    finally:
+        twin.close()
