@@ -1,0 +1,68 @@
+"""The ``Optimizer`` boundary: ask/tell over genomes in [0, 1]^n, with a JSON state.
+
+Every optimizer is deterministic given its injected ``numpy.random.Generator``:
+``ask()`` returns the population to evaluate next and does not consume
+randomness (repeated calls return the same genomes until ``tell``), so the
+state stored after a ``tell`` fully decides the next ``ask``. That is the
+resume rule the session journal relies on.
+"""
+
+from __future__ import annotations
+
+from typing import Any, Protocol, runtime_checkable
+
+import numpy as np
+
+
+@runtime_checkable
+class Optimizer(Protocol):
+    dim: int
+    generation: int  # number of completed tells
+
+    def ask(self) -> np.ndarray:
+        """The next population to evaluate, shape (k, dim), genes in [0, 1]."""
+
+    def tell(self, genomes: np.ndarray, fitnesses: np.ndarray) -> None:
+        """Report the fitness (higher is better) of the genomes ``ask()`` returned."""
+
+    def stop(self) -> list[str]:
+        """Reasons to stop (empty while the run should go on)."""
+
+    def state(self) -> dict[str, Any]:
+        """A JSON-able dict from which ``restore`` rebuilds this optimizer exactly."""
+
+
+def rng_state(rng: np.random.Generator) -> dict[str, Any]:
+    """The bit generator state of ``rng`` (JSON-able: ints and strings)."""
+    return rng.bit_generator.state
+
+
+def rng_from_state(state: dict[str, Any]) -> np.random.Generator:
+    """A Generator restored from ``rng_state`` output, bit for bit."""
+    bit_generator = getattr(np.random, state["bit_generator"])()
+    bit_generator.state = state
+    return np.random.Generator(bit_generator)
+
+
+def to_list(a: np.ndarray) -> list:
+    """Floats as JSON numbers (``repr`` round-trips float64 exactly)."""
+    return np.asarray(a, dtype=float).tolist()
+
+
+def check_tell(expected: np.ndarray, genomes: np.ndarray, fitnesses: np.ndarray) -> np.ndarray:
+    """Validate a tell against the asked population; returns fitnesses as float64."""
+    genomes = np.asarray(genomes, dtype=float)
+    f = np.asarray(fitnesses, dtype=float)
+    if genomes.shape != expected.shape or not np.array_equal(genomes, expected):
+        raise ValueError(f"tell() needs exactly the {expected.shape[0]} genomes ask() returned, in order")
+    if f.shape != (expected.shape[0],):
+        raise ValueError(f"tell() needs one fitness per genome: {expected.shape[0]}, got shape {f.shape}")
+    if not np.isfinite(f).all():
+        raise ValueError("tell() got a NaN/inf fitness: re-run invalid trials before telling")
+    return f
+
+
+def check_state(state: dict[str, Any], kind: str) -> None:
+    if not isinstance(state, dict) or state.get("kind") != kind:
+        got = state.get("kind") if isinstance(state, dict) else type(state).__name__
+        raise ValueError(f"optimizer state is for {got!r}, not {kind!r}")

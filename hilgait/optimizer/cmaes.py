@@ -1,0 +1,112 @@
+"""CMA-ES (pycma) behind the ask/tell ``Optimizer`` interface, for small budgets.
+
+pycma minimizes and keeps its state in Python objects that do not serialize
+to JSON. Exact resume is by seeded replay: pycma draws all its randomness
+through the ``randn`` option, which is bound to the injected Generator; the
+JSON state holds that Generator's initial state, the settings and every
+told fitness vector. ``from_state`` rebuilds a fresh strategy and replays
+ask/tell with the recorded fitnesses, which reproduces the strategy bit for bit
+(pycma's update is deterministic given its samples). Replay costs
+O(generations) cheap linear-algebra updates, milliseconds for hardware budgets.
+Genes are kept in [0, 1] with pycma's ``bounds`` (a boundary transformation).
+"""
+
+from __future__ import annotations
+
+import warnings
+from typing import Any
+
+import numpy as np
+
+from hilgait.optimizer.base import check_state, check_tell, rng_from_state, rng_state, to_list
+
+
+class CMAES:
+    """pycma's CMA-ES maximizing fitness over [0, 1]^dim, resumable from JSON."""
+
+    kind = "cmaes"
+
+    def __init__(self, dim: int, rng: np.random.Generator, pop: int | None = None, generations: int = 50, sigma0: float = 0.25, x0: np.ndarray | None = None) -> None:
+        if generations < 1:
+            raise ValueError(f"generations must be >= 1, got {generations}")
+        if pop is not None and pop < 2:
+            raise ValueError(f"CMA-ES population must be >= 2, got {pop}")
+        if not sigma0 > 0:
+            raise ValueError(f"sigma0 must be > 0, got {sigma0}")
+        self.dim, self.generations, self.sigma0 = dim, generations, float(sigma0)
+        self.pop = int(pop) if pop is not None else 4 + int(3 * np.log(dim))  # pycma's default
+        self._rng0 = rng_state(rng)
+        self.rng = rng
+        self.x0 = np.full(dim, 0.5) if x0 is None else np.asarray(x0, dtype=float)
+        self.history: list[list[float]] = []
+        self.generation = 0
+        self._es = self._new_strategy()
+        self._pending: np.ndarray | None = None
+
+    def _new_strategy(self):
+        import cma
+
+        opts = {
+            "popsize": self.pop,
+            "bounds": [0.0, 1.0],
+            "randn": lambda *shape: self.rng.standard_normal(shape),
+            "verbose": -9,
+            "verb_log": 0,
+            "verb_disp": 0,
+            "maxiter": self.generations,
+        }
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            return cma.CMAEvolutionStrategy(self.x0.tolist(), self.sigma0, opts)
+
+    def ask(self) -> np.ndarray:
+        if self._pending is None:
+            self._pending = np.clip(np.array(self._es.ask(), dtype=float), 0.0, 1.0)
+        return self._pending.copy()
+
+    def tell(self, genomes: np.ndarray, fitnesses: np.ndarray) -> None:
+        f = check_tell(self.ask(), genomes, fitnesses)
+        self._tell(f)
+        self.history.append(to_list(f))
+
+    def _tell(self, f: np.ndarray) -> None:
+        asked = self.ask()
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            self._es.tell(list(asked), (-f).tolist())  # pycma minimizes
+        self._pending = None
+        self.generation += 1
+
+    def stop(self) -> list[str]:
+        reasons = [f"generations: {self.generation} >= {self.generations}"] if self.generation >= self.generations else []
+        reasons += [f"cma {k}: {v}" for k, v in self._es.stop().items() if k != "maxiter"]
+        return reasons
+
+    @property
+    def mean(self) -> np.ndarray:
+        """The distribution mean (pycma's ``mean`` in genome space)."""
+        return np.asarray(self._es.mean, dtype=float)
+
+    def state(self) -> dict[str, Any]:
+        return {
+            "kind": self.kind,
+            "dim": self.dim,
+            "pop": self.pop,
+            "generations": self.generations,
+            "sigma0": self.sigma0,
+            "x0": to_list(self.x0),
+            "rng0": self._rng0,
+            "history": [list(h) for h in self.history],
+            "generation": self.generation,
+        }
+
+    @classmethod
+    def from_state(cls, state: dict[str, Any]) -> CMAES:
+        check_state(state, cls.kind)
+        es = cls(int(state["dim"]), rng_from_state(state["rng0"]), pop=int(state["pop"]), generations=int(state["generations"]), sigma0=float(state["sigma0"]), x0=np.array(state["x0"], dtype=float))
+        for f in state["history"]:
+            es._tell(np.array(f, dtype=float))
+            es.history.append([float(v) for v in f])
+        if es.generation != int(state["generation"]):
+            raise ValueError("CMA-ES state is inconsistent: history length != generation")
+        return es
