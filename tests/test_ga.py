@@ -93,13 +93,19 @@ def test_pmx_on_real_genes_is_a_segment_swap():
         assert set(np.unique(c)) <= {0.0, 1.0}
 
 
+def peak(x: np.ndarray) -> np.ndarray:
+    """A skewed landscape like gait fitness: most genomes score ~0, a few score high."""
+    return 100.0 * np.exp(-4.0 * ((x - 0.7) ** 2).sum(axis=1))
+
+
 def test_ga_improves_and_rejects_bad_input():
     ga = PaperGA(9, np.random.default_rng(6), pop=64, generations=15, mutation=0.3)
-    first = sphere(ga.ask()).max()
+    first = peak(ga.ask())
     while not ga.stop():
         x = ga.ask()
-        ga.tell(x, sphere(x))
-    assert sphere(ga.ask()[:1])[0] > first / 2  # the elite halves the first generation's best error
+        last = peak(x)
+        ga.tell(x, last)
+    assert last.max() > first.max() + 20 and last.mean() > 4 * first.mean()
     with pytest.raises(ValueError, match="population must be >= 4"):
         PaperGA(9, np.random.default_rng(0), pop=3)
     ga = PaperGA(9, np.random.default_rng(0), pop=8)
