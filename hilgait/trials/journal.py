@@ -1,0 +1,194 @@
+"""A crash-safe session journal: one SQLite file (WAL, synchronous=FULL) in the session folder.
+
+Tables:
+- ``settings``: the session settings as one JSON document;
+- ``trials``: every attempt (id = attempt order), with its generation, slot
+  (index in the generation), genome, all ``TrialResult`` fields, ``valid`` and
+  ``reason``; at most one valid trial per (generation, slot);
+- ``generations``: statistics of each finished generation;
+- ``states``: the optimizer's JSON state after every ``tell`` (row g = state
+  with g generations told; row 0 = the initial state).
+
+A generation's statistics and the state after its ``tell`` are written in one
+transaction, so "generation g finished" and "state g + 1 stored" are the same
+fact. Resume rule: restore the optimizer from the last stored state, ask()
+again (deterministic: the same genomes), reuse the valid trials of that
+generation already journaled, evaluate only the missing slots. Nothing is
+pickled; ``export`` writes the human-readable files.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import sqlite3
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from hilgait.trials.trial import TrialResult
+
+JOURNAL = "journal.sqlite"
+RESULT_FIELDS = ("fitness", "distance", "speed", "joint_travel", "clamped", "period_distance")
+
+_SCHEMA = """
+CREATE TABLE IF NOT EXISTS settings (id INTEGER PRIMARY KEY CHECK (id = 0), json TEXT NOT NULL);
+CREATE TABLE IF NOT EXISTS trials (
+    id INTEGER PRIMARY KEY AUTOINCREMENT, generation INTEGER NOT NULL, slot INTEGER NOT NULL,
+    genome TEXT NOT NULL, fitness REAL, distance REAL, speed REAL, joint_travel REAL, clamped INTEGER,
+    period_distance TEXT, valid INTEGER NOT NULL, reason TEXT, wall_time REAL NOT NULL);
+CREATE UNIQUE INDEX IF NOT EXISTS one_valid_trial ON trials (generation, slot) WHERE valid = 1;
+CREATE TABLE IF NOT EXISTS generations (
+    generation INTEGER PRIMARY KEY, n INTEGER NOT NULL, best REAL NOT NULL, mean REAL NOT NULL, std REAL NOT NULL,
+    min REAL NOT NULL, median REAL NOT NULL, best_slot INTEGER NOT NULL, wall_time REAL NOT NULL);
+CREATE TABLE IF NOT EXISTS states (generation INTEGER PRIMARY KEY, json TEXT NOT NULL);
+"""
+
+
+class JournalError(Exception):
+    """The journal is missing, from another program, or inconsistent."""
+
+
+def generation_stats(fitness: np.ndarray) -> dict[str, float]:
+    """mean, std (population, ddof=0), best, min and median of one generation's fitness."""
+    f = np.asarray(fitness, dtype=float)
+    return {"n": len(f), "best": float(f.max()), "mean": float(f.mean()), "std": float(f.std()), "min": float(f.min()), "median": float(np.median(f)), "best_slot": int(np.argmax(f))}
+
+
+class Journal:
+    """The session's SQLite journal; ``Journal.create`` for a new session, ``Journal.open`` to resume."""
+
+    def __init__(self, folder: Path, conn: sqlite3.Connection) -> None:
+        self.folder, self._db = folder, conn
+
+    @classmethod
+    def create(cls, folder: str | Path, settings: dict[str, Any]) -> Journal:
+        folder = Path(folder)
+        if (folder / JOURNAL).exists():
+            raise JournalError(f"{folder} already holds a session: use --resume {folder} or choose another --out")
+        folder.mkdir(parents=True, exist_ok=True)
+        journal = cls(folder, cls._connect(folder / JOURNAL))
+        with journal._db:
+            journal._db.execute("INSERT INTO settings (id, json) VALUES (0, ?)", (json.dumps(settings, sort_keys=True),))
+        return journal
+
+    @classmethod
+    def open(cls, folder: str | Path) -> Journal:
+        folder = Path(folder)
+        if not (folder / JOURNAL).is_file():
+            raise JournalError(f"no session journal in {folder} (expected {folder / JOURNAL})")
+        journal = cls(folder, cls._connect(folder / JOURNAL))
+        if journal._db.execute("SELECT count(*) FROM settings").fetchone()[0] != 1:
+            raise JournalError(f"{folder / JOURNAL} has no settings: not a hilgait session journal")
+        return journal
+
+    @staticmethod
+    def _connect(path: Path) -> sqlite3.Connection:
+        try:
+            db = sqlite3.connect(path, isolation_level="DEFERRED")
+            db.execute("PRAGMA journal_mode=WAL")
+            db.execute("PRAGMA synchronous=FULL")
+            db.executescript(_SCHEMA)
+        except sqlite3.DatabaseError as exc:
+            raise JournalError(f"{path} is not a usable SQLite journal: {exc}") from None
+        return db
+
+    def close(self) -> None:
+        self._db.close()
+
+    def settings(self) -> dict[str, Any]:
+        return json.loads(self._db.execute("SELECT json FROM settings").fetchone()[0])
+
+    def add_trial(self, generation: int, slot: int, genome: np.ndarray, result: TrialResult | None, valid: bool = True, reason: str | None = None) -> None:
+        """Record one attempt (committed before returning: a crash loses at most the trial running)."""
+        values = [None] * len(RESULT_FIELDS)
+        if result is not None:
+            values = [getattr(result, k) for k in RESULT_FIELDS]
+            values[-1] = json.dumps(list(values[-1]))
+        with self._db:
+            self._db.execute(
+                "INSERT INTO trials (generation, slot, genome, fitness, distance, speed, joint_travel, clamped, period_distance, valid, reason, wall_time)"
+                " VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
+                (generation, slot, json.dumps(np.asarray(genome, dtype=float).tolist()), *values, int(valid), reason, time.time()),
+            )
+
+    def valid_trials(self, generation: int) -> dict[int, tuple[np.ndarray, TrialResult]]:
+        """slot -> (genome, result) of the valid trials journaled for ``generation``."""
+        rows = self._db.execute(
+            "SELECT slot, genome, fitness, distance, speed, joint_travel, clamped, period_distance FROM trials WHERE generation = ? AND valid = 1",
+            (generation,),
+        ).fetchall()
+        return {r[0]: (np.array(json.loads(r[1]), dtype=float), _result(r[2:])) for r in rows}
+
+    def finish_generation(self, generation: int, fitness: np.ndarray, state_after: dict[str, Any]) -> dict[str, float]:
+        """Store generation statistics and the optimizer state after its tell, atomically."""
+        stats = generation_stats(fitness)
+        with self._db:
+            self._db.execute(
+                "INSERT INTO generations (generation, n, best, mean, std, min, median, best_slot, wall_time) VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?)",
+                (generation, stats["n"], stats["best"], stats["mean"], stats["std"], stats["min"], stats["median"], stats["best_slot"], time.time()),
+            )
+            self._db.execute("INSERT INTO states (generation, json) VALUES (?, ?)", (generation + 1, json.dumps(state_after)))
+        return stats
+
+    def save_state(self, generation: int, state: dict[str, Any]) -> None:
+        with self._db:
+            self._db.execute("INSERT OR REPLACE INTO states (generation, json) VALUES (?, ?)", (generation, json.dumps(state)))
+
+    def last_state(self) -> tuple[int, dict[str, Any]] | None:
+        row = self._db.execute("SELECT generation, json FROM states ORDER BY generation DESC LIMIT 1").fetchone()
+        return None if row is None else (row[0], json.loads(row[1]))
+
+    def generations(self) -> list[dict[str, float]]:
+        cols = ("generation", "n", "best", "mean", "std", "min", "median", "best_slot")
+        return [dict(zip(cols, r)) for r in self._db.execute(f"SELECT {', '.join(cols)} FROM generations ORDER BY generation")]
+
+    def generation_fitness(self, generation: int) -> np.ndarray:
+        rows = self._db.execute("SELECT fitness FROM trials WHERE generation = ? AND valid = 1 ORDER BY slot", (generation,)).fetchall()
+        return np.array([r[0] for r in rows], dtype=float)
+
+    def best(self) -> dict[str, Any] | None:
+        row = self._db.execute(
+            "SELECT id, generation, slot, genome, fitness, distance, speed, joint_travel, clamped, period_distance FROM trials"
+            " WHERE valid = 1 ORDER BY fitness DESC, id ASC LIMIT 1"
+        ).fetchone()
+        if row is None:
+            return None
+        return {"trial": row[0], "generation": row[1], "slot": row[2], "genome": json.loads(row[3]), **_result(row[4:]).to_dict()}
+
+    def count_trials(self) -> tuple[int, int]:
+        """(valid, invalid) attempts journaled."""
+        valid, total = self._db.execute("SELECT coalesce(sum(valid), 0), count(*) FROM trials").fetchone()
+        return int(valid), int(total - valid)
+
+    def export(self, gene_names: tuple[str, ...] | None = None) -> dict[str, Path]:
+        """Write evaluations.csv, generations.csv, best.json and settings.json next to the journal."""
+        out = {k: self.folder / k for k in ("evaluations.csv", "generations.csv", "best.json", "settings.json")}
+        rows = self._db.execute(
+            "SELECT id, generation, slot, valid, reason, fitness, distance, speed, joint_travel, clamped, period_distance, genome, wall_time FROM trials ORDER BY id"
+        ).fetchall()
+        with open(out["evaluations.csv"], "w", newline="") as fh:
+            w = csv.writer(fh)
+            dim = len(json.loads(rows[0][11])) if rows else 0
+            names = list(gene_names) if gene_names and len(gene_names) == dim else [f"g{i}" for i in range(dim)]
+            w.writerow(["trial", "generation", "slot", "valid", "reason", *RESULT_FIELDS, *names, "wall_time"])
+            for r in rows:
+                w.writerow([*r[:11], *json.loads(r[11]), r[12]])
+        with open(out["generations.csv"], "w", newline="") as fh:
+            w = csv.writer(fh)
+            gens = self.generations()
+            w.writerow(["generation", "n", "best", "mean", "std", "min", "median", "best_slot"])
+            w.writerows([g[k] for k in ("generation", "n", "best", "mean", "std", "min", "median", "best_slot")] for g in gens)
+        best = self.best()
+        if best is not None and gene_names and len(gene_names) == len(best["genome"]):
+            best["genes"] = dict(zip(gene_names, best["genome"]))
+        out["best.json"].write_text(json.dumps(best, indent=2) + "\n")
+        out["settings.json"].write_text(json.dumps(self.settings(), indent=2, sort_keys=True) + "\n")
+        return out
+
+
+def _result(values: tuple) -> TrialResult:
+    fitness, distance, speed, travel, clamped, period = values
+    return TrialResult(fitness=fitness, distance=distance, speed=speed, joint_travel=travel, clamped=int(clamped), period_distance=tuple(json.loads(period)))

@@ -1,0 +1,151 @@
+"""Batch evaluation of genomes on the twin: serial, a local process pool, or Ray.
+
+The seam the evolution session uses is ``Evaluator``: ``evaluate(genomes)``
+yields one ``Outcome`` per genome, in index order, as each finishes (so the
+session journals trial by trial). An on-robot trial source implements the
+same Protocol, one genome at a time, and may yield invalid outcomes (with a
+reason) that the session re-runs.
+
+Every backend runs the same deterministic ``TwinEvaluator`` (one per worker
+process, per morphology and trial settings), and results are ordered by
+index, so a seed gives the same results on any backend and worker count.
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Iterator, Sequence
+from dataclasses import dataclass
+from typing import Protocol
+
+import numpy as np
+
+from hilgait.trials.trial import TrialConfig, TrialResult
+
+
+@dataclass(frozen=True)
+class Outcome:
+    """One trial's result; ``valid=False`` (with ``reason``) means it must be re-run."""
+
+    result: TrialResult | None
+    valid: bool = True
+    reason: str | None = None
+
+
+class Evaluator(Protocol):
+    def evaluate(self, genomes: Sequence[np.ndarray]) -> Iterator[Outcome]:
+        """Evaluate each genome; yield its outcome in input order."""
+
+    def close(self) -> None:
+        """Release workers, bullet clients or the robot."""
+
+
+_WORKER_EVALUATORS: dict = {}  # per worker process: (morphology, config) -> TwinEvaluator
+
+
+def evaluate_one(morphology_name: str, config: TrialConfig, genome: np.ndarray) -> TrialResult:
+    """Run one twin trial in this process, reusing this process's ``TwinEvaluator``."""
+    from hilgait.sim_twin.evaluate import TwinEvaluator
+
+    key = (morphology_name, config)
+    if key not in _WORKER_EVALUATORS:
+        _WORKER_EVALUATORS[key] = TwinEvaluator(morphology_name, config)
+    return _WORKER_EVALUATORS[key](genome)
+
+
+def _evaluate_task(task: tuple[str, TrialConfig, np.ndarray]) -> TrialResult:
+    return evaluate_one(*task)
+
+
+class SerialEvaluator:
+    """All trials in this process, one after another."""
+
+    def __init__(self, morphology_name: str, config: TrialConfig = TrialConfig()) -> None:
+        from hilgait.sim_twin.evaluate import TwinEvaluator
+
+        self._twin = TwinEvaluator(morphology_name, config)
+
+    def evaluate(self, genomes: Sequence[np.ndarray]) -> Iterator[Outcome]:
+        for g in genomes:
+            yield Outcome(self._twin(np.asarray(g, dtype=float)))
+
+    def close(self) -> None:
+        self._twin.close()
+
+
+class PoolEvaluator:
+    """A local process pool (spawned, so no forked bullet or thread state); each worker holds its own twin."""
+
+    def __init__(self, morphology_name: str, config: TrialConfig = TrialConfig(), workers: int | None = None) -> None:
+        import multiprocessing
+
+        self.workers = workers or os.cpu_count() or 1
+        if self.workers < 1:
+            raise ValueError(f"workers must be >= 1, got {self.workers}")
+        self.morphology_name, self.config = morphology_name, config
+        self._pool = multiprocessing.get_context("spawn").Pool(self.workers)
+
+    def evaluate(self, genomes: Sequence[np.ndarray]) -> Iterator[Outcome]:
+        tasks = [(self.morphology_name, self.config, np.asarray(g, dtype=float)) for g in genomes]
+        for result in self._pool.imap(_evaluate_task, tasks, chunksize=1):
+            yield Outcome(result)
+
+    def close(self) -> None:
+        self._pool.terminate()
+        self._pool.join()
+
+
+class _RayWorker:
+    """A Ray actor holding its own twin."""
+
+    def __init__(self, morphology_name: str, config: TrialConfig) -> None:
+        self.morphology_name, self.config = morphology_name, config
+
+    def evaluate(self, genome: np.ndarray) -> TrialResult:
+        return evaluate_one(self.morphology_name, self.config, genome)
+
+
+class RayEvaluator:
+    """Ray actors, one per worker: a local Ray (localhost, no dashboard) when ``address`` is None."""
+
+    def __init__(self, morphology_name: str, config: TrialConfig = TrialConfig(), workers: int | None = None, address: str | None = None) -> None:
+        import ray
+
+        self._started = not ray.is_initialized()
+        if self._started:
+            if address is None:
+                self.workers = workers or os.cpu_count() or 1
+                ray.init(num_cpus=self.workers, include_dashboard=False, _node_ip_address="127.0.0.1", log_to_driver=False, configure_logging=False)
+            else:
+                ray.init(address=address, include_dashboard=False, log_to_driver=False, configure_logging=False)
+        self.workers = workers or max(int(ray.cluster_resources().get("CPU", 1)), 1)
+        actor = ray.remote(num_cpus=1)(_RayWorker)
+        self._actors = [actor.remote(morphology_name, config) for _ in range(self.workers)]
+
+    def evaluate(self, genomes: Sequence[np.ndarray]) -> Iterator[Outcome]:
+        import ray
+
+        refs = [self._actors[i % self.workers].evaluate.remote(np.asarray(g, dtype=float)) for i, g in enumerate(genomes)]
+        for ref in refs:
+            yield Outcome(ray.get(ref))
+
+    def close(self) -> None:
+        import ray
+
+        for a in self._actors:
+            ray.kill(a)
+        self._actors = []
+        if self._started:
+            ray.shutdown()
+
+
+def make_evaluator(morphology_name: str, config: TrialConfig = TrialConfig(), workers: int | None = None, ray: str | bool | None = None) -> Evaluator:
+    """The backend for ``--workers N`` / ``--ray [ADDRESS]``: Ray if ``ray`` is set ("local" or True = start
+    one here), else a process pool, or serial for one worker."""
+    if ray:
+        return RayEvaluator(morphology_name, config, workers, None if ray in (True, "local") else str(ray))
+    if workers is not None and workers < 1:
+        raise ValueError(f"--workers must be >= 1, got {workers}")
+    if (workers or os.cpu_count() or 1) == 1:
+        return SerialEvaluator(morphology_name, config)
+    return PoolEvaluator(morphology_name, config, workers)

@@ -1,0 +1,153 @@
+"""Evolution sessions: journaling, exact resume after an interruption, invalid trials, exports."""
+
+from __future__ import annotations
+
+import csv
+import json
+import sqlite3
+from collections.abc import Iterator, Sequence
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from hilgait.trials.journal import Journal, JournalError
+from hilgait.trials.parallel import Outcome, SerialEvaluator
+from hilgait.trials.session import SessionSettings, TrialError, export_session, run_session
+from hilgait.trials.trial import TrialResult
+
+
+def peak_result(x: np.ndarray) -> TrialResult:
+    f = float(100.0 * np.exp(-4.0 * ((x - 0.7) ** 2).sum()))
+    return TrialResult(fitness=f, distance=f / 100, speed=f / 1200, joint_travel=float(x.sum()), clamped=0, period_distance=(f / 200, f / 200))
+
+
+class PeakEvaluator:
+    """A cheap deterministic trial source; fails as a robot would when told to."""
+
+    def __init__(self, interrupt_after: int | None = None, invalid_first: set[int] | None = None) -> None:
+        self.calls, self.interrupt_after, self.invalid_first = 0, interrupt_after, invalid_first or set()
+
+    def evaluate(self, genomes: Sequence[np.ndarray]) -> Iterator[Outcome]:
+        for g in genomes:
+            if self.interrupt_after is not None and self.calls >= self.interrupt_after:
+                raise KeyboardInterrupt
+            self.calls += 1
+            if self.calls in self.invalid_first:
+                yield Outcome(None, valid=False, reason="servo 3 above 70 C")
+            else:
+                yield Outcome(peak_result(g))
+
+    def close(self) -> None:
+        pass
+
+
+def journal_rows(folder):
+    db = sqlite3.connect(folder / "journal.sqlite")
+    trials = db.execute("SELECT generation, slot, genome, fitness, distance, period_distance FROM trials WHERE valid = 1 ORDER BY generation, slot").fetchall()
+    gens = db.execute("SELECT generation, n, best, mean, std, min, median, best_slot FROM generations ORDER BY generation").fetchall()
+    return trials, gens
+
+
+@pytest.fixture(scope="module")
+def reference(tmp_path_factory):
+    out = {}
+    for kind in ("ga", "cmaes"):
+        folder = tmp_path_factory.mktemp(f"ref-{kind}")
+        s = SessionSettings(morphology="active", optimizer=kind, pop=8, gens=4, seed=7)
+        opt = run_session(Journal.create(folder, s.to_dict()), PeakEvaluator())
+        out[kind] = (opt.state(), journal_rows(folder))
+    return out
+
+
+@settings(max_examples=12, deadline=None)
+@given(kind=st.sampled_from(["ga", "cmaes"]), cut=st.integers(0, 31), second_cut=st.integers(0, 31))
+def test_resume_after_interruptions_anywhere_is_bit_for_bit(tmp_path_factory, reference, kind, cut, second_cut):
+    folder = tmp_path_factory.mktemp("cut")
+    s = SessionSettings(morphology="active", optimizer=kind, pop=8, gens=4, seed=7)
+    journal = Journal.create(folder, s.to_dict())
+    with pytest.raises(KeyboardInterrupt):
+        run_session(journal, PeakEvaluator(interrupt_after=cut))
+    journal.close()
+    evaluator = PeakEvaluator(interrupt_after=second_cut)
+    try:
+        opt = run_session(Journal.open(folder), evaluator)
+    except KeyboardInterrupt:
+        evaluator = PeakEvaluator()
+        opt = run_session(Journal.open(folder), evaluator)
+    state, rows = reference[kind]
+    assert opt.state() == state
+    assert journal_rows(folder) == rows
+    assert Journal.open(folder).count_trials() == (32, 0)  # every trial exactly once
+
+
+def test_invalid_trials_are_rerun_and_journaled(tmp_path, reference):
+    s = SessionSettings(morphology="active", optimizer="ga", pop=8, gens=4, seed=7)
+    journal = Journal.create(tmp_path, s.to_dict())
+    opt = run_session(journal, PeakEvaluator(invalid_first={2, 12, 13}))
+    assert opt.state() == reference["ga"][0]
+    assert journal.count_trials() == (32, 3)
+    reasons = sqlite3.connect(tmp_path / "journal.sqlite").execute("SELECT reason FROM trials WHERE valid = 0").fetchall()
+    assert reasons == [("servo 3 above 70 C",)] * 3
+
+
+def test_trial_that_stays_invalid_stops_the_session_with_a_reason(tmp_path):
+    class Broken(PeakEvaluator):
+        def evaluate(self, genomes):
+            for _ in genomes:
+                yield Outcome(None, valid=False, reason="hub encoder lost")
+
+    s = SessionSettings(morphology="nofoot", optimizer="random", pop=4, gens=2)
+    with pytest.raises(TrialError, match="still invalid after 3 attempts"):
+        run_session(Journal.create(tmp_path, s.to_dict()), Broken())
+
+
+def test_journal_refuses_to_overwrite_or_open_nothing(tmp_path):
+    s = SessionSettings(pop=4, gens=1).to_dict()
+    Journal.create(tmp_path, s)
+    with pytest.raises(JournalError, match="--resume"):
+        Journal.create(tmp_path, s)
+    with pytest.raises(JournalError, match="no session journal"):
+        Journal.open(tmp_path / "nothing")
+    with pytest.raises(ValueError, match="unknown optimizer"):
+        SessionSettings(optimizer="pso")
+
+
+def test_twin_session_resumes_exactly_and_exports(tmp_path):
+    s = SessionSettings(morphology="static", optimizer="ga", pop=8, gens=2, seed=3, periods=2, warmup_periods=1)
+    twin = SerialEvaluator("static", s.trial_config())
+
+    class Interrupting:
+        def __init__(self, after):
+            self.after, self.n = after, 0
+
+        def evaluate(self, genomes):
+            for outcome in twin.evaluate(genomes):
+                if self.n == self.after:
+                    raise KeyboardInterrupt
+                self.n += 1
+                yield outcome
+
+    full = run_session(Journal.create(tmp_path / "full", s.to_dict()), twin)
+    with pytest.raises(KeyboardInterrupt):
+        run_session(Journal.create(tmp_path / "cut", s.to_dict()), Interrupting(11))
+    journal = Journal.open(tmp_path / "cut")
+    resumed = Interrupting(None)
+    assert run_session(journal, resumed).state() == full.state()
+    assert resumed.n == 16 - 11
+    assert journal_rows(tmp_path / "cut") == journal_rows(tmp_path / "full")
+    twin.close()
+
+    files = export_session(journal)
+    with open(files["evaluations.csv"]) as fh:
+        rows = list(csv.DictReader(fh))
+    assert len(rows) == 16 and {"fitness", "distance", "speed", "touch_down_x"} <= set(rows[0])
+    with open(files["generations.csv"]) as fh:
+        gens = list(csv.DictReader(fh))
+    assert [int(g["generation"]) for g in gens] == [0, 1]
+    best = json.loads(files["best.json"].read_text())
+    assert best["fitness"] == max(float(r["fitness"]) for r in rows)
+    assert len(best["genes"]) == 6
+    assert json.loads(files["settings.json"].read_text())["morphology"] == "static"
+    assert files["fitness.png"].read_bytes()[:4] == b"\x89PNG"
