@@ -10,7 +10,7 @@ import pytest
 from hilgait.gait.genome import default_genome
 from hilgait.morphology import AX18_TICK_RAD, MORPHOLOGIES, morphology
 from hilgait.sim_twin.evaluate import TwinEvaluator
-from hilgait.sim_twin.twin import TwinRobot, quantize_within
+from hilgait.sim_twin.twin import TwinRobot, quantize_within, tick_limits
 from hilgait.trials.trial import TrialConfig
 
 SHORT = TrialConfig(periods=3, warmup_periods=1)
@@ -51,9 +51,12 @@ def test_body_rides_level_while_walking() -> None:
 
 
 def test_goals_are_quantized_to_ticks_inside_the_limits() -> None:
-    lower, upper = np.array([-1.0]), np.array([1.0])
-    q = quantize_within(np.array([5.0]), lower, upper)
-    assert q[0] <= upper[0] and (q[0] / AX18_TICK_RAD) == pytest.approx(round(q[0] / AX18_TICK_RAD))
+    lower, upper = np.array([-1.0, -1.0, -1.0]), np.array([1.0, 1.0, 1.0])
+    q = quantize_within(np.array([5.0, -1e300, 0.3]), *tick_limits(lower, upper))
+    assert (q >= lower).all() and (q <= upper).all()
+    assert q[0] == pytest.approx(1.0, abs=AX18_TICK_RAD) and q[1] == pytest.approx(-1.0, abs=AX18_TICK_RAD)
+    ticks = q / AX18_TICK_RAD
+    assert ticks == pytest.approx(np.round(ticks)) and abs(q[2] - 0.3) <= AX18_TICK_RAD / 2
 
 
 def test_servo_speed_is_limited_like_an_ax18() -> None:

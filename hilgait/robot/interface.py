@@ -17,7 +17,7 @@ from hilgait.clock import Clock
 from hilgait.morphology import Morphology
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, slots=True)
 class JointState:
     """One reading of every joint, in the robot's joint order."""
 
@@ -55,7 +55,7 @@ class Robot(Protocol):
     def write(self, targets: np.ndarray) -> None: ...
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, slots=True)
 class HubReading:
     """Where the robot is on its circle, measured at time ``t``."""
 

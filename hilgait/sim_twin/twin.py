@@ -1,8 +1,8 @@
 """``TwinRobot``: the rig in PyBullet, behind the same ``Robot`` interface as the hardware.
 
 Servos are modelled as AX-18As: position control limited to the AX-18's
-stall torque (1.8 N m) and no-load speed (10.2 rad/s), goals and readings
-quantized to the AX's 0.29-degree tick. Physics runs at 240 Hz; the twin's
+stall torque (1.8 N m), a DC motor's torque-speed line (no-load speed
+10.2 rad/s), goals and readings quantized to the AX's 0.29-degree tick. Physics runs at 240 Hz; the twin's
 ``clock`` advances physics when the runner sleeps, so a trial runs as fast as
 the CPU allows. Each ``TwinRobot`` owns its own ``BulletClient`` (DIRECT by
 default), so twins in one process never share state; ``reset`` rebuilds the
@@ -60,6 +60,10 @@ FOOT_FRICTION = 0.9
 HUB_FRICTION_NM = 0.02  # bearing friction at the hub yaw axis
 POSITION_GAIN = 0.3  # PyBullet's dimensionless position gain for the servo model
 VELOCITY_GAIN = 1.0
+# A DC motor's torque falls linearly with speed, tau = tau_stall (1 - w / w0): the same as a
+# stall-torque-limited motor plus viscous damping b = tau_stall / w0 (0.18 N m s/rad). PyBullet's
+# joint damping gives that curve for free, so unloaded servos top out at the AX-18's 10.2 rad/s.
+SERVO_DAMPING = AX18_STALL_TORQUE_NM / AX18_MAX_SPEED_RAD_S
 
 
 def quantize(q: np.ndarray) -> np.ndarray:
@@ -67,11 +71,15 @@ def quantize(q: np.ndarray) -> np.ndarray:
     return np.round(np.asarray(q, dtype=float) / AX18_TICK_RAD) * AX18_TICK_RAD
 
 
-def quantize_within(q: np.ndarray, lower: np.ndarray, upper: np.ndarray) -> np.ndarray:
-    """Clamp to the limits, then round to the nearest tick that is still inside them."""
-    lo = np.ceil(lower / AX18_TICK_RAD - 1e-9) * AX18_TICK_RAD
-    hi = np.floor(upper / AX18_TICK_RAD + 1e-9) * AX18_TICK_RAD
-    return np.clip(quantize(np.clip(q, lower, upper)), lo, hi)
+def tick_limits(lower: np.ndarray, upper: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The first and last whole tick inside each joint's limits."""
+    return np.ceil(np.asarray(lower) / AX18_TICK_RAD - 1e-9), np.floor(np.asarray(upper) / AX18_TICK_RAD + 1e-9)
+
+
+def quantize_within(q: np.ndarray, lo_ticks: np.ndarray, hi_ticks: np.ndarray) -> np.ndarray:
+    """Round to the nearest tick, clamped to the ticks inside the limits (any input, even huge)."""
+    # minimum/maximum rather than np.clip: same result, a third of the call overhead on the hot path
+    return np.minimum(np.maximum(np.rint(np.asarray(q, dtype=float) / AX18_TICK_RAD), lo_ticks), hi_ticks) * AX18_TICK_RAD
 
 
 def connect(gui: bool = False) -> BulletClient:
@@ -111,11 +119,15 @@ class TwinRobot:
         self._morph = morph
         self._gui = gui
         self._p = client if client is not None else connect(gui)
+        self._cid = self._p._client  # hot paths call pybullet directly: BulletClient adds ~1.5 us a call
         self._urdf = rig_urdf(morph)
         self.clock = TwinClock(self)
         self.odometer = TwinOdometer(self)
         self._lower = np.asarray(morph.lower)
         self._upper = np.asarray(morph.upper)
+        self._ticks = tick_limits(self._lower, self._upper)
+        n = len(morph.joint_names)
+        self._motor_lists = ([AX18_STALL_TORQUE_NM] * n, [POSITION_GAIN] * n, [VELOCITY_GAIN] * n, [0.0] * n)
         self._torque = False
         self.reset()
 
@@ -150,6 +162,8 @@ class TwinRobot:
         self._joints = [index[n] for n in self._morph.joint_names]
         for j in range(-1, p.getNumJoints(self._body)):
             p.changeDynamics(self._body, j, lateralFriction=FOOT_FRICTION, linearDamping=0.0, angularDamping=0.0)
+        for j in self._joints:
+            p.changeDynamics(self._body, j, jointDamping=SERVO_DAMPING)
         # The hub axes are free: replace PyBullet's default velocity motors by bearing friction.
         p.setJointMotorControl2(self._body, self._hub[0], pybullet.VELOCITY_CONTROL, targetVelocity=0.0, force=HUB_FRICTION_NM)
         p.setJointMotorControl2(self._body, self._hub[1], pybullet.VELOCITY_CONTROL, targetVelocity=0.0, force=0.0)
@@ -157,19 +171,29 @@ class TwinRobot:
         for j, q in zip(self._joints, q0):
             p.resetJointState(self._body, j, float(q), 0.0)
         self._steps = 0
-        self._goal = quantize_within(q0, self._lower, self._upper)
+        self._sampled_at = -1
+        self._goal = quantize_within(q0, *self._ticks)
         self._apply_motors()
 
     def step_until(self, t: float) -> None:
         """Advance physics until ``sim_time >= t`` (to the nearest physics step)."""
         n = math.ceil(t * PHYSICS_HZ - 1e-9) - self._steps
+        step, cid = pybullet.stepSimulation, self._cid
         for _ in range(n):
-            self._p.stepSimulation()
+            step(physicsClientId=cid)
         self._steps += max(n, 0)
 
+    def _sample(self) -> list[tuple]:
+        """Hub and joint states at the current step: one PyBullet call, cached until the next step."""
+        if self._sampled_at != self._steps:
+            self._states = pybullet.getJointStates(self._body, self._hub + self._joints, physicsClientId=self._cid)
+            self._sampled_at = self._steps
+        return self._states
+
     def hub_angles(self) -> tuple[float, float]:
-        (yaw, _, _, _), (pitch, _, _, _) = self._p.getJointStates(self._body, self._hub)
-        return float(yaw), float(pitch)
+        """(yaw, pitch) of the beam at the hub, rad; yaw unwrapped (the joint is continuous)."""
+        states = self._sample()
+        return states[0][0], states[1][0]
 
     # -- Robot ---------------------------------------------------------------
     def __enter__(self) -> TwinRobot:
@@ -189,27 +213,25 @@ class TwinRobot:
         return self._torque
 
     def read(self) -> JointState:
-        states = self._p.getJointStates(self._body, self._joints)
-        q = quantize(np.array([s[0] for s in states]))
-        qd = np.array([s[1] for s in states])
-        tau = np.array([s[3] for s in states])
-        return JointState(t=self.sim_time, position=q, velocity=qd, effort=tau)
+        q, qd, _, tau = zip(*self._sample()[len(HUB_JOINTS) :])
+        return JointState(t=self.sim_time, position=np.rint(np.array(q) / AX18_TICK_RAD) * AX18_TICK_RAD, velocity=np.array(qd), effort=np.array(tau))
 
     def write(self, targets: np.ndarray) -> None:
         targets = np.asarray(targets, dtype=float)
-        if targets.shape != (len(self._joints),) or not np.isfinite(targets).all():
+        if targets.shape != self._goal.shape or not np.isfinite(targets).all():
             raise ValueError(f"targets must be {len(self._joints)} finite angles in rad ({', '.join(self._morph.joint_names)}); got {targets!r}")
-        self._goal = quantize_within(targets, self._lower, self._upper)
+        self._goal = quantize_within(targets, *self._ticks)
         self._apply_motors()
 
     def _apply_motors(self) -> None:
-        p = self._p
-        for j, goal in zip(self._joints, self._goal):
-            if self._torque:
-                p.setJointMotorControl2(
-                    self._body, j, pybullet.POSITION_CONTROL, targetPosition=float(goal), force=AX18_STALL_TORQUE_NM,
-                    positionGain=POSITION_GAIN, velocityGain=VELOCITY_GAIN, maxVelocity=AX18_MAX_SPEED_RAD_S,
-                )
-            else:
-                # Torque off: the servo back-drives through its gearbox (a little friction, no holding).
-                p.setJointMotorControl2(self._body, j, pybullet.VELOCITY_CONTROL, targetVelocity=0.0, force=0.05)
+        forces, kp, kd, zeros = self._motor_lists
+        if self._torque:
+            pybullet.setJointMotorControlArray(
+                self._body, self._joints, pybullet.POSITION_CONTROL, targetPositions=self._goal.tolist(),
+                forces=forces, positionGains=kp, velocityGains=kd, physicsClientId=self._cid,
+            )
+        else:
+            # Torque off: no holding torque; the gearbox's damping (set in reset) still resists motion.
+            pybullet.setJointMotorControlArray(
+                self._body, self._joints, pybullet.VELOCITY_CONTROL, targetVelocities=zeros, forces=zeros, physicsClientId=self._cid
+            )

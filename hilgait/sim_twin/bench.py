@@ -1,0 +1,78 @@
+"""How fast the twin evaluates gaits, and what the controller costs on top of raw physics.
+
+Measured, not asserted: ``hilgait bench twin`` prints these numbers and
+docs/benchmarks.md records them. The controller's overhead is measured on the
+very same walk: the share of the evaluation's wall time spent inside physics
+steps (1.0 = the controller, IK, reads and writes cost nothing). Raw stepping of
+the standing model is printed beside it for reference: standing and walking
+contacts cost different amounts, so the two are not a like-for-like ratio.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+from hilgait.gait.controller import joint_trajectory
+from hilgait.gait.genome import default_genome
+from hilgait.morphology import morphology
+from hilgait.sim_twin.twin import PHYSICS_HZ, TwinRobot
+from hilgait.trials.trial import TrialConfig, run_trial
+
+
+@dataclass(frozen=True)
+class TwinSpeed:
+    morphology: str
+    evals_per_s: float  # full evaluations (world rebuild + warm-up + 12 periods) per second, one core
+    real_time_factor: float  # simulated seconds per wall second during evaluation
+    physics_share: float  # time inside stepSimulation / whole evaluation: 1 - controller overhead
+    raw_steps_per_s: float  # physics steps per second of the same model standing, no controller at all
+    loop_steps_per_s: float  # physics steps per second of the whole evaluation loop
+
+
+class _TimedTwin(TwinRobot):
+    """A twin that adds up the wall time spent inside physics steps."""
+
+    physics_s = 0.0
+
+    def step_until(self, t: float) -> None:
+        start = time.perf_counter()
+        super().step_until(t)
+        self.physics_s += time.perf_counter() - start
+
+
+def measure(name: str, repeats: int = 5, config: TrialConfig = TrialConfig()) -> TwinSpeed:
+    morph = morphology(name)
+    genome = default_genome(morph)
+    sim_s = (config.periods + config.warmup_periods) * config.timing.period
+    steps = round(sim_s * PHYSICS_HZ)
+    q0 = joint_trajectory(genome, morph, np.zeros(1), config.timing).q[0]
+    twin = _TimedTwin(morph)
+    full, share, raw = [], [], []
+    try:
+        for _ in range(repeats + 1):  # the first round warms caches and is dropped
+            twin.physics_s = 0.0
+            t = time.perf_counter()
+            twin.reset(q0)
+            with twin:
+                run_trial(twin, twin.odometer, genome, config)
+            full.append(time.perf_counter() - t)
+            share.append(twin.physics_s / full[-1])
+            twin.reset(q0)
+            t = time.perf_counter()
+            with twin:
+                TwinRobot.step_until(twin, steps / PHYSICS_HZ)
+            raw.append(time.perf_counter() - t)
+    finally:
+        twin.close()
+    best = int(np.argmin(full[1:])) + 1
+    return TwinSpeed(
+        morphology=name,
+        evals_per_s=1.0 / full[best],
+        real_time_factor=sim_s / full[best],
+        physics_share=share[best],
+        raw_steps_per_s=steps / min(raw[1:]),
+        loop_steps_per_s=steps / full[best],
+    )
