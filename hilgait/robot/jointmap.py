@@ -94,10 +94,10 @@ class JointMap:
         b = CENTRE_TICK + self._off + self._dir * self.upper / AX18_TICK_RAD
         return np.ceil(np.minimum(a, b) - 1e-9).astype(int), np.floor(np.maximum(a, b) + 1e-9).astype(int)
 
-    def to_ticks(self, q: np.ndarray) -> np.ndarray:
-        """Joint angles (rad) -> goal ticks, clamped to the CW/CCW tick limits."""
+    def to_ticks(self, q: np.ndarray, clamp: bool = True) -> np.ndarray:
+        """Joint angles (rad) -> ticks, clamped to the CW/CCW tick limits (or, unclamped, to 0..1023)."""
         t = np.round(CENTRE_TICK + self._off + self._dir * np.asarray(q, dtype=float) / AX18_TICK_RAD)
-        lo, hi = self.tick_limits
+        lo, hi = self.tick_limits if clamp else (0, MAX_TICK)
         return np.clip(t, lo, hi).astype(int)
 
     def to_rad(self, ticks: np.ndarray) -> np.ndarray:

@@ -1,0 +1,318 @@
+"""A byte-exact Protocol 1.0 bus of N virtual AX-18As, with no I/O of its own.
+
+``VirtualBus.receive(data, now)`` takes the bytes a host wrote and returns the
+status packets to send back, each with the wall time it is due. The servos keep
+the full AX-18A control table (EEPROM and RAM, factory defaults), honour the
+status return level and return delay, and set the error bits a real servo sets:
+checksum, instruction (unknown code, ACTION without REG_WRITE), range (read-only
+or reserved address, value too large), angle limit (goal outside CW/CCW; the
+goal is clamped), overheating and input voltage (from the present values). A
+servo above its temperature limit with the overheat bit in its shutdown mask
+turns its torque off, as the AX does.
+
+Physics is not here: the rig (``virtual_rig``) reads ``goal_ticks``/``torque``
+and feeds back present position, speed, load, voltage and the temperature of
+``thermal_step``. Wire time: with ``wire_time=True`` a reply is due when its
+last byte would have arrived at the configured baud (10 bits per byte), after
+the instruction's own bytes and the return delay, on one half-duplex bus.
+Faults (``Faults``): drop or corrupt a fraction of replies, heat one servo,
+go silent ("unplugged": nothing heard, nothing said) for a while.
+"""
+
+from __future__ import annotations
+
+import random
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+
+from hilgait.morphology import AX18_STALL_TORQUE_NM
+from hilgait.robot.ax18 import CONTROL_TABLE, REG, TABLE_SIZE, baud_from_register
+from hilgait.robot.faults import ErrorBits
+from hilgait.robot.protocol1 import (
+    ACTION, BROADCAST_ID, PING, READ, REG_WRITE, RESET, SYNC_WRITE, WRITE, Packet, PacketParser, encode,
+)
+
+AMBIENT_C = 25.0
+THERMAL_RISE_AT_STALL_K = 110.0  # steady-state rise holding stall torque (AX-18A: ~1.8 N m)
+THERMAL_TIME_CONSTANT_S = 150.0
+
+
+def thermal_step(temp_c: np.ndarray, torque_nm: np.ndarray, dt: float) -> np.ndarray:
+    """First-order heating by copper loss: dT/dt = (T_amb + K (tau/tau_stall)^2 - T) / tau_th."""
+    target = AMBIENT_C + THERMAL_RISE_AT_STALL_K * (np.asarray(torque_nm) / AX18_STALL_TORQUE_NM) ** 2
+    return temp_c + (target - temp_c) * (1.0 - np.exp(-dt / THERMAL_TIME_CONSTANT_S))
+
+
+@dataclass(frozen=True)
+class Faults:
+    """Fault injection. ``heat`` = (servo index, C): that servo starts at C. ``silent`` = (at s, for s)."""
+
+    drop: float = 0.0  # fraction of replies never sent
+    corrupt: float = 0.0  # fraction of replies with one byte flipped
+    heat: tuple[int, float] | None = None
+    silent: tuple[float, float] | None = None
+    voltage: float = 12.0  # V, the supply every servo sees
+    seed: int = 0
+
+    def __post_init__(self) -> None:
+        if not (0.0 <= self.drop <= 1.0 and 0.0 <= self.corrupt <= 1.0):
+            raise ValueError(f"drop and corrupt are fractions in [0, 1], got {self.drop}, {self.corrupt}")
+
+
+def parse_faults(text: str) -> Faults:
+    """``drop=0.05,corrupt=0.01,heat=3:72,silent=5:2,voltage=11.1,seed=1`` (heat: servo index:C; silent: at s:for s)."""
+    f = Faults()
+    if not text:
+        return f
+    for item in text.split(","):
+        key, _, value = item.partition("=")
+        try:
+            if key in ("drop", "corrupt", "voltage"):
+                f = replace(f, **{key: float(value)})
+            elif key == "seed":
+                f = replace(f, seed=int(value))
+            elif key == "heat":
+                i, c = value.split(":")
+                f = replace(f, heat=(int(i), float(c)))
+            elif key == "silent":
+                a, d = value.split(":")
+                f = replace(f, silent=(float(a), float(d)))
+            else:
+                raise KeyError(key)
+        except (KeyError, ValueError):
+            raise ValueError(
+                f"bad fault {item!r}: use drop=FRACTION, corrupt=FRACTION, heat=INDEX:CELSIUS, silent=AT_S:FOR_S, voltage=V, seed=N"
+            ) from None
+    return f
+
+
+_DEFAULTS = bytearray(TABLE_SIZE)
+for _r in CONTROL_TABLE:
+    _DEFAULTS[_r.address : _r.address + _r.size] = _r.default.to_bytes(_r.size, "little")
+_OWNER: dict[int, tuple] = {}  # address -> (register, byte index)
+for _r in CONTROL_TABLE:
+    for _k in range(_r.size):
+        _OWNER[_r.address + _k] = (_r, _k)
+
+
+class VirtualServo:
+    """One AX-18A's control table and instruction semantics."""
+
+    def __init__(self, servo_id: int) -> None:
+        self.table = bytearray(_DEFAULTS)
+        self.table[REG["id"].address] = servo_id
+        self.pending: tuple[int, bytes] | None = None
+        self.latched = 0  # error bits from broadcast writes, reported with the next status
+
+    def get(self, name: str) -> int:
+        r = REG[name]
+        return int.from_bytes(self.table[r.address : r.address + r.size], "little")
+
+    def set(self, name: str, value: int) -> None:
+        r = REG[name]
+        self.table[r.address : r.address + r.size] = int(value).to_bytes(r.size, "little")
+
+    @property
+    def id(self) -> int:
+        return self.table[REG["id"].address]
+
+    def state_bits(self) -> int:
+        bits = 0
+        if self.get("present_temperature") > self.get("temperature_limit"):
+            bits |= ErrorBits.OVERHEATING
+        v = self.get("present_voltage")
+        if not self.get("min_voltage_limit") <= v <= self.get("max_voltage_limit"):
+            bits |= ErrorBits.INPUT_VOLTAGE
+        return bits
+
+    def shutdown_active(self) -> bool:
+        return bool(self.state_bits() & self.get("shutdown"))
+
+    def write(self, address: int, data: bytes) -> int:
+        """Apply a WRITE; returns error bits (range: nothing written; angle limit: goal clamped)."""
+        end = address + len(data)
+        if not data or end > TABLE_SIZE:
+            return ErrorBits.RANGE
+        new = bytearray(self.table)
+        new[address:end] = data
+        touched = {_OWNER[a][0] for a in range(address, end) if a in _OWNER}
+        if len(touched) == 0 or any(a not in _OWNER for a in range(address, end)):
+            return ErrorBits.RANGE
+        for r in touched:
+            value = int.from_bytes(new[r.address : r.address + r.size], "little")
+            if not r.writable or value > r.high or (r.eeprom and self.get("lock")):
+                return ErrorBits.RANGE
+        bits = 0
+        goal = REG["goal_position"]
+        if goal in touched:
+            cw, ccw = (int.from_bytes(new[a : a + 2], "little") for a in (6, 8))
+            value = int.from_bytes(new[30:32], "little")
+            if (cw or ccw) and not cw <= value <= ccw:
+                bits |= ErrorBits.ANGLE_LIMIT
+                new[30:32] = min(max(value, cw), ccw).to_bytes(2, "little")
+        if REG["torque_enable"] in touched and new[24] and self.shutdown_active():
+            new[24] = 0  # a shut-down servo refuses torque until the cause is gone
+        self.table[:] = new
+        return bits
+
+
+@dataclass
+class Silence:
+    """The bus is unplugged for ``start <= now < until`` (wall seconds)."""
+
+    start: float = 0.0
+    until: float = -1.0
+
+
+@dataclass
+class VirtualBus:
+    """N servos on one half-duplex bus; ``receive`` returns ``[(due_time, reply_bytes)]``."""
+
+    ids: tuple[int, ...]
+    faults: Faults = Faults()
+    wire_time: bool = False
+    servos: list[VirtualServo] = field(init=False)
+    log: list[tuple[int, int]] = field(init=False, default_factory=list)  # (servo index, goal ticks) of every goal write
+
+    def __post_init__(self) -> None:
+        self.servos = [VirtualServo(i) for i in self.ids]
+        self._parser = PacketParser()
+        self._rng = random.Random(self.faults.seed)
+        self._free_at = 0.0  # wire time: when the bus is next idle
+        self.silence = Silence()
+        self.stats = {"packets": 0, "replies": 0, "dropped": 0, "corrupted": 0, "checksum_errors": 0}
+        if self.faults.heat is not None:
+            i, c = self.faults.heat
+            self.servos[i].set("present_temperature", round(c))
+        for s in self.servos:
+            s.set("present_voltage", round(self.faults.voltage * 10))
+
+    # -- physics side ----------------------------------------------------------
+    def goal_ticks(self) -> np.ndarray:
+        return np.array([s.get("goal_position") for s in self.servos])
+
+    def torque(self) -> np.ndarray:
+        return np.array([bool(s.get("torque_enable")) for s in self.servos])
+
+    def torque_limit(self) -> np.ndarray:
+        """Fraction of stall torque each servo may use (min of max torque and torque limit)."""
+        return np.array([min(s.get("torque_limit"), s.get("max_torque")) / 1023.0 for s in self.servos])
+
+    def set_present(self, position: np.ndarray, speed: np.ndarray, load: np.ndarray, temperature: np.ndarray) -> None:
+        """Feed physics back (raw register values); enforce the overheat shutdown."""
+        for s, p, v, l, t in zip(self.servos, position, speed, load, temperature):
+            s.set("present_position", int(p))
+            s.set("present_speed", int(v))
+            s.set("present_load", int(l))
+            s.set("present_temperature", int(np.clip(round(t), 0, 255)))
+            margin = max(s.get("cw_compliance_margin"), 1)
+            s.set("moving", int(abs(s.get("goal_position") - int(p)) > margin))
+            if s.shutdown_active() and s.get("torque_enable"):
+                s.set("torque_enable", 0)
+                s.set("led", 1)
+
+    # -- wire side ---------------------------------------------------------------
+    def byte_time(self) -> float:
+        return 10.0 / baud_from_register(self.servos[0].get("baud_rate"))
+
+    def receive(self, data: bytes, now: float) -> list[tuple[float, bytes]]:
+        if self.silence.start <= now < self.silence.until:
+            return []
+        out: list[tuple[float, bytes]] = []
+        for packet in self._parser.feed(data):
+            self.stats["packets"] += 1
+            size = len(packet.params) + 6
+            end = max(now, self._free_at) + size * self.byte_time() if self.wire_time else now
+            self._free_at = end
+            reply = self._handle(packet)
+            if reply is None:
+                continue
+            servo, raw = reply
+            if self.wire_time:
+                end += 2e-6 * servo.get("return_delay_time") + len(raw) * self.byte_time()
+                self._free_at = end
+            r = self._rng.random()
+            if r < self.faults.drop:
+                self.stats["dropped"] += 1
+                continue
+            if r < self.faults.drop + self.faults.corrupt:
+                self.stats["corrupted"] += 1
+                k = self._rng.randrange(2, len(raw))
+                raw = raw[:k] + bytes((raw[k] ^ 0x5A,)) + raw[k + 1 :]
+            self.stats["replies"] += 1
+            out.append((end, raw))
+        return out
+
+    def _find(self, servo_id: int) -> VirtualServo | None:
+        return next((s for s in self.servos if s.id == servo_id), None)
+
+    def _status(self, s: VirtualServo, code: int, bits: int, params: bytes = b"", level: int | None = None) -> tuple[VirtualServo, bytes] | None:
+        level = s.get("status_return_level") if level is None else level
+        if not (code == PING or (code == READ and level >= 1) or level >= 2):
+            s.latched |= bits & ~ErrorBits.CHECKSUM
+            return None
+        bits |= s.state_bits() | s.latched
+        s.latched = 0
+        return s, encode(s.id, bits & 0x7F, params)
+
+    def _handle(self, p: Packet) -> tuple[VirtualServo, bytes] | None:
+        targets = self.servos if p.id == BROADCAST_ID else [s for s in [self._find(p.id)] if s]
+        if not targets:
+            return None
+        if not p.checksum_ok:
+            self.stats["checksum_errors"] += 1
+            return None if p.id == BROADCAST_ID else self._status(targets[0], WRITE, ErrorBits.CHECKSUM)
+        if p.code == SYNC_WRITE:
+            if len(p.params) < 2 or p.params[1] == 0 or (len(p.params) - 2) % (p.params[1] + 1):
+                return None
+            address, size = p.params[0], p.params[1]
+            for k in range(2, len(p.params), size + 1):
+                s = self._find(p.params[k])
+                if s is not None:
+                    s.latched |= s.write(address, p.params[k + 1 : k + 1 + size])
+                    self._log(s, address, size)
+            return None
+        replies = []
+        for s in targets:
+            replies.append(self._execute(s, p))
+        return replies[0] if p.id != BROADCAST_ID else None
+
+    def _log(self, s: VirtualServo, address: int, size: int) -> None:
+        if address <= 30 < address + size:
+            self.log.append((self.servos.index(s), s.get("goal_position")))
+
+    def _execute(self, s: VirtualServo, p: Packet) -> tuple[VirtualServo, bytes] | None:
+        code, params = p.code, p.params
+        if code == PING:
+            return self._status(s, PING, 0)
+        if code == READ:
+            if len(params) != 2 or params[0] + params[1] > TABLE_SIZE:
+                return self._status(s, READ, ErrorBits.RANGE if len(params) == 2 else ErrorBits.INSTRUCTION)
+            return self._status(s, READ, 0, bytes(s.table[params[0] : params[0] + params[1]]))
+        if code == WRITE and params:
+            level = s.get("status_return_level")  # the level in force when the instruction arrived
+            bits = s.write(params[0], params[1:])
+            self._log(s, params[0], len(params) - 1)
+            return self._status(s, WRITE, bits, level=level)
+        if code == REG_WRITE and params:
+            s.pending = (params[0], bytes(params[1:]))
+            s.table[REG["registered"].address] = 1
+            return self._status(s, REG_WRITE, 0)
+        if code == ACTION:
+            if s.pending is None:
+                return self._status(s, ACTION, ErrorBits.INSTRUCTION)
+            address, data = s.pending
+            s.pending = None
+            s.table[REG["registered"].address] = 0
+            bits = s.write(address, data)
+            self._log(s, address, len(data))
+            return self._status(s, ACTION, bits)
+        if code == RESET:
+            present = bytes(s.table[36:44])
+            reply = self._status(s, RESET, 0)
+            s.table[:] = _DEFAULTS
+            s.table[36:44] = present
+            s.pending = None
+            return reply
+        return self._status(s, code, ErrorBits.INSTRUCTION)
