@@ -1,0 +1,313 @@
+"""The asynchronous trial runner: one gait on the rig (or the twin) as concurrent asyncio tasks.
+
+A trial is a smooth move into the gait's start pose, an unscored warm-up and
+the scored periods. Three tasks share it:
+
+* control: a fixed tick (default 100 Hz) that reads the joints and the hub and
+  writes the next targets; blocking bus calls run in a worker thread;
+* telemetry (~1 Hz): temperatures and voltages through the robot's
+  ``telemetry()`` (if it has one), checked against the safety limits;
+* supervisor: operator commands from a thread-safe ``queue.Queue``: ``pause`` and
+  ``skip`` stop the trial (invalid, re-run later; after a pause the session
+  waits for ``resume``), ``abort`` stops it and ends the session.
+
+Whatever stops a trial early (heat, a servo fault, the bus, lost tracking, the
+operator) becomes an invalid ``Outcome`` that says why; the exception never
+escapes the runner, and the caller's ``with robot:`` turns torque off. The
+same code runs on the twin: its clock advances physics instead of sleeping,
+so a trial takes a fraction of a second.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import math
+import queue
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from hilgait.clock import Clock, WallClock
+from hilgait.gait.controller import joint_trajectory
+from hilgait.robot.faults import BusError, LoadStop, RobotError, ServoFault, ThermalStop, VoltageStop
+from hilgait.robot.interface import HubReading, Odometer, Robot
+from hilgait.trials.config import SafetyConfig
+from hilgait.trials.fitness import fitness
+from hilgait.trials.parallel import Outcome
+from hilgait.trials.trial import TrialConfig, TrialResult, score_ticks
+
+
+class TrialStopped(Exception):
+    """Ends a trial early; ``reason`` goes into the journal."""
+
+    def __init__(self, reason: str) -> None:
+        super().__init__(reason)
+        self.reason = reason
+
+
+class TrackingLost(RobotError):
+    """The hub position is unknown: its uncertainty grew past the limit, or the sensor failed."""
+
+
+@dataclass(frozen=True, slots=True)
+class Telemetry:
+    """One round of slow servo readings, per joint in the robot's joint order."""
+
+    t: float
+    temperature: np.ndarray  # deg C
+    voltage: np.ndarray  # V
+
+
+@dataclass
+class TrialLog:
+    """What the runner measured besides the score: shown live and journaled."""
+
+    lateness: list[float] = field(default_factory=list)  # s, each control tick's start minus its schedule
+    peak_temperature: float = math.nan  # deg C, hottest servo seen during the trial
+    min_voltage: float = math.nan  # V
+    distance_sigma: float = math.nan  # m, 1-sigma of the scored distance
+    live_distance: float = 0.0  # m, arc since the scored part began (for the operator view)
+    live_speed: float = 0.0  # m/s, over the last period
+    phase: str = "idle"  # move, warmup, scored, done
+
+    def summary(self) -> dict[str, Any]:
+        late = np.abs(np.asarray(self.lateness)) if self.lateness else np.zeros(1)
+        return {
+            "tick_lateness_p50_ms": float(np.percentile(late, 50) * 1e3),
+            "tick_lateness_p99_ms": float(np.percentile(late, 99) * 1e3),
+            "peak_temperature_c": self.peak_temperature,
+            "min_voltage_v": self.min_voltage,
+            "distance_sigma_m": self.distance_sigma,
+        }
+
+
+class AsyncClock:
+    """The runner's view of a ``Clock``: wall time sleeps on the event loop, simulated time advances physics.
+
+    Only the control task calls ``advance_until``; other tasks ``sleep_until``,
+    which in simulated time waits for the control task to get there.
+    """
+
+    def __init__(self, clock: Clock, realtime: bool) -> None:
+        self._clock = clock
+        self.realtime = realtime
+        self._moved = asyncio.Event()
+
+    def now(self) -> float:
+        return self._clock.now()
+
+    async def advance_until(self, t: float) -> None:
+        if self.realtime:
+            # The event loop wakes ~1 ms late; sleep to 1 ms before and spin the rest.
+            remaining = t - self._clock.now()
+            if remaining > 0.001:
+                await asyncio.sleep(remaining - 0.001)
+            self._clock.sleep_until(t)
+        else:
+            self._clock.sleep_until(t)
+            self._moved.set()
+            self._moved.clear()
+            await asyncio.sleep(0)
+
+    async def sleep_until(self, t: float) -> None:
+        if self.realtime:
+            await asyncio.sleep(max(0.0, t - self._clock.now()))
+            return
+        while self._clock.now() < t:
+            await self._moved.wait()
+
+    async def io(self, fn: Callable[..., Any], *args: Any) -> Any:
+        """Run a blocking call: in a worker thread in real time, inline in simulated time."""
+        if self.realtime:
+            return await asyncio.to_thread(fn, *args)
+        return fn(*args)
+
+
+def smooth_move(q_from: np.ndarray, q_to: np.ndarray, n: int) -> np.ndarray:
+    """n + 1 poses from q_from to q_to on a cosine ramp (zero speed at both ends).
+
+    q(s) = q_from + (q_to - q_from) (1 - cos(pi s)) / 2,  s = 0 .. 1
+    """
+    s = np.linspace(0.0, 1.0, n + 1)[:, None]
+    return q_from + (q_to - q_from) * (1.0 - np.cos(np.pi * s)) / 2.0
+
+
+def check_telemetry(tel: Telemetry, safety: SafetyConfig, names: tuple[str, ...]) -> None:
+    """Raise ``ThermalStop`` or ``VoltageStop`` when a reading is past the limits."""
+    hot = int(np.argmax(tel.temperature))
+    if tel.temperature[hot] >= safety.stop_at_c:
+        raise ThermalStop(f"{names[hot]} at {tel.temperature[hot]:.0f} C (stop at {safety.stop_at_c:.0f} C): let it cool")
+    low = int(np.argmin(tel.voltage))
+    if tel.voltage[low] < safety.min_voltage:
+        raise VoltageStop(f"{names[low]} sees {tel.voltage[low]:.1f} V (< {safety.min_voltage:.1f} V): charge the battery")
+    high = int(np.argmax(tel.voltage))
+    if tel.voltage[high] > safety.max_voltage:
+        raise VoltageStop(f"{names[high]} sees {tel.voltage[high]:.1f} V (> {safety.max_voltage:.1f} V): check the supply")
+
+
+def reason_for(exc: BaseException) -> str:
+    """The journal's short validity reason for what stopped a trial."""
+    kinds = [
+        (ThermalStop, "overheat"), (VoltageStop, "voltage"), (LoadStop, "overload"),
+        (ServoFault, "servo fault"), (BusError, "bus lost"), (TrackingLost, "tracking lost"),
+    ]
+    for kind, label in kinds:
+        if isinstance(exc, kind):
+            return f"{label}: {exc}"
+    if isinstance(exc, TrialStopped):
+        return exc.reason
+    return f"error: {type(exc).__name__}: {exc}"
+
+
+class TrialRunner:
+    """Runs trials on one entered ``Robot`` with its ``Odometer``; never raises for a failed trial."""
+
+    def __init__(
+        self,
+        robot: Robot,
+        odometer: Odometer,
+        config: TrialConfig = TrialConfig(),
+        safety: SafetyConfig = SafetyConfig(),
+        realtime: bool | None = None,
+        move_s: float = 1.5,
+        telemetry_hz: float = 1.0,
+        max_sigma_m: float = 0.05,
+        commands: queue.Queue[str] | None = None,
+    ) -> None:
+        self.robot = robot
+        self.odometer = odometer
+        self.config = config
+        self.safety = safety
+        self._realtime = realtime
+        self.move_s = move_s
+        self.telemetry_hz = telemetry_hz
+        self.max_sigma_m = max_sigma_m
+        self.commands = commands
+        self.log = TrialLog()
+        self.last_telemetry: Telemetry | None = None
+        self.paused = False  # set by a "pause" command; the session clears it on "resume"
+        self.aborted = False  # set by an "abort" command; the session ends
+
+    def _telemetry_fn(self) -> Callable[[], Telemetry] | None:
+        fn = getattr(self.robot, "telemetry", None)
+        return fn if callable(fn) else None
+
+    async def run(self, genome: np.ndarray) -> tuple[Outcome, TrialLog]:
+        """One trial; the outcome is invalid with a reason when anything stopped it."""
+        self.log = TrialLog()
+        realtime = self._realtime if self._realtime is not None else isinstance(self.robot.clock, WallClock)
+        clock = AsyncClock(self.robot.clock, realtime)
+        done = asyncio.Event()
+        control = asyncio.ensure_future(self._control(clock, np.asarray(genome, dtype=float)))
+        helpers = [asyncio.ensure_future(self._telemetry(clock, done))]
+        if self.commands is not None:
+            helpers.append(asyncio.ensure_future(self._supervise(done)))
+        try:
+            pending = {control, *helpers}
+            while not control.done():
+                finished, pending = await asyncio.wait(pending, return_when=asyncio.FIRST_COMPLETED)
+                for task in finished:
+                    if task.exception() is not None:
+                        raise task.exception()  # type: ignore[misc]
+            self.log.phase = "done"
+            return Outcome(control.result()), self.log
+        except (RobotError, TrialStopped, OSError) as exc:
+            self.log.phase = "stopped"
+            return Outcome(None, valid=False, reason=reason_for(exc)), self.log
+        finally:
+            done.set()
+            for task in [control, *helpers]:
+                task.cancel()
+            await asyncio.gather(control, *helpers, return_exceptions=True)
+
+    async def _control(self, clock: AsyncClock, genome: np.ndarray) -> TrialResult:
+        cfg, robot, log = self.config, self.robot, self.log
+        n = cfg.ticks_per_period
+        total = (cfg.warmup_periods + cfg.periods) * n
+        times = np.arange(total + 1) / cfg.tick_hz
+        traj = joint_trajectory(genome, robot.morphology, times, cfg.timing)
+        scored = joint_trajectory(genome, robot.morphology, times[cfg.warmup_periods * n : -1], cfg.timing)
+        dt = 1.0 / cfg.tick_hz
+
+        # 1. Smooth move from wherever the joints are into the gait's start pose.
+        log.phase = "move"
+        here = (await clock.io(robot.read)).position
+        moves = smooth_move(here, traj.q[0], max(1, round(self.move_s * cfg.tick_hz)))
+        t0 = clock.now()
+        for k, q in enumerate(moves[1:]):
+            await clock.io(robot.write, q)
+            await clock.advance_until(t0 + (k + 1) * dt)
+
+        # 2. Warm-up and scored periods, measuring every tick.
+        positions = np.empty((total + 1, traj.q.shape[1]))
+        arc = np.empty(total + 1)
+        pitch = np.empty(total + 1)
+        sigma = np.empty(total + 1)
+        first = cfg.warmup_periods * n
+        t0 = clock.now()
+        for k in range(total + 1):
+            log.lateness.append(clock.now() - (t0 + times[k]))
+            positions[k] = (await clock.io(robot.read)).position
+            hub = self._hub()
+            arc[k], pitch[k], sigma[k] = hub.arc, hub.pitch, hub.sigma
+            log.phase = "warmup" if k < first else "scored"
+            if k >= first:
+                log.live_distance = arc[k] - arc[first]
+                back = max(first, k - n)
+                log.live_speed = (arc[k] - arc[back]) / max((k - back) * dt, dt)
+            if k < total:
+                await clock.io(robot.write, traj.q[k + 1])
+                await clock.advance_until(t0 + times[k + 1])
+        dpos, travel, angle = score_ticks(cfg, positions, arc, pitch)
+        dist = float(dpos.sum())
+        log.distance_sigma = float(math.hypot(sigma[first], sigma[-1]))
+        return TrialResult(
+            fitness=fitness(dpos, travel, angle),
+            distance=dist,
+            speed=dist / (cfg.periods * cfg.timing.period),
+            joint_travel=float(travel.sum()),
+            clamped=scored.clamped,
+            period_distance=tuple(float(d) for d in dpos),
+        )
+
+    def _hub(self) -> HubReading:
+        hub = self.odometer.read()
+        if not math.isfinite(hub.arc) or hub.sigma > self.max_sigma_m:
+            raise TrackingLost(f"hub position uncertain ({hub.sigma * 100:.1f} cm 1-sigma > {self.max_sigma_m * 100:.1f} cm): check the encoder and the camera's view of the marker")
+        return hub
+
+    async def _telemetry(self, clock: AsyncClock, done: asyncio.Event) -> None:
+        fn = self._telemetry_fn()
+        if fn is None or self.telemetry_hz <= 0:
+            return
+        names = self.robot.morphology.joint_names
+        period = 1.0 / self.telemetry_hz
+        next_t = clock.now()
+        while not done.is_set():
+            tel: Telemetry = await clock.io(fn)
+            self.last_telemetry = tel
+            self.log.peak_temperature = float(np.nanmax([self.log.peak_temperature, *tel.temperature]))
+            self.log.min_voltage = float(np.nanmin([self.log.min_voltage, *tel.voltage]))
+            check_telemetry(tel, self.safety, names)
+            next_t += period
+            await clock.sleep_until(next_t)
+
+    async def _supervise(self, done: asyncio.Event) -> None:
+        assert self.commands is not None
+        while not done.is_set():
+            try:
+                command = self.commands.get_nowait()
+            except queue.Empty:
+                await asyncio.sleep(0.05)
+                continue
+            if command == "pause":
+                # Walking on after a pause would spoil the timing and the distance: stop, re-run later.
+                self.paused = True
+                raise TrialStopped("paused by the operator")
+            if command == "skip":
+                raise TrialStopped("skipped by the operator")
+            if command == "abort":
+                self.aborted = True
+                raise TrialStopped("aborted by the operator")
