@@ -151,3 +151,20 @@ def test_twin_session_resumes_exactly_and_exports(tmp_path):
     assert len(best["genes"]) == 6
     assert json.loads(files["settings.json"].read_text())["morphology"] == "static"
     assert files["fitness.png"].read_bytes()[:4] == b"\x89PNG"
+
+
+def test_evolve_command_writes_a_session_and_resume_keeps_its_settings(tmp_path, capsys):
+    from hilgait.cli import main
+
+    out = tmp_path / "ev"
+    argv = ["evolve", "--morphology", "nofoot", "--optimizer", "random", "--pop", "4", "--gens", "2", "--periods", "1", "--warmup", "0", "--workers", "1", "--out", str(out)]
+    assert main(argv) == 0
+    printed = capsys.readouterr().out
+    assert f"session folder: {out}" in printed and "fitness.png" in printed
+    assert Journal.open(out).count_trials() == (8, 0)
+    assert main(["evolve", "--resume", str(out), "--pop", "8"]) == 2
+    assert "drop --pop" in capsys.readouterr().err
+    assert main(["evolve", "--resume", str(out), "--workers", "1"]) == 0  # finished: nothing re-run
+    assert Journal.open(out).count_trials() == (8, 0)
+    assert main(argv) == 2  # the folder holds a session already
+    assert "--resume" in capsys.readouterr().err

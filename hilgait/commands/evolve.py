@@ -48,7 +48,8 @@ def evolve(folder: Path, settings: SessionSettings | None, workers: int | None =
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
 
     from hilgait.trials.parallel import make_evaluator
-    from hilgait.trials.session import export_session, run_session
+    from hilgait.cli import UserError
+    from hilgait.trials.session import TrialError, export_session, run_session
 
     journal = Journal.create(folder, settings.to_dict()) if settings is not None else Journal.open(folder)
     s = SessionSettings.from_dict(journal.settings())
@@ -68,6 +69,8 @@ def evolve(folder: Path, settings: SessionSettings | None, workers: int | None =
                 progress.update(task, description=_describe(g + 1, s.gens, stats))
 
             opt = run_session(journal, evaluator, on_trial, on_generation)
+    except TrialError as exc:
+        raise UserError(f"{exc} (session {folder})") from None
     except KeyboardInterrupt:
         print(f"interrupted: continue with  hilgait evolve --resume {folder}")
         raise

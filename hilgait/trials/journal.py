@@ -47,8 +47,8 @@ CREATE TABLE IF NOT EXISTS states (generation INTEGER PRIMARY KEY, json TEXT NOT
 """
 
 
-class JournalError(Exception):
-    """The journal is missing, from another program, or inconsistent."""
+class JournalError(ValueError):
+    """The journal is missing, from another program, or inconsistent (a ValueError: the CLI prints it)."""
 
 
 def generation_stats(fitness: np.ndarray) -> dict[str, float]:
