@@ -38,6 +38,21 @@ def twin(morph: Morphology) -> RobotUnderTest:
     )
 
 
-FACTORIES: dict[str, Callable[[Morphology], RobotUnderTest]] = {"twin": twin}
+def dynamixel_virtual(morph: Morphology) -> RobotUnderTest:
+    """DynamixelRobot through the real dynamixel-sdk to the virtual AX-18 bus (real time)."""
+    from hilgait.robot.dynamixel import DynamixelRobot
+    from hilgait.sim_twin.virtual_rig import start_rig
+
+    rig = start_rig(morph.name)
+    return RobotUnderTest(
+        robot=DynamixelRobot(rig.port, morph, read_speed_load=True),
+        odometer=rig.odometer(),
+        start=rig.reset,
+        torque_off=lambda: not any(rig.truth().torque),
+        close=rig.close,
+    )
+
+
+FACTORIES: dict[str, Callable[[Morphology], RobotUnderTest]] = {"twin": twin, "dynamixel-virtual": dynamixel_virtual}
 #: The factories that promise bit-identical results for identical commands (simulators only).
 DETERMINISTIC: tuple[str, ...] = ("twin",)

@@ -129,7 +129,8 @@ class RigHandle:
         return self._ask("truth")
 
     def reset(self, q0: Sequence[float] | None = None) -> None:
-        """Rebuild the world at rest in pose ``q0`` (rad), every servo's torque off, goals at present."""
+        """Rebuild the world at rest in pose ``q0`` (rad), every servo's torque off, goals at present;
+        physics waits (the robot is held) until the first servo's torque is enabled."""
         self._ask("reset", None if q0 is None else [float(x) for x in q0])
 
     def inject(self, **faults: Any) -> None:
@@ -233,7 +234,10 @@ class _Rig:
             self.bus.silence = Silence(self.t0 + at, self.t0 + at + duration)
 
     def reset(self, q0: list | None) -> None:
+        """Rebuild the world in pose q0, held still (physics paused) until a servo's torque comes on,
+        as a person holds the robot while the driver starts: limp legs would fold in 30 ms."""
         self.twin.reset(None if q0 is None else np.asarray(q0, dtype=float))
+        self.held = True
         self.t0 = time.monotonic()
         self._publish()
         for s, p in zip(self.bus.servos, self._present_ticks()):
@@ -269,6 +273,11 @@ class _Rig:
         self._command_if_changed()  # an overheat shutdown turns a servo's torque off
 
     def physics(self, now: float) -> None:
+        if self.held:
+            if not self.bus.torque().any():
+                self.t0 = now - self.twin.sim_time
+                return
+            self.held = False
         before = self.twin.sim_time
         if now - self.t0 - before > 0.25:  # far behind (a long pause): skip ahead rather than race
             self.t0 = now - before - 1.0 / PHYSICS_HZ

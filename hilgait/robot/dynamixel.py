@@ -1,0 +1,407 @@
+"""``DynamixelRobot``: the ``Robot`` boundary over dynamixel-sdk (Protocol 1.0) and pyserial.
+
+Per control tick: one GroupSyncWrite of all goal positions, then present
+position (and, if asked, speed and load) read servo by servo, since the AX has
+neither sync read nor bulk read (the SDK's GroupSyncRead returns
+COMM_NOT_AVAILABLE on Protocol 1.0 and GroupBulkRead raises TypeError).
+Telemetry (load, voltage, temperature) is read for one servo per tick, round
+robin, and checked against the ``SafetyPolicy`` there, so no caller can skip it.
+
+SDK work-arounds: ``AxPort`` accepts the AX's 200k/250k/400k baud rates that
+``PortHandler.setBaudRate`` refuses, and replaces the packet timeout (the SDK's
+module-global LATENCY_TIMER = 16 makes every timeout ~34 ms of busy spinning)
+by the wire time plus the adapter's latency timer and a margin. A non-zero
+error byte arrives with COMM_SUCCESS: the ``Bus`` turns it into ``ServoFault``.
+Timeouts, corrupt replies and checksum errors are retried ``retries`` times,
+then ``BusError``.
+
+Torque goes off on every exit path: ``__exit__`` (normal end, exception,
+Ctrl-C, SIGTERM, which ``__enter__`` turns into ``SystemExit``) blocks the
+signals, broadcasts torque-off and reads every servo back, retrying until
+``torque_off_timeout_s`` (a bus that comes back is still switched off).
+"""
+
+from __future__ import annotations
+
+import logging
+import signal
+import threading
+import time
+from dataclasses import dataclass
+from types import TracebackType
+
+import numpy as np
+import serial
+from dynamixel_sdk import COMM_PORT_BUSY, COMM_RX_CORRUPT, COMM_RX_TIMEOUT, COMM_SUCCESS, GroupSyncWrite, PacketHandler, PortHandler
+
+from hilgait.clock import Clock, WallClock
+from hilgait.morphology import AX18_STALL_TORQUE_NM, Morphology
+from hilgait.robot import ax18
+from hilgait.robot.ax18 import REG
+from hilgait.robot.faults import BusError, ErrorBits, ServoFault
+from hilgait.robot.interface import JointState
+from hilgait.robot.jointmap import JointMap, default_joint_map
+from hilgait.robot.protocol1 import BROADCAST_ID
+from hilgait.robot.safety import SafetyPolicy, Telemetry, check_running, check_start, clamp_targets
+
+log = logging.getLogger(__name__)
+
+
+class AxPort(PortHandler):
+    """PortHandler that accepts every AX baud rate and waits only as long as the bus needs."""
+
+    def __init__(self, port_name: str, latency_ms: float = 1.0, margin_ms: float = 2.0) -> None:
+        super().__init__(port_name)
+        self.latency_ms = latency_ms
+        self.margin_ms = margin_ms
+
+    def getCFlagBaud(self, baudrate: int) -> int:  # noqa: N802 (SDK name)
+        return baudrate if baudrate in ax18.BAUD_REGISTER else super().getCFlagBaud(baudrate)
+
+    def setPacketTimeout(self, packet_length: int) -> None:  # noqa: N802 (SDK name)
+        # Reply bytes + an instruction's worth of bytes, the longest return delay (508 us),
+        # the adapter's latency timer both ways, and a margin for the host.
+        self.packet_start_time = self.getCurrentTime()
+        self.packet_timeout = self.tx_time_per_byte * (packet_length + 8) + 0.508 + 2.0 * self.latency_ms + self.margin_ms
+
+
+_RETRY = (COMM_RX_TIMEOUT, COMM_RX_CORRUPT)
+
+
+class Bus:
+    """One Protocol 1.0 bus: typed, retried reads and writes on top of dynamixel-sdk."""
+
+    def __init__(self, port: str, baud: int = 1_000_000, retries: int = 3, latency_ms: float = 1.0, margin_ms: float = 2.0) -> None:
+        ax18.baud_register(baud)  # validate: a clear error lists the AX rates
+        self.name, self.baud, self.retries = port, baud, retries
+        self.port = AxPort(port, latency_ms, margin_ms)
+        self.packet = PacketHandler(1.0)
+
+    def open(self) -> None:
+        try:
+            self.port.baudrate = self.baud
+            ok = self.port.setBaudRate(self.baud)
+        except (OSError, serial.SerialException) as exc:
+            raise BusError(f"cannot open {self.name}: {exc}; check the adapter is plugged in and you may use it (dialout group)") from None
+        if not ok:
+            raise BusError(f"cannot set {self.name} to {self.baud} baud")
+
+    def close(self) -> None:
+        if self.port.is_open:
+            self.port.closePort()
+
+    def _call(self, what: str, servo_id: int, fn, *args):  # noqa: ANN001
+        """Run one SDK transaction with retries; returns (data, error)."""
+        result, error, data = COMM_RX_TIMEOUT, 0, None
+        for _ in range(self.retries + 1):
+            try:
+                out = fn(self.port, servo_id, *args)
+            except (OSError, serial.SerialException) as exc:
+                self.port.is_using = False
+                raise BusError(f"{self.name}: {what} servo {servo_id}: port failed ({exc})") from None
+            if len(out) == 3:
+                data, result, error = out
+            else:
+                result, error = out
+            if result == COMM_PORT_BUSY:
+                self.port.is_using = False  # an interrupted transaction left the flag set
+                continue
+            if result in _RETRY or (result == COMM_SUCCESS and error & ErrorBits.CHECKSUM):
+                continue
+            break
+        if result != COMM_SUCCESS:
+            raise BusError(f"{self.name}: {what} servo {servo_id}: {self.packet.getTxRxResult(result)} after {self.retries + 1} tries; check power and cabling")
+        if error & ErrorBits.CHECKSUM:
+            raise BusError(f"{self.name}: {what} servo {servo_id}: checksum errors after {self.retries + 1} tries; check cabling")
+        if error & 0x7F:
+            raise ServoFault(servo_id, error)
+        return data, error
+
+    def ping(self, servo_id: int) -> int | None:
+        """Model number, or None when nothing answers (one try: used for scanning)."""
+        model, result, error = self.packet.ping(self.port, servo_id)
+        self.port.is_using = False
+        if result != COMM_SUCCESS:
+            return None
+        if error & 0x7F:
+            raise ServoFault(servo_id, error)
+        return model
+
+    def read(self, servo_id: int, address: int, size: int) -> int:
+        data, _ = self._call(f"read {size} B at {address} from", servo_id, self.packet.readTxRx, address, size)
+        return int.from_bytes(bytes(data[:size]), "little")
+
+    def read_bytes(self, servo_id: int, address: int, size: int) -> bytes:
+        data, _ = self._call(f"read {size} B at {address} from", servo_id, self.packet.readTxRx, address, size)
+        return bytes(data[:size])
+
+    def write(self, servo_id: int, address: int, size: int, value: int) -> None:
+        self._call(f"write {size} B at {address} to", servo_id, self.packet.writeTxRx, address, size, list(int(value).to_bytes(size, "little")))
+
+    def broadcast(self, address: int, size: int, value: int) -> None:
+        """Write every servo at once (no reply)."""
+        self.port.is_using = False
+        try:
+            self.packet.writeTxOnly(self.port, BROADCAST_ID, address, size, list(int(value).to_bytes(size, "little")))
+        except (OSError, serial.SerialException) as exc:
+            raise BusError(f"{self.name}: broadcast write failed ({exc})") from None
+        finally:
+            self.port.is_using = False
+
+    def sync_write(self, address: int, size: int, values: dict[int, int]) -> None:
+        """One SYNC_WRITE packet carrying ``values`` (servo ID -> register value)."""
+        group = GroupSyncWrite(self.port, self.packet, address, size)
+        for servo_id, value in values.items():
+            group.addParam(servo_id, list(int(value).to_bytes(size, "little")))
+        try:
+            result = group.txPacket()
+        except (OSError, serial.SerialException) as exc:
+            self.port.is_using = False
+            raise BusError(f"{self.name}: sync write failed ({exc})") from None
+        self.port.is_using = False
+        if result != COMM_SUCCESS:
+            raise BusError(f"{self.name}: sync write failed: {self.packet.getTxRxResult(result)}")
+
+
+@dataclass(frozen=True)
+class ServoConfig:
+    """What ``configure`` writes (EEPROM only when it differs, to spare it)."""
+
+    return_delay: int = 0  # 2 us units: 0 cuts a 6-servo cycle from 4.2 to 1.2 ms
+    compliance_margin: int = 1
+    compliance_slope: int = 32
+    moving_speed: int = 0  # 0 = the servo's maximum
+    torque_limit: int = 1023
+    status_return_level: int = 2  # reply to writes too, so configuration is confirmed
+
+
+@dataclass(frozen=True)
+class ServoInfo:
+    id: int
+    model: int
+    firmware: int
+    baud: float
+    return_delay_us: int
+    cw_limit: int
+    ccw_limit: int
+    temperature_c: float
+    voltage_v: float
+    torque_enabled: bool
+
+
+def scan(bus: Bus, ids: range | tuple[int, ...] = range(0, 254)) -> list[ServoInfo]:
+    """Ping ``ids`` and describe each servo that answers."""
+    found = []
+    for i in ids:
+        model = bus.ping(i)
+        if model is None:
+            continue
+        found.append(ServoInfo(
+            id=i, model=model, firmware=bus.read(i, 2, 1), baud=ax18.baud_from_register(bus.read(i, 4, 1)),
+            return_delay_us=2 * bus.read(i, 5, 1), cw_limit=bus.read(i, 6, 2), ccw_limit=bus.read(i, 8, 2),
+            temperature_c=float(bus.read(i, 43, 1)), voltage_v=bus.read(i, 42, 1) / 10.0, torque_enabled=bool(bus.read(i, 24, 1)),
+        ))
+    return found
+
+
+class DynamixelRobot:
+    """Six (or four) AX-18As on one bus as a ``Robot``; torque is on only inside ``with``."""
+
+    def __init__(
+        self,
+        port: str,
+        morph: Morphology,
+        joint_map: JointMap | None = None,
+        *,
+        baud: int = 1_000_000,
+        config: ServoConfig = ServoConfig(),
+        safety: SafetyPolicy = SafetyPolicy(),
+        read_speed_load: bool = False,
+        clock: Clock | None = None,
+        retries: int = 3,
+        latency_ms: float = 1.0,
+        margin_ms: float = 2.0,
+        torque_off_timeout_s: float = 2.0,
+    ) -> None:
+        self._morph = morph
+        self.joint_map = joint_map or default_joint_map(morph)
+        self.joint_map.check_for(morph)
+        self.bus = Bus(port, baud, retries, latency_ms, margin_ms)
+        self.config, self.safety = config, safety
+        self.read_speed_load = read_speed_load
+        self._clock = clock or WallClock()
+        self.torque_off_timeout_s = torque_off_timeout_s
+        self._lower, self._upper = self.joint_map.lower, self.joint_map.upper
+        self._ids = self.joint_map.ids
+        self._sign = self.joint_map.servo_sign()
+        n = len(self._ids)
+        self._temp, self._volt, self._load = np.full(n, np.nan), np.full(n, np.nan), np.full(n, np.nan)
+        self._next = 0
+        self._stalled = np.full(n, np.nan)
+        self._signals: dict[int, object] = {}
+        self._torque_limit_nm = min(config.torque_limit, 1023) / 1023.0 * AX18_STALL_TORQUE_NM
+
+    @property
+    def morphology(self) -> Morphology:
+        return self._morph
+
+    @property
+    def clock(self) -> Clock:
+        return self._clock
+
+    # -- setup ------------------------------------------------------------------
+    def verify(self) -> None:
+        """Every mapped ID must answer with model 18; the error lists the missing and wrong ones."""
+        missing, wrong = [], []
+        for i in self._ids:
+            model = None
+            for _ in range(self.bus.retries + 1):
+                model = self.bus.ping(i)
+                if model is not None:
+                    break
+            if model is None:
+                missing.append(i)
+            elif model != ax18.MODEL_NUMBER:
+                wrong.append(f"{i} (model {model})")
+        if missing or wrong:
+            raise BusError(
+                f"{self.bus.name}: expected AX-18A (model 18) at IDs {list(self._ids)}; "
+                + (f"no answer from {missing}; " if missing else "") + (f"wrong model at {', '.join(wrong)}; " if wrong else "")
+                + f"check power, cabling and baud ({self.bus.baud}), or run `hilgait scan --port {self.bus.name}`"
+            )
+
+    def configure(self) -> None:
+        """Return delay, CW/CCW limits from the joint map (EEPROM, written only if different), compliance, speed, torque limit."""
+        c = self.config
+        cw, ccw = self.joint_map.tick_limits
+        for k, i in enumerate(self._ids):
+            self.bus.write(i, REG["torque_enable"].address, 1, 0)
+            for name, value in (("return_delay_time", c.return_delay), ("cw_angle_limit", int(cw[k])), ("ccw_angle_limit", int(ccw[k])), ("status_return_level", c.status_return_level)):
+                r = REG[name]
+                if self.bus.read(i, r.address, r.size) != value:
+                    self.bus.write(i, r.address, r.size, value)
+            for name, value in (("cw_compliance_margin", c.compliance_margin), ("ccw_compliance_margin", c.compliance_margin),
+                                ("cw_compliance_slope", c.compliance_slope), ("ccw_compliance_slope", c.compliance_slope),
+                                ("moving_speed", c.moving_speed), ("torque_limit", c.torque_limit)):
+                r = REG[name]
+                self.bus.write(i, r.address, r.size, value)
+
+    def __enter__(self) -> DynamixelRobot:
+        self._install_signals()
+        try:
+            self.bus.open()
+            self.verify()
+            self.configure()
+            check_start(self.telemetry(), self.safety)
+            cw, ccw = self.joint_map.tick_limits
+            hold = np.clip(self._read_positions(), cw, ccw)  # hold where it is (a joint may rest a tick past a limit)
+            self.bus.sync_write(REG["goal_position"].address, 2, dict(zip(self._ids, (int(t) for t in hold))))
+            self.bus.sync_write(REG["torque_enable"].address, 1, {i: 1 for i in self._ids})
+            self._stalled[:] = np.nan
+        except BaseException:
+            self.__exit__(None, None, None)
+            raise
+        return self
+
+    def __exit__(self, exc_type: type[BaseException] | None, exc: BaseException | None, tb: TracebackType | None) -> None:
+        old = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT, signal.SIGTERM})  # nothing interrupts torque-off
+        try:
+            confirmed = self.torque_off() if self.bus.port.is_open else False
+        finally:
+            self.bus.close()
+            signal.pthread_sigmask(signal.SIG_SETMASK, old)
+            self._restore_signals()
+        if not confirmed and exc_type is None:
+            raise BusError(f"{self.bus.name}: could not confirm torque off on every servo within {self.torque_off_timeout_s} s: cut the servo power")
+
+    def torque_off(self) -> bool:
+        """Broadcast torque-off and read every servo back until all confirm or the timeout passes."""
+        deadline = time.monotonic() + self.torque_off_timeout_s
+        pending = list(self._ids)
+        while True:
+            try:
+                self.bus.broadcast(REG["torque_enable"].address, 1, 0)
+                still = []
+                for i in pending:
+                    try:
+                        if self.bus.read(i, REG["torque_enable"].address, 1) != 0:
+                            still.append(i)
+                    except ServoFault:
+                        pass  # a faulted servo still answered; its torque byte is checked on the next pass
+                    except BusError:
+                        still.append(i)
+                pending = still
+            except BusError:
+                pass
+            if not pending:
+                return True
+            if time.monotonic() > deadline:
+                log.error("torque off not confirmed on servos %s", pending)
+                return False
+            time.sleep(0.02)
+
+    def _install_signals(self) -> None:
+        if threading.current_thread() is not threading.main_thread():
+            return
+
+        def on_term(signum: int, frame: object) -> None:
+            raise SystemExit(128 + signum)
+
+        self._signals = {signal.SIGTERM: signal.signal(signal.SIGTERM, on_term)}
+        if signal.getsignal(signal.SIGINT) in (signal.SIG_DFL, signal.SIG_IGN):
+            self._signals[signal.SIGINT] = signal.signal(signal.SIGINT, signal.default_int_handler)
+
+    def _restore_signals(self) -> None:
+        for sig, handler in self._signals.items():
+            signal.signal(sig, handler)  # type: ignore[arg-type]
+        self._signals = {}
+
+    # -- per tick ---------------------------------------------------------------
+    def write(self, targets: np.ndarray) -> None:
+        """Clamp to the joint limits (rad, then CW/CCW ticks) and send one SYNC_WRITE of goal positions."""
+        ticks = self.goal_ticks(targets)
+        self.bus.sync_write(REG["goal_position"].address, 2, dict(zip(self._ids, (int(t) for t in ticks))))
+
+    def goal_ticks(self, targets: np.ndarray) -> np.ndarray:
+        """The goal ticks ``write`` sends for ``targets``: always within the joint and tick limits."""
+        return self.joint_map.to_ticks(clamp_targets(targets, self._lower, self._upper))
+
+    def _read_positions(self) -> np.ndarray:
+        return np.array([self.bus.read(i, REG["present_position"].address, 2) for i in self._ids])
+
+    def read(self) -> JointState:
+        t = self._clock.now()
+        n = len(self._ids)
+        if self.read_speed_load:
+            raw = [self.bus.read_bytes(i, REG["present_position"].address, 6) for i in self._ids]
+            ticks = np.array([int.from_bytes(r[0:2], "little") for r in raw])
+            velocity = self._sign * ax18.speed_raw_to_rad_s(np.array([int.from_bytes(r[2:4], "little") for r in raw]))
+            effort = self._sign * ax18.load_raw_to_nm(np.array([int.from_bytes(r[4:6], "little") for r in raw]))
+        else:
+            ticks = self._read_positions()
+            velocity = effort = np.full(n, np.nan)
+        self._telemetry_step(t)
+        return JointState(t=t, position=self.joint_map.to_rad(ticks), velocity=velocity, effort=effort)
+
+    def _read_health(self, k: int) -> None:
+        raw = self.bus.read_bytes(self._ids[k], REG["present_load"].address, 4)  # load (2), voltage, temperature
+        self._load[k] = self._sign[k] * float(ax18.load_raw_to_nm(int.from_bytes(raw[0:2], "little")))
+        self._volt[k] = ax18.voltage_raw_to_v(raw[2])
+        self._temp[k] = ax18.temperature_raw_to_c(raw[3])
+
+    def _telemetry_step(self, t: float) -> None:
+        """One servo's health per tick, round robin; the safety policy runs on every refresh."""
+        self._read_health(self._next)
+        self._next = (self._next + 1) % len(self._ids)
+        tel = self._snapshot(t)
+        if np.isfinite(tel.temperature_c).all():
+            self._stalled = check_running(tel, self.safety, self._stalled, self._torque_limit_nm)
+
+    def _snapshot(self, t: float) -> Telemetry:
+        return Telemetry(t, self._ids, self._temp.copy(), self._volt.copy(), self._load.copy())
+
+    def telemetry(self) -> Telemetry:
+        """Read every servo's temperature (C), voltage (V) and load (N m) now."""
+        for k in range(len(self._ids)):
+            self._read_health(k)
+        return self._snapshot(self._clock.now())
