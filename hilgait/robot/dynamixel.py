@@ -239,6 +239,7 @@ class DynamixelRobot:
         self._next = 0
         self._stalled = np.full(n, np.nan)
         self._signals: dict[int, object] = {}
+        self._answered: tuple[int, ...] = ()  # IDs that answered the scan: torque-off confirms these
         self._torque_limit_nm = min(config.torque_limit, 1023) / 1023.0 * AX18_STALL_TORQUE_NM
 
     @property
@@ -261,7 +262,9 @@ class DynamixelRobot:
                     break
             if model is None:
                 missing.append(i)
-            elif model != ax18.MODEL_NUMBER:
+                continue
+            self._answered = tuple(sorted(set(self._answered) | {i}))
+            if model != ax18.MODEL_NUMBER:
                 wrong.append(f"{i} (model {model})")
         if missing or wrong:
             raise BusError(
@@ -299,25 +302,29 @@ class DynamixelRobot:
             self.bus.sync_write(REG["torque_enable"].address, 1, {i: 1 for i in self._ids})
             self._stalled[:] = np.nan
         except BaseException:
-            self.__exit__(None, None, None)
+            self._shutdown()
             raise
         return self
 
     def __exit__(self, exc_type: type[BaseException] | None, exc: BaseException | None, tb: TracebackType | None) -> None:
-        old = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT, signal.SIGTERM})  # nothing interrupts torque-off
+        confirmed = self._shutdown()
+        if not confirmed and exc_type is None:
+            raise BusError(f"{self.bus.name}: could not confirm torque off on every servo within {self.torque_off_timeout_s} s: cut the servo power")
+
+    def _shutdown(self) -> bool:
+        """Torque off (signals blocked: nothing interrupts it), close the port, restore signal handlers."""
+        old = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT, signal.SIGTERM})
         try:
-            confirmed = self.torque_off() if self.bus.port.is_open else False
+            return self.torque_off() if self.bus.port.is_open else not self._answered
         finally:
             self.bus.close()
             signal.pthread_sigmask(signal.SIG_SETMASK, old)
             self._restore_signals()
-        if not confirmed and exc_type is None:
-            raise BusError(f"{self.bus.name}: could not confirm torque off on every servo within {self.torque_off_timeout_s} s: cut the servo power")
 
     def torque_off(self) -> bool:
-        """Broadcast torque-off and read every servo back until all confirm or the timeout passes."""
+        """Broadcast torque-off and read back every servo that answered the scan, until all confirm or the timeout passes."""
         deadline = time.monotonic() + self.torque_off_timeout_s
-        pending = list(self._ids)
+        pending = list(self._answered)
         while True:
             try:
                 self.bus.broadcast(REG["torque_enable"].address, 1, 0)

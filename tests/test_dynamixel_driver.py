@@ -1,0 +1,169 @@
+"""DynamixelRobot through the real dynamixel-sdk against the virtual AX-18 bus."""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+import pytest
+from dynamixel_sdk import PacketHandler, PortHandler
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from hilgait.gait.controller import joint_trajectory
+from hilgait.gait.genome import default_genome, genome_length
+from hilgait.morphology import MORPHOLOGIES, morphology
+from hilgait.robot.dynamixel import Bus, DynamixelRobot, scan
+from hilgait.robot.faults import BusError, ServoFault, ThermalStop
+from hilgait.robot.jointmap import default_joint_map
+from hilgait.robot.latency import latency_advice
+from hilgait.sim_twin.virtual_rig import start_rig
+
+ACTIVE = morphology("active")
+
+
+@pytest.fixture(scope="module")
+def rig():
+    with start_rig("active") as handle:
+        yield handle
+
+
+@pytest.fixture
+def robot(rig):
+    rig.reset()
+    rig.inject(drop=0.0, corrupt=0.0, heat=(0, 30.0))
+    return DynamixelRobot(rig.port, ACTIVE, read_speed_load=True)
+
+
+def test_scan_lists_six_ax18s(rig) -> None:
+    rig.reset()
+    bus = Bus(rig.port)
+    bus.open()
+    try:
+        found = scan(bus, range(0, 10))
+    finally:
+        bus.close()
+    assert [s.id for s in found] == [1, 2, 3, 4, 5, 6]
+    assert all(s.model == 18 and s.baud == 1_000_000 and s.voltage_v == 12.0 for s in found)
+
+
+def test_configure_writes_eeprom_that_reads_back(robot, rig) -> None:
+    with robot:
+        assert all(rig.truth().torque)
+    # Read the EEPROM back with a raw SDK session: return delay 0, limits from the joint map.
+    port, ph = PortHandler(rig.port), PacketHandler(1.0)
+    port.openPort()
+    cw, ccw = default_joint_map(ACTIVE).tick_limits
+    try:
+        for k, i in enumerate(range(1, 7)):
+            assert ph.read1ByteTxRx(port, i, 5)[0] == 0
+            assert (ph.read2ByteTxRx(port, i, 6)[0], ph.read2ByteTxRx(port, i, 8)[0]) == (cw[k], ccw[k])
+            assert ph.read1ByteTxRx(port, i, 24)[0] == 0  # torque off after exit
+    finally:
+        port.closePort()
+
+
+def test_sync_write_moves_the_twin_and_reads_return_physics(robot, rig) -> None:
+    pose = joint_trajectory(default_genome(ACTIVE), ACTIVE, np.zeros(1)).q[0]
+    rig.reset(pose)
+    target = pose + np.array([0.2, 0.1, -0.1, -0.2, 0.1, -0.1])
+    with robot:
+        robot.write(target)
+        time.sleep(0.7)
+        state = robot.read()
+        truth = np.array(rig.truth().q)
+    assert np.abs(truth - pose).min() > 0.03  # every joint moved
+    assert np.abs(state.position - truth).max() < 0.02  # reads are the twin's angles (a few ticks)
+    assert state.velocity.shape == state.effort.shape == (6,) and np.isfinite(state.effort).all()
+
+
+def test_missing_servo_is_named(rig) -> None:
+    from hilgait.robot.jointmap import JointMap, JointSpec
+
+    jmap = default_joint_map(ACTIVE)
+    wrong = JointMap("active", jmap.joints[:5] + (JointSpec("right_ankle", 9, 1, 0, jmap.joints[5].lower, jmap.joints[5].upper),))
+    with pytest.raises(BusError, match=r"no answer from \[9\]"):
+        with DynamixelRobot(rig.port, ACTIVE, wrong, retries=0):
+            pass
+
+
+def test_dropped_and_corrupt_replies_are_retried(rig) -> None:
+    rig.reset()
+    robot = DynamixelRobot(rig.port, ACTIVE, read_speed_load=True, retries=6)
+    with robot:
+        rig.inject(drop=0.1, corrupt=0.05)
+        for _ in range(20):
+            robot.read()
+        stats = rig.truth().stats
+        rig.inject(drop=0.0, corrupt=0.0)
+    assert stats["dropped"] > 0 and stats["corrupted"] > 0  # the faults happened and every read still succeeded
+
+
+def test_silent_bus_is_a_bus_error_and_torque_still_goes_off(robot, rig) -> None:
+    with pytest.raises(BusError, match="no status packet|after"):
+        with robot:
+            rig.inject(silent=0.4)
+            for _ in range(100):
+                robot.read()
+    assert not any(rig.truth().torque)
+
+
+def test_overheating_servo_stops_the_trial_typed(robot, rig) -> None:
+    with pytest.raises((ThermalStop, ServoFault)):
+        with robot:
+            rig.inject(heat=(2, 76.0))
+            for _ in range(20):
+                robot.read()
+    assert not any(rig.truth().torque)
+    rig.inject(heat=(2, 65.0))
+    with pytest.raises(ThermalStop, match="refusing to start"):
+        with robot:
+            pass
+    rig.inject(heat=(2, 30.0))
+
+
+def test_bad_baud_is_refused_with_the_choices() -> None:
+    with pytest.raises(ValueError, match="choose one of"):
+        Bus("/dev/null", baud=123456)
+
+
+def test_latency_timer_advice(tmp_path) -> None:
+    (tmp_path / "ttyUSB0").mkdir()
+    (tmp_path / "ttyUSB0" / "latency_timer").write_text("16\n")
+    advice = latency_advice("/dev/ttyUSB0", tmp_path)
+    assert "16 ms" in advice and "echo 1 | sudo tee" in advice and "99-hilgait-usb-serial.rules" in advice
+    (tmp_path / "ttyUSB0" / "latency_timer").write_text("1\n")
+    assert latency_advice("/dev/ttyUSB0", tmp_path) is None
+    assert latency_advice("/dev/pts/3", tmp_path) is None
+
+
+@pytest.mark.parametrize("name", MORPHOLOGIES)
+@settings(max_examples=25, deadline=None)
+@given(data=st.data())
+def test_no_goal_ever_leaves_the_limits(name, data) -> None:
+    """Hypothesis over genomes (any reals, even far outside [0, 1]) and wild targets."""
+    morph = morphology(name)
+    robot = DynamixelRobot("/dev/null", morph)  # never opened: goal_ticks is the write path's only encoder
+    cw, ccw = robot.joint_map.tick_limits
+    genome = np.array(data.draw(st.lists(st.floats(-5, 5), min_size=genome_length(morph), max_size=genome_length(morph))))
+    q = joint_trajectory(genome, morph, np.linspace(0.0, 1.0, 25)).q
+    q = q + data.draw(st.floats(-10, 10))
+    for row in q:
+        ticks = robot.goal_ticks(row)
+        assert (ticks >= cw).all() and (ticks <= ccw).all()
+        assert (robot.joint_map.to_rad(ticks) >= np.asarray(morph.lower) - 1e-9).all()
+        assert (robot.joint_map.to_rad(ticks) <= np.asarray(morph.upper) + 1e-9).all()
+
+
+def test_a_whole_trial_never_trips_the_servos_angle_limit(rig) -> None:
+    """The virtual servos log every goal they receive: all inside the EEPROM limits they were given."""
+    from hilgait.trials.trial import TrialConfig, run_trial
+
+    genome = np.clip(default_genome(ACTIVE) + 0.4, 0, 1)
+    rig.reset(joint_trajectory(genome, ACTIVE, np.zeros(1)).q[0])
+    robot = DynamixelRobot(rig.port, ACTIVE)
+    with robot:
+        run_trial(robot, rig.odometer(), genome, TrialConfig(periods=1, warmup_periods=0))
+    cw, ccw = default_joint_map(ACTIVE).tick_limits
+    goals = np.array(rig.truth().goal_ticks)
+    assert (goals >= cw).all() and (goals <= ccw).all()

@@ -1,0 +1,107 @@
+"""Torque enable reads 0 on every servo after every way a run can end.
+
+Normal exit, exception and bus loss run in this process; Ctrl-C (SIGINT) and
+SIGTERM hit a driver running a gait in a subprocess, as they would on the rig.
+"""
+
+from __future__ import annotations
+
+import signal
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+from dynamixel_sdk import PacketHandler, PortHandler
+
+from hilgait.morphology import morphology
+from hilgait.robot.dynamixel import DynamixelRobot
+from hilgait.robot.faults import BusError
+from hilgait.sim_twin.virtual_rig import start_rig
+
+STATIC = morphology("static")
+
+WORKER = """
+import sys
+from hilgait.gait.genome import default_genome
+from hilgait.morphology import morphology
+from hilgait.robot.dynamixel import DynamixelRobot
+from hilgait.robot.interface import HubReading
+from hilgait.trials.trial import TrialConfig, run_trial
+
+class NoHub:
+    def read(self):
+        return HubReading(0.0, 0.0, 0.0, 0.0)
+
+m = morphology("static")
+with DynamixelRobot(sys.argv[1], m) as robot:
+    print("walking", flush=True)
+    run_trial(robot, NoHub(), default_genome(m), TrialConfig(periods=30))
+"""
+
+
+@pytest.fixture(scope="module")
+def rig():
+    with start_rig("static") as handle:
+        yield handle
+
+
+def torque_registers(port_name: str) -> list[int]:
+    """What each servo's torque-enable register says, asked with a raw SDK session."""
+    port, ph = PortHandler(port_name), PacketHandler(1.0)
+    assert port.openPort()
+    try:
+        return [ph.read1ByteTxRx(port, i, 24)[0] for i in range(1, 7)]
+    finally:
+        port.closePort()
+
+
+def assert_all_off(rig) -> None:
+    assert not any(rig.truth().torque)
+    assert torque_registers(rig.port) == [0] * 6
+
+
+def test_normal_exit(rig) -> None:
+    rig.reset()
+    with DynamixelRobot(rig.port, STATIC) as robot:
+        robot.write(robot.read().position)
+        assert all(rig.truth().torque)
+    assert_all_off(rig)
+
+
+def test_exception(rig) -> None:
+    rig.reset()
+    with pytest.raises(ZeroDivisionError):
+        with DynamixelRobot(rig.port, STATIC) as robot:
+            robot.read()
+            1 / 0
+    assert_all_off(rig)
+
+
+def test_bus_loss(rig) -> None:
+    rig.reset()
+    with pytest.raises(BusError):
+        with DynamixelRobot(rig.port, STATIC) as robot:
+            rig.inject(silent=0.5)  # unplugged: nothing heard, nothing answered
+            for _ in range(200):
+                robot.write(np.zeros(6))
+                robot.read()
+    assert_all_off(rig)  # the torque-off retries landed once the bus was back
+
+
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM], ids=["SIGINT", "SIGTERM"])
+def test_signal(rig, sig) -> None:
+    rig.reset()
+    proc = subprocess.Popen([sys.executable, "-c", WORKER, rig.port], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        assert proc.stdout.readline().strip() == "walking", proc.stderr.read()
+        time.sleep(0.5)
+        assert all(rig.truth().torque)
+        proc.send_signal(sig)
+        code = proc.wait(10)
+    finally:
+        proc.kill()
+        proc.wait()
+    assert code != 0
+    assert_all_off(rig)
