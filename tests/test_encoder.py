@@ -28,15 +28,16 @@ class ManualClock:
         self.t = max(self.t, t)
 
 
-def drain(enc: HubEncoder, want: int, timeout: float = 2.0) -> list:
-    """Poll until ``want`` samples arrived (the pty hands bytes over asynchronously)."""
+def drain(enc: HubEncoder, want: int, timeout: float = 0.05) -> list:
+    """Poll until ``want`` more lines arrived (a pty hands bytes over asynchronously), or ``timeout``."""
     out: list = []
+    seen = enc.stats.lines + enc.stats.garbage
     end = time.monotonic() + timeout
-    while len(out) < want and time.monotonic() < end:
+    while True:
         out += enc.poll()
-        if len(out) < want:
-            time.sleep(0.001)
-    return out
+        if enc.stats.lines + enc.stats.garbage - seen >= want or time.monotonic() > end:
+            return out
+        time.sleep(0.0002)
 
 
 @settings(max_examples=200, deadline=None)
@@ -70,14 +71,12 @@ def test_bad_counts_per_lap_is_a_clear_error() -> None:
 def run_track(venc: VirtualEncoder, enc: HubEncoder, clock: ManualClock, t0: float, t1: float, yaw, tick: float = 0.01) -> list:
     """Step the virtual encoder and the reader together over [t0, t1]; return the samples read."""
     got = []
-    n = round((t1 - t0) / tick)
-    for k in range(n + 1):
+    for k in range(round((t1 - t0) / tick) + 1):
         t = t0 + k * tick
+        sent = venc.lines_sent
         venc.on_tick(t, yaw(t), 0.0)
         clock.t = t + 0.0005
-        got += drain(enc, 1, timeout=0.05) if k % 10 == 0 else enc.poll()
-    time.sleep(0.02)
-    got += enc.poll()
+        got += drain(enc, venc.lines_sent - sent)
     return got
 
 
@@ -92,9 +91,10 @@ def test_reader_survives_counter_and_clock_wrap_and_garbage() -> None:
         assert enc.stats.garbage > 50 and enc.stats.lines > 1200
         assert all(s.epoch == 0 for s in got)
         q = 2 * math.pi / CPL
-        # Opening the port flushes its input, so the first sample is not at t = 0; increments match the truth.
-        ref = got[5]
-        errors = [abs((s.angle - ref.angle) - (yaw(s.t) - yaw(ref.t))) for s in got[5:]]
+        # Opening the port flushes its input, so the first sample is not at t = 0, and the
+        # host-clock mapping settles within the first samples; from then on increments match the truth.
+        ref = got[25]
+        errors = [abs((s.angle - ref.angle) - (yaw(s.t) - yaw(ref.t))) for s in got[25:]]
         assert max(errors) <= 1.5 * q
         # Timestamps follow the device clock through its wrap: steps of whole 4 ms samples (garbage lost),
         # give or take the host-clock mapping's jitter (tens of us) once it has settled.
@@ -116,7 +116,7 @@ def test_reader_reconnects_after_replug_and_reanchors_after_board_reset(tmp_path
     q = 2 * math.pi / CPL
     try:
         got = run_track(venc, enc, clock, 0.0, 1.0, yaw)
-        ref = got[5]
+        ref = got[25]
         moved = lambda s, f=yaw: (s.angle - ref.angle) - (f(s.t) - yaw(ref.t))  # noqa: E731  error of the increment
         assert abs(moved(got[-1])) <= 1.5 * q
         # Cable pulled and plugged back, the board kept running: the count continues.
@@ -143,7 +143,7 @@ def test_silent_stream_is_stale_then_recovers() -> None:
     try:
         with pytest.raises(StaleOdometry, match="no sample yet"):
             enc.read()
-        first = run_track(venc, enc, clock, 0.0, 1.3, lambda t: t)[0]
+        first = run_track(venc, enc, clock, 0.0, 1.3, lambda t: t)[25]
         with pytest.raises(StaleOdometry, match="stale"):
             enc.read()
         run_track(venc, enc, clock, 1.31, 2.0, lambda t: t)

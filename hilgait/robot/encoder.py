@@ -186,7 +186,7 @@ class HubEncoder:
         if not self._ensure_open(now):
             return []
         try:
-            data = self._serial.read(self._serial.in_waiting or 1)
+            data = self._serial.read(max(self._serial.in_waiting, 1))
         except (serial.SerialException, OSError) as exc:
             self._drop(exc)
             return []
