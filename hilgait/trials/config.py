@@ -5,7 +5,7 @@ rig wants); unknown keys are errors, so a typo never silently falls back to a
 default::
 
     [rig]       # where the robot is and how to talk to it
-    [safety]    # thermal, voltage and load limits (see docs/config.md)
+    [safety]    # thermal, voltage and load limits: the driver's ``SafetyPolicy``
     [session]   # optimizer, budget and trial settings
 
 Loading writes nothing: a broken file raises ``ConfigError`` before any
@@ -20,6 +20,7 @@ from pathlib import Path
 from typing import Any, get_type_hints
 
 from hilgait.morphology import MORPHOLOGIES
+from hilgait.robot.safety import SafetyPolicy
 
 
 class ConfigError(ValueError):
@@ -43,31 +44,20 @@ class RigConfig:
         _positive("baud", self.baud)
 
 
-@dataclass(frozen=True)
-class SafetyConfig:
-    rest_above_c: float = 55.0  # rest between trials when any servo is warmer
-    resume_below_c: float = 50.0  # ... until every servo is this cool (DyRET cooled to 50 C)
-    refuse_start_above_c: float = 65.0  # never start a trial this warm
-    stop_at_c: float = 70.0  # abort a trial (invalid: overheat); the AX shuts down at 75 C
-    min_voltage: float = 10.0  # V: below, a trial is invalid (a flat battery walks slower)
-    max_voltage: float = 12.6  # V
-    max_load: float = 0.95  # fraction of full torque held for max_load_s aborts the trial
-    max_load_s: float = 2.0  # s
-
-    def check(self) -> None:
-        order = ("resume_below_c", "rest_above_c", "refuse_start_above_c", "stop_at_c")
-        temps = [getattr(self, k) for k in order] + [75.0]
-        for i, key in enumerate(order):
-            if not (temps[i] <= temps[i + 1] if key == "stop_at_c" else temps[i] < temps[i + 1]):
-                raise ValueError(
-                    f"{key}: {temps[i]} C breaks resume_below_c < rest_above_c < refuse_start_above_c < stop_at_c <= 75 C "
-                    "(the AX-18 shuts itself down at 75 C)"
-                )
-        if not 0.0 < self.min_voltage < self.max_voltage:
-            raise ValueError(f"min_voltage: need 0 < min_voltage < max_voltage, got {self.min_voltage} and {self.max_voltage}")
-        if not 0.0 < self.max_load <= 1.0:
-            raise ValueError(f"max_load: a fraction of full torque in (0, 1], got {self.max_load}")
-        _positive("max_load_s", self.max_load_s)
+def check_safety(policy: SafetyPolicy) -> None:
+    """The ``[safety]`` table is the driver's ``SafetyPolicy``; check its numbers hang together."""
+    order = ("cool_c", "warm_c", "start_max_c", "stop_c")
+    temps = [getattr(policy, k) for k in order] + [75.0]
+    for i, key in enumerate(order):
+        if not (temps[i] <= temps[i + 1] if key in ("start_max_c", "stop_c") else temps[i] < temps[i + 1]):
+            raise ValueError(f"{key}: {temps[i]} C breaks cool_c < warm_c <= start_max_c <= stop_c <= 75 C (the AX-18 shuts itself down at 75 C)")
+    for key in ("start_volts", "run_volts"):
+        lo, hi = getattr(policy, key)
+        if not 0.0 < lo < hi:
+            raise ValueError(f"{key}: need [low, high] volts with 0 < low < high, got [{lo}, {hi}]")
+    if not 0.0 < policy.stall_fraction <= 1.0:
+        raise ValueError(f"stall_fraction: a fraction of the torque limit in (0, 1], got {policy.stall_fraction}")
+    _positive("stall_s", policy.stall_s)
 
 
 @dataclass(frozen=True)
@@ -105,7 +95,7 @@ class SessionConfig:
 @dataclass(frozen=True)
 class Config:
     rig: RigConfig = field(default_factory=RigConfig)
-    safety: SafetyConfig = field(default_factory=SafetyConfig)
+    safety: SafetyPolicy = field(default_factory=SafetyPolicy)
     session: SessionConfig = field(default_factory=SessionConfig)
 
 
@@ -123,7 +113,7 @@ def _table(cls: type, data: Any, where: str) -> Any:
     """Build one table's dataclass from TOML data, checking keys and types by the type hints."""
     if not isinstance(data, dict):
         raise ConfigError(f"{where}: must be a table")
-    hints = get_type_hints(cls)
+    hints = {k: (tuple if "tuple" in str(v) else v) for k, v in get_type_hints(cls).items()}
     names = {f.name for f in fields(cls)}
     unknown = sorted(set(data) - names)
     if unknown:
@@ -134,12 +124,15 @@ def _table(cls: type, data: Any, where: str) -> Any:
         ok = isinstance(value, want) and not (want is not bool and isinstance(value, bool))
         if want is float and isinstance(value, int) and not isinstance(value, bool):
             value, ok = float(value), True
+        if want is tuple and isinstance(value, list) and len(value) == 2 and all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in value):
+            value, ok = (float(value[0]), float(value[1])), True
         if not ok:
-            raise ConfigError(f"{where}.{key}: must be {want.__name__}, got {value!r}")
+            kind = "a [low, high] pair of numbers" if want is tuple else want.__name__
+            raise ConfigError(f"{where}.{key}: must be {kind}, got {value!r}")
         values[key] = value
     obj = cls(**values)
     try:
-        obj.check()
+        check_safety(obj) if cls is SafetyPolicy else obj.check()
     except ValueError as exc:
         raise ConfigError(f"{where}.{exc}") from None
     return obj
@@ -147,7 +140,7 @@ def _table(cls: type, data: Any, where: str) -> Any:
 
 def parse_config(data: dict[str, Any], source: str = "config") -> Config:
     """Validate TOML data (already parsed) into a ``Config``."""
-    tables = {"rig": RigConfig, "safety": SafetyConfig, "session": SessionConfig}
+    tables = {"rig": RigConfig, "safety": SafetyPolicy, "session": SessionConfig}
     unknown = sorted(set(data) - set(tables))
     if unknown:
         raise ConfigError(f"{source}: unknown table [{unknown[0]}]; known tables: [rig], [safety], [session]")

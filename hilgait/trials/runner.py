@@ -5,8 +5,9 @@ the scored periods. Three tasks share it:
 
 * control: a fixed tick (default 100 Hz) that reads the joints and the hub and
   writes the next targets; blocking bus calls run in a worker thread;
-* telemetry (~1 Hz): temperatures and voltages through the robot's
-  ``telemetry()`` (if it has one), checked against the safety limits;
+* telemetry (~1 Hz): the servos' temperatures and voltages for the log and
+  the operator view (the driver itself checks every reading against the
+  ``SafetyPolicy`` and raises ``ThermalStop``/``VoltageStop``/``LoadStop``);
 * supervisor: operator commands from a thread-safe ``queue.Queue``: ``pause`` and
   ``skip`` stop the trial (invalid, re-run later; after a pause the session
   waits for ``resume``), ``abort`` stops it and ends the session.
@@ -33,7 +34,7 @@ from hilgait.clock import Clock, WallClock
 from hilgait.gait.controller import joint_trajectory
 from hilgait.robot.faults import BusError, LoadStop, RobotError, ServoFault, ThermalStop, VoltageStop
 from hilgait.robot.interface import HubReading, Odometer, Robot
-from hilgait.trials.config import SafetyConfig
+from hilgait.robot.safety import Telemetry
 from hilgait.trials.fitness import fitness
 from hilgait.trials.parallel import Outcome
 from hilgait.trials.trial import TrialConfig, TrialResult, score_ticks
@@ -49,15 +50,6 @@ class TrialStopped(Exception):
 
 class TrackingLost(RobotError):
     """The hub position is unknown: its uncertainty grew past the limit, or the sensor failed."""
-
-
-@dataclass(frozen=True, slots=True)
-class Telemetry:
-    """One round of slow servo readings, per joint in the robot's joint order."""
-
-    t: float
-    temperature: np.ndarray  # deg C
-    voltage: np.ndarray  # V
 
 
 @dataclass
@@ -134,19 +126,6 @@ def smooth_move(q_from: np.ndarray, q_to: np.ndarray, n: int) -> np.ndarray:
     return q_from + (q_to - q_from) * (1.0 - np.cos(np.pi * s)) / 2.0
 
 
-def check_telemetry(tel: Telemetry, safety: SafetyConfig, names: tuple[str, ...]) -> None:
-    """Raise ``ThermalStop`` or ``VoltageStop`` when a reading is past the limits."""
-    hot = int(np.argmax(tel.temperature))
-    if tel.temperature[hot] >= safety.stop_at_c:
-        raise ThermalStop(f"{names[hot]} at {tel.temperature[hot]:.0f} C (stop at {safety.stop_at_c:.0f} C): let it cool")
-    low = int(np.argmin(tel.voltage))
-    if tel.voltage[low] < safety.min_voltage:
-        raise VoltageStop(f"{names[low]} sees {tel.voltage[low]:.1f} V (< {safety.min_voltage:.1f} V): charge the battery")
-    high = int(np.argmax(tel.voltage))
-    if tel.voltage[high] > safety.max_voltage:
-        raise VoltageStop(f"{names[high]} sees {tel.voltage[high]:.1f} V (> {safety.max_voltage:.1f} V): check the supply")
-
-
 def reason_for(exc: BaseException) -> str:
     """The journal's short validity reason for what stopped a trial."""
     kinds = [
@@ -169,7 +148,6 @@ class TrialRunner:
         robot: Robot,
         odometer: Odometer,
         config: TrialConfig = TrialConfig(),
-        safety: SafetyConfig = SafetyConfig(),
         realtime: bool | None = None,
         move_s: float = 1.5,
         telemetry_hz: float = 1.0,
@@ -179,7 +157,6 @@ class TrialRunner:
         self.robot = robot
         self.odometer = odometer
         self.config = config
-        self.safety = safety
         self._realtime = realtime
         self.move_s = move_s
         self.telemetry_hz = telemetry_hz
@@ -191,7 +168,8 @@ class TrialRunner:
         self.aborted = False  # set by an "abort" command; the session ends
 
     def _telemetry_fn(self) -> Callable[[], Telemetry] | None:
-        fn = getattr(self.robot, "telemetry", None)
+        # The latest round-robin readings, without bus traffic of its own (the control task owns the bus).
+        fn = getattr(self.robot, "latest_telemetry", None)
         return fn if callable(fn) else None
 
     async def run(self, genome: np.ndarray) -> tuple[Outcome, TrialLog]:
@@ -282,15 +260,14 @@ class TrialRunner:
         fn = self._telemetry_fn()
         if fn is None or self.telemetry_hz <= 0:
             return
-        names = self.robot.morphology.joint_names
         period = 1.0 / self.telemetry_hz
         next_t = clock.now()
         while not done.is_set():
-            tel: Telemetry = await clock.io(fn)
+            tel: Telemetry = fn()
             self.last_telemetry = tel
-            self.log.peak_temperature = float(np.nanmax([self.log.peak_temperature, *tel.temperature]))
-            self.log.min_voltage = float(np.nanmin([self.log.min_voltage, *tel.voltage]))
-            check_telemetry(tel, self.safety, names)
+            if np.isfinite(tel.temperature_c).any():
+                self.log.peak_temperature = float(np.nanmax([self.log.peak_temperature, *tel.temperature_c]))
+                self.log.min_voltage = float(np.nanmin([self.log.min_voltage, *tel.voltage_v]))
             next_t += period
             await clock.sleep_until(next_t)
 
