@@ -168,6 +168,10 @@ class HubEncoder:
         self._serial = None
         self._next_open = self._clock.now() + self._reconnect_s
 
+    def open(self) -> bool:
+        """Open the port now (``poll`` also does, lazily); False if it cannot be opened yet."""
+        return self._ensure_open(self._clock.now())
+
     def close(self) -> None:
         if self._serial is not None:
             self._serial.close()
