@@ -107,4 +107,10 @@ def test_cli_synth_then_calibrate_camera_and_hub(tmp_path, capsys) -> None:
     assert cal.camera.K[0, 0] == pytest.approx(450.0, rel=0.01)
     assert cal.marker.radius == pytest.approx(0.55, rel=0.05) and cal.hub.path_radius == 0.55
     assert "reprojection" in capsys.readouterr().out
+    trace = tmp_path / "trace.csv"
+    assert main(["track", "--video", str(tmp_path / "video" / "hub.avi"), "--calibration", str(out), "--out", str(trace)]) == 0
+    truth = np.loadtxt(tmp_path / "video" / "truth.csv", delimiter=",", skiprows=1)
+    rows = np.loadtxt(trace, delimiter=",", skiprows=1)
+    walked = 0.55 * (truth[-1, 1] - truth[0, 1])
+    assert rows[-1, 1] == pytest.approx(walked, rel=0.02)  # the trace starts at the first tracked frame
     assert main(["calibrate", "hub", "--video", str(tmp_path / "missing.avi"), "--out", str(tmp_path / "other.toml")]) == 2

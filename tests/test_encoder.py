@@ -40,6 +40,12 @@ def drain(enc: HubEncoder, want: int, timeout: float = 0.05) -> list:
         time.sleep(0.0002)
 
 
+def test_crc_is_crc8_smbus() -> None:
+    from hilgait.robot.encoder import crc8
+
+    assert crc8(b"123456789") == 0xF4  # the published check value the firmware must match
+
+
 @settings(max_examples=200, deadline=None)
 @given(st.integers(0, WRAP - 1), st.integers(-(2**31), 2**31 - 1))
 def test_line_round_trips(t_us: int, count: int) -> None:
