@@ -41,7 +41,7 @@ from hilgait.robot.jointmap import JointMap, default_joint_map, joint_map_from_d
 from hilgait.sim_twin.twin import PHYSICS_HZ, POSITION_GAIN, VELOCITY_GAIN, TwinRobot, pybullet  # imported quietly there
 from hilgait.sim_twin.virtual_bus import Faults, Silence, VirtualBus, thermal_step
 
-SPIN_S = 0.0003  # wait for due replies by spinning in the last 0.3 ms (select wakes ~0.1 ms late)
+SPIN_S = 0.0  # wait for due replies in select (spinning starves the host on a 2-core machine)
 
 
 @runtime_checkable
