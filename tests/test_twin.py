@@ -70,3 +70,26 @@ def test_servo_speed_is_limited_like_an_ax18() -> None:
         assert state.position[0] < 1.5 * 0.6  # a 1.5 rad step takes longer than 50 ms
     finally:
         twin.close()
+
+
+# A genome that, before the servos had their gearbox's reflected inertia, made the light
+# feet chatter on the ground and spun the hub up to 12 rad/s (70 m in 12 s): kept as a regression case.
+CHATTER_GENOME = [0.2702, 1.0, 0.1681, 0.3669, 0.3352, 0.8584, 0.5804, 0.8141, 0.2175]
+MAX_FOOT_SPEED = 0.470 / 0.6  # m/s: the longest stride (Table 1) swept in the 0.6 s ground state
+
+
+@pytest.mark.parametrize("name", MORPHOLOGIES)
+def test_no_gait_walks_faster_than_its_feet_push(name: str) -> None:
+    """Energy comes from the feet: extreme and random genomes stay under the kinematic speed bound."""
+    morph = morphology(name)
+    n = len(default_genome(morph))
+    rng = np.random.default_rng(7)
+    genomes = [rng.integers(0, 2, n).astype(float) for _ in range(6)] + [rng.random(n) for _ in range(6)]
+    if name == "active":
+        genomes.append(np.array(CHATTER_GENOME))
+    evaluator = TwinEvaluator(name, TrialConfig(periods=6, warmup_periods=1))
+    try:
+        speeds = [evaluator(g).speed for g in genomes]
+    finally:
+        evaluator.close()
+    assert max(speeds) < 1.1 * MAX_FOOT_SPEED, speeds

@@ -23,6 +23,11 @@ HUB_JOINTS = ("hub_yaw", "hub_pitch")
 TIP_RADIUS = 0.012  # m, the nofoot shank's rounded tip
 SOLE_THICKNESS = 0.008  # m
 LINK_WIDTH = 0.03  # m, the legs' PLA profile
+# The servo's rotor seen through its 254:1 gearbox: J_rotor x 254^2 ~ 1.6e-8 kg m^2 x 64,516 ~ 1e-3 kg m^2,
+# 40x a foot's own inertia. PyBullet has no armature, so each servo-driven link carries it about the
+# joint axis (y). It keeps the light distal links from being flung by contact and makes the servo
+# damping (twin.SERVO_DAMPING) integrate stably: dt b / J = (1/240) x 0.18 / 1e-3 = 0.74 < 1.
+ARMATURE = 1.0e-3
 
 
 @dataclass(frozen=True)
@@ -44,10 +49,11 @@ def _inertial(mass: float, ixx: float, iyy: float, izz: float, xyz: str = "0 0 0
     )
 
 
-def _box_link(name: str, mass: float, size: tuple[float, float, float], xyz: str, collide: bool = True) -> str:
+def _box_link(name: str, mass: float, size: tuple[float, float, float], xyz: str, collide: bool = True, armature: float = 0.0) -> str:
     sx, sy, sz = size
     geom = f'<geometry><box size="{sx} {sy} {sz}"/></geometry>'
-    inertia = _inertial(mass, mass * (sy**2 + sz**2) / 12, mass * (sx**2 + sz**2) / 12, mass * (sx**2 + sy**2) / 12, xyz)
+    # The armature is a rotor disc about y: I_y = J, I_x = I_z = J / 2 (keeps the tensor physical).
+    inertia = _inertial(mass, mass * (sy**2 + sz**2) / 12 + armature / 2, mass * (sx**2 + sz**2) / 12 + armature, mass * (sx**2 + sy**2) / 12 + armature / 2, xyz)
     collision = f'<collision><origin xyz="{xyz}"/>{geom}</collision>' if collide else ""
     return f'<link name="{name}">{inertia}<visual><origin xyz="{xyz}"/>{geom}</visual>{collision}</link>'
 
@@ -62,17 +68,17 @@ def _leg(side: str, y: float, morph: Morphology) -> list[str]:
     w = LINK_WIDTH
     parts: list[str] = []
     hip_l, knee_l, ankle_l = morph.limits[0], morph.limits[1], morph.limits[morph.joints_per_leg - 1]
-    parts.append(_box_link(f"{side}_thigh", morph.thigh_mass, (w, w, morph.thigh), f"0 0 {-morph.thigh / 2}", collide=False))
+    parts.append(_box_link(f"{side}_thigh", morph.thigh_mass, (w, w, morph.thigh), f"0 0 {-morph.thigh / 2}", collide=False, armature=ARMATURE))
     # Hip axis -y: positive q1 swings the foot forward (+x).
     parts.append(_joint(f"{side}_hip", "revolute", "body", f"{side}_thigh", f"0 {y} 0", "0 -1 0", limit=(hip_l.lower, hip_l.upper)))
     if morph.has_ankle:
-        parts.append(_box_link(f"{side}_shank", morph.shank_mass, (w, w, morph.shank), f"0 0 {-morph.shank / 2}", collide=False))
+        parts.append(_box_link(f"{side}_shank", morph.shank_mass, (w, w, morph.shank), f"0 0 {-morph.shank / 2}", collide=False, armature=ARMATURE))
     else:
         m = morph.shank_mass
         r = TIP_RADIUS
         # The shank ends in a sphere whose lowest point is exactly ``shank`` below the knee.
         parts.append(
-            f'<link name="{side}_shank">{_inertial(m, m * morph.shank**2 / 12, m * morph.shank**2 / 12, m * w**2 / 6, f"0 0 {-morph.shank / 2}")}'
+            f'<link name="{side}_shank">{_inertial(m, m * morph.shank**2 / 12 + ARMATURE / 2, m * morph.shank**2 / 12 + ARMATURE, m * w**2 / 6 + ARMATURE / 2, f"0 0 {-morph.shank / 2}")}'
             f'<visual><origin xyz="0 0 {-morph.shank / 2}"/><geometry><box size="{w} {w} {morph.shank}"/></geometry></visual>'
             f'<collision><origin xyz="0 0 {-(morph.shank - r)}"/><geometry><sphere radius="{r}"/></geometry></collision></link>'
         )
@@ -82,7 +88,7 @@ def _leg(side: str, y: float, morph: Morphology) -> list[str]:
         length = morph.foot_toe + morph.foot_heel
         cx = (morph.foot_toe - morph.foot_heel) / 2
         cz = -(morph.foot_height - SOLE_THICKNESS / 2)
-        parts.append(_box_link(f"{side}_foot", morph.foot_mass, (length, w * 1.5, SOLE_THICKNESS), f"{cx} 0 {cz}"))
+        parts.append(_box_link(f"{side}_foot", morph.foot_mass, (length, w * 1.5, SOLE_THICKNESS), f"{cx} 0 {cz}", armature=ARMATURE))
         # Ankle axis -y: positive q3 lifts the toe.
         parts.append(_joint(f"{side}_ankle", "revolute", f"{side}_shank", f"{side}_foot", f"0 0 {-morph.shank}", "0 -1 0", limit=(ankle_l.lower, ankle_l.upper)))
     return parts
