@@ -133,6 +133,10 @@ class VirtualEncoder:
             self.on_tick(t, yaw_of_t(t), 0.0)
             k += 1
 
+    def describe(self) -> dict:
+        """What the virtual rig lists for this attachment (``RigHandle.attachments``)."""
+        return {"kind": "hub_encoder", "port": self.port, "counts_per_lap": self.counts_per_lap, "rate_hz": self.rate_hz}
+
     def close(self) -> None:
         with self._lock:
             self._close_pty()
