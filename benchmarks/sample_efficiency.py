@@ -1,11 +1,17 @@
-"""Sample efficiency on the twin (active): best fitness after 100, 300, 1,000, 3,000 evaluations.
+"""Sample efficiency on the twin (active): best fitness after 100, 300, 1,000, 3,000 (12,800) evaluations.
 
 Methods: the paper's GA at pop 256, the GA at a hardware-sized pop 16, CMA-ES
-(pycma's default population) and random search (pop 16), over seeds. Writes a
-JSON of best-so-far curves, a Markdown table and a plot into --out.
+(pycma's default population) and random search (pop 16), over seeds. Each run's
+best-so-far curve and the optimizer state after its last full generation go to
+--out/curves.json, so a later call with a larger --budget extends a run without
+repeating evaluations (the twin is deterministic, so the extension is exact), and
+a call with a smaller budget reuses the prefix. Writes a Markdown table (each cell
+over the seeds whose run reached that checkpoint) and a plot into --out.
 
-Usage: .venv/bin/python benchmarks/sample_efficiency.py --budget 3000 --seeds 1 2 3 [--workers 2] [--out /tmp/se]
+Usage: .venv/bin/python benchmarks/sample_efficiency.py --budget 1000 --seeds 1 2 3 [--workers 2] [--out /tmp/se]
+       .venv/bin/python benchmarks/sample_efficiency.py --budget 3000 --seeds 1        # extends seed 1
        .venv/bin/python benchmarks/sample_efficiency.py --budget 12800 --seeds 1 --methods ga256   # the paper's full run
+       .venv/bin/python benchmarks/sample_efficiency.py --report-only [--out /tmp/se]  # table and plot of what ran
 """
 
 from __future__ import annotations
@@ -20,7 +26,7 @@ import numpy as np
 
 from hilgait.gait.genome import genome_length
 from hilgait.morphology import morphology
-from hilgait.optimizer import make_optimizer
+from hilgait.optimizer import make_optimizer, restore
 from hilgait.trials.parallel import make_evaluator
 from hilgait.trials.plots import sample_efficiency_plot
 from hilgait.trials.trial import TrialConfig
@@ -29,21 +35,54 @@ METHODS = {"ga256": ("ga", 256), "ga16": ("ga", 16), "cmaes": ("cmaes", None), "
 CHECKPOINTS = (100, 300, 1000, 3000, 12800)
 
 
-def best_so_far(kind: str, pop: int | None, seed: int, budget: int, evaluator, dim: int, mutation: float) -> list[float]:
-    """Best fitness after each evaluation, up to ``budget`` (the last generation is cut at the budget)."""
-    opt = make_optimizer(kind, dim, seed, pop or 4 + int(3 * math.log(dim)), generations=10**6, mutation=mutation)
-    curve: list[float] = []
-    best = -np.inf
+def extend(run: dict | None, kind: str, pop: int | None, seed: int, budget: int, evaluator, dim: int, mutation: float) -> dict:
+    """Run (or continue ``run``) to ``budget`` evaluations: {"curve": best so far after each evaluation,
+    "told": evaluations up to the last full generation, "state": the optimizer's state there}.
+    The last generation is cut at the budget and not told (its evaluations still count)."""
+    if run is None:
+        opt = make_optimizer(kind, dim, seed, pop or 4 + int(3 * math.log(dim)), generations=10**6, mutation=mutation)
+        curve: list[float] = []
+    else:
+        opt, curve = restore(run["state"]), list(run["curve"][: run["told"]])
+    told, state = len(curve), opt.state()
+    best = curve[-1] if curve else -np.inf
     while len(curve) < budget:
-        x = opt.ask()
-        x = x[: budget - len(curve)] if len(x) > budget - len(curve) else x
+        x = opt.ask()[: budget - len(curve)]
         f = np.array([o.result.fitness for o in evaluator.evaluate(x)])
         for v in f:
-            best = max(best, v)
-            curve.append(float(best))
-        if len(f) == opt.ask().shape[0]:
+            best = max(best, float(v))
+            curve.append(best)
+        if len(x) == opt.ask().shape[0]:
             opt.tell(x, f)
-    return curve
+            told, state = len(curve), opt.state()
+    return {"curve": curve, "told": told, "state": state}
+
+
+def report(results: dict, methods: list[str], out: Path) -> str:
+    """Markdown table (mean +/- std over the seeds that reached each checkpoint) and the plot."""
+    longest = max((len(r["curve"]) for r in results.values()), default=0)
+    checkpoints = [c for c in CHECKPOINTS if c <= longest]
+    lines = ["| method | " + " | ".join(f"best @ {c:,}" for c in checkpoints) + " |", "|---" * (len(checkpoints) + 1) + "|"]
+    curves = {}
+    for method in methods:
+        runs = [r["curve"] for k, r in sorted(results.items()) if k.split("/")[0] == method]
+        if not runs:
+            continue
+        cells = []
+        for c in checkpoints:
+            v = np.array([r[c - 1] for r in runs if len(r) >= c])
+            cells.append("" if v.size == 0 else f"{v.mean():.1f}" + (f" +/- {v.std():.1f} (n={v.size})" if v.size > 1 else " (n=1)"))
+        lines.append(f"| {method} | " + " | ".join(cells) + " |")
+        n_common = min(len(r) for r in runs)
+        common = np.array([r[:n_common] for r in runs])
+        curves[f"{method} ({len(runs)} seeds)"] = (np.arange(1, n_common + 1), common.mean(axis=0), common.std(axis=0))
+        longer = [r for r in runs if len(r) > n_common]
+        for r in longer:
+            curves[f"{method} (1 seed, to {len(r):,})"] = (np.arange(1, len(r) + 1), np.array(r), np.zeros(len(r)))
+    table = "\n".join(lines)
+    (out / "table.md").write_text(table + "\n")
+    sample_efficiency_plot(curves, out / "sample_efficiency.png", "twin, active: best fitness so far")
+    return table
 
 
 def main() -> None:
@@ -54,38 +93,29 @@ def main() -> None:
     ap.add_argument("--mutation", type=float, default=0.5)
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--out", type=Path, default=Path("/tmp/sample_efficiency"))
+    ap.add_argument("--report-only", action="store_true", help="no new evaluations: table and plot of curves.json")
     args = ap.parse_args()
     args.out.mkdir(parents=True, exist_ok=True)
-    dim = genome_length(morphology("active"))
-    evaluator = make_evaluator("active", TrialConfig(), workers=args.workers)
     results_path = args.out / "curves.json"
     results = json.loads(results_path.read_text()) if results_path.exists() else {}
-    try:
-        for method in args.methods:
-            kind, pop = METHODS[method]
-            for seed in args.seeds:
-                key = f"{method}/s{seed}/b{args.budget}"
-                if key in results:
-                    continue
-                t0 = time.perf_counter()
-                results[key] = best_so_far(kind, pop, seed, args.budget, evaluator, dim, args.mutation)
-                results_path.write_text(json.dumps(results))
-                print(f"{key}: best {results[key][-1]:.2f} in {time.perf_counter() - t0:.0f} s", flush=True)
-    finally:
-        evaluator.close()
-    checkpoints = [c for c in CHECKPOINTS if c <= args.budget]
-    lines = ["| method | " + " | ".join(f"best @ {c}" for c in checkpoints) + " |", "|---" * (len(checkpoints) + 1) + "|"]
-    curves = {}
-    for method in args.methods:
-        runs = np.array([results[f"{method}/s{s}/b{args.budget}"] for s in args.seeds])
-        cells = [f"{runs[:, c - 1].mean():.1f} +/- {runs[:, c - 1].std():.1f}" for c in checkpoints]
-        lines.append(f"| {method} ({len(args.seeds)} seeds) | " + " | ".join(cells) + " |")
-        n = np.arange(1, args.budget + 1)
-        curves[method] = (n, runs.mean(axis=0), runs.std(axis=0))
-    table = "\n".join(lines)
-    (args.out / "table.md").write_text(table + "\n")
-    sample_efficiency_plot(curves, args.out / "sample_efficiency.png", "twin, active: best fitness so far")
-    print(table)
+    if not args.report_only:
+        dim = genome_length(morphology("active"))
+        evaluator = make_evaluator("active", TrialConfig(), workers=args.workers)
+        try:
+            for method in args.methods:
+                kind, pop = METHODS[method]
+                for seed in args.seeds:
+                    key = f"{method}/s{seed}"
+                    if key in results and len(results[key]["curve"]) >= args.budget:
+                        continue
+                    t0, start = time.perf_counter(), len(results.get(key, {}).get("curve", []))
+                    results[key] = extend(results.get(key), kind, pop, seed, args.budget, evaluator, dim, args.mutation)
+                    results_path.write_text(json.dumps(results))
+                    dt = time.perf_counter() - t0
+                    print(f"{key}: {start} -> {args.budget} evals, best {results[key]['curve'][-1]:.2f}, {dt:.0f} s", flush=True)
+        finally:
+            evaluator.close()
+    print(report(results, [m for m in METHODS if m in args.methods], args.out))
     print(f"plot: {args.out / 'sample_efficiency.png'}")
 
 
