@@ -45,7 +45,7 @@ def dynamixel_virtual(morph: Morphology) -> RobotUnderTest:
 
     rig = start_rig(morph.name)
     return RobotUnderTest(
-        robot=DynamixelRobot(rig.port, morph, read_speed_load=True),
+        robot=DynamixelRobot(rig.port, morph, read_speed_load=True, margin_ms=20.0),  # a loaded CI host can stall the rig process for ms
         odometer=rig.odometer(),
         start=rig.reset,
         torque_off=lambda: not any(rig.truth().torque),
