@@ -408,7 +408,22 @@ class DynamixelRobot:
         return Telemetry(t, self._ids, self._temp.copy(), self._volt.copy(), self._load.copy())
 
     def telemetry(self) -> Telemetry:
-        """Read every servo's temperature (C), voltage (V) and load (N m) now."""
-        for k in range(len(self._ids)):
-            self._read_health(k)
+        """Read every servo's temperature (C), voltage (V) and load (N m) now.
+
+        Outside ``with`` (torque off, between trials) the port is opened for the
+        reads and closed again, so a resting session can watch its servos cool.
+        """
+        opened = not self.bus.port.is_open
+        if opened:
+            self.bus.open()
+        try:
+            for k in range(len(self._ids)):
+                self._read_health(k)
+        finally:
+            if opened:
+                self.bus.close()
+        return self._snapshot(self._clock.now())
+
+    def latest_telemetry(self) -> Telemetry:
+        """The newest round-robin readings (one servo refreshed per tick), without bus traffic."""
         return self._snapshot(self._clock.now())
