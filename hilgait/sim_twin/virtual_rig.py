@@ -276,6 +276,9 @@ class _Rig:
         if self.held:
             if not self.bus.torque().any():
                 self.t0 = now - self.twin.sim_time
+                yaw, pitch = self.twin.hub_angles()
+                for a in self.attachments:  # a held robot is still: its sensors go on streaming
+                    a.on_tick(now, yaw, pitch)
                 return
             self.held = False
         before = self.twin.sim_time

@@ -7,7 +7,16 @@ Tables:
   ``reason``; at most one valid trial per (generation, slot);
 - ``generations``: statistics of each finished generation;
 - ``states``: the optimizer's JSON state after every ``tell`` (row g = state
-  with g generations told; row 0 = the initial state).
+  with g generations told; row 0 = the initial state);
+- ``meta``: named JSON documents beside the settings (an on-robot session's
+  rig config and calibration);
+- ``checks``: on-robot trials outside the population, which the optimizer
+  never sees: the elite re-walked once per generation and the reference gait
+  now and then, to see drift (battery, wear, heat).
+
+Trials and checks carry an ``extra`` JSON object: what the on-robot runner
+measured besides the score (distance uncertainty, peak temperature, lowest
+voltage, control-tick lateness).
 
 A generation's statistics and the state after its ``tell`` are written in one
 transaction, so "generation g finished" and "state g + 1 stored" are the same
@@ -38,12 +47,17 @@ CREATE TABLE IF NOT EXISTS settings (id INTEGER PRIMARY KEY CHECK (id = 0), json
 CREATE TABLE IF NOT EXISTS trials (
     id INTEGER PRIMARY KEY AUTOINCREMENT, generation INTEGER NOT NULL, slot INTEGER NOT NULL,
     genome TEXT NOT NULL, fitness REAL, distance REAL, speed REAL, joint_travel REAL, clamped INTEGER,
-    period_distance TEXT, valid INTEGER NOT NULL, reason TEXT, wall_time REAL NOT NULL);
+    period_distance TEXT, valid INTEGER NOT NULL, reason TEXT, wall_time REAL NOT NULL, extra TEXT);
 CREATE UNIQUE INDEX IF NOT EXISTS one_valid_trial ON trials (generation, slot) WHERE valid = 1;
 CREATE TABLE IF NOT EXISTS generations (
     generation INTEGER PRIMARY KEY, n INTEGER NOT NULL, best REAL NOT NULL, mean REAL NOT NULL, std REAL NOT NULL,
     min REAL NOT NULL, median REAL NOT NULL, best_slot INTEGER NOT NULL, wall_time REAL NOT NULL);
 CREATE TABLE IF NOT EXISTS states (generation INTEGER PRIMARY KEY, json TEXT NOT NULL);
+CREATE TABLE IF NOT EXISTS meta (key TEXT PRIMARY KEY, json TEXT NOT NULL);
+CREATE TABLE IF NOT EXISTS checks (
+    id INTEGER PRIMARY KEY AUTOINCREMENT, generation INTEGER NOT NULL, kind TEXT NOT NULL, after_trial INTEGER NOT NULL,
+    genome TEXT NOT NULL, fitness REAL, distance REAL, speed REAL, valid INTEGER NOT NULL, reason TEXT,
+    wall_time REAL NOT NULL, extra TEXT);
 """
 
 
@@ -101,7 +115,9 @@ class Journal:
     def settings(self) -> dict[str, Any]:
         return json.loads(self._db.execute("SELECT json FROM settings").fetchone()[0])
 
-    def add_trial(self, generation: int, slot: int, genome: np.ndarray, result: TrialResult | None, valid: bool = True, reason: str | None = None) -> None:
+    def add_trial(
+        self, generation: int, slot: int, genome: np.ndarray, result: TrialResult | None, valid: bool = True, reason: str | None = None, extra: dict[str, Any] | None = None
+    ) -> None:
         """Record one attempt (committed before returning: a crash loses at most the trial running)."""
         values = [None] * len(RESULT_FIELDS)
         if result is not None:
@@ -109,10 +125,55 @@ class Journal:
             values[-1] = json.dumps(list(values[-1]))
         with self._db:
             self._db.execute(
-                "INSERT INTO trials (generation, slot, genome, fitness, distance, speed, joint_travel, clamped, period_distance, valid, reason, wall_time)"
-                " VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
-                (generation, slot, json.dumps(np.asarray(genome, dtype=float).tolist()), *values, int(valid), reason, time.time()),
+                "INSERT INTO trials (generation, slot, genome, fitness, distance, speed, joint_travel, clamped, period_distance, valid, reason, wall_time, extra)"
+                " VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
+                (generation, slot, json.dumps(np.asarray(genome, dtype=float).tolist()), *values, int(valid), reason, time.time(), _json_or_none(extra)),
             )
+
+    def put_meta(self, key: str, value: Any) -> None:
+        with self._db:
+            self._db.execute("INSERT OR REPLACE INTO meta (key, json) VALUES (?, ?)", (key, json.dumps(value, sort_keys=True)))
+
+    def meta(self, key: str) -> Any:
+        row = self._db.execute("SELECT json FROM meta WHERE key = ?", (key,)).fetchone()
+        return None if row is None else json.loads(row[0])
+
+    def add_check(self, generation: int, kind: str, genome: np.ndarray, result: TrialResult | None, valid: bool, reason: str | None, extra: dict[str, Any] | None = None) -> None:
+        """Record an elite or reference trial (not part of the population; the optimizer never sees it)."""
+        last = self._db.execute("SELECT coalesce(max(id), 0) FROM trials").fetchone()[0]
+        fit, dist, speed = (None, None, None) if result is None else (result.fitness, result.distance, result.speed)
+        with self._db:
+            self._db.execute(
+                "INSERT INTO checks (generation, kind, after_trial, genome, fitness, distance, speed, valid, reason, wall_time, extra) VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
+                (generation, kind, last, json.dumps(np.asarray(genome, dtype=float).tolist()), fit, dist, speed, int(valid), reason, time.time(), _json_or_none(extra)),
+            )
+
+    def checks(self, kind: str | None = None) -> list[dict[str, Any]]:
+        cols = ("id", "generation", "kind", "after_trial", "genome", "fitness", "distance", "speed", "valid", "reason", "wall_time", "extra")
+        where, args = ("WHERE kind = ?", (kind,)) if kind else ("", ())
+        rows = self._db.execute(f"SELECT {', '.join(cols)} FROM checks {where} ORDER BY id", args).fetchall()
+        out = []
+        for r in rows:
+            d = dict(zip(cols, r))
+            d["genome"], d["extra"] = json.loads(d["genome"]), json.loads(d["extra"]) if d["extra"] else {}
+            out.append(d)
+        return out
+
+    def trials_since(self, kind: str) -> int:
+        """Trial attempts journaled since the last check of ``kind`` (all of them if there was none)."""
+        last = self._db.execute("SELECT coalesce(max(after_trial), 0) FROM checks WHERE kind = ?", (kind,)).fetchone()[0]
+        return int(self._db.execute("SELECT count(*) FROM trials WHERE id > ?", (last,)).fetchone()[0])
+
+    def genomes(self, trial_ids: list[int]) -> list[list[float]]:
+        """The genomes of the given trial ids, in that order."""
+        rows = dict(self._db.execute(f"SELECT id, genome FROM trials WHERE id IN ({','.join('?' * len(trial_ids))})", trial_ids).fetchall()) if trial_ids else {}
+        return [json.loads(rows[i]) for i in trial_ids]
+
+    def trial_rows(self) -> list[dict[str, Any]]:
+        """Every attempt in order, with its extra measurements (for reports)."""
+        cols = ("id", "generation", "slot", "valid", "reason", "fitness", "distance", "speed", "wall_time", "extra")
+        rows = self._db.execute(f"SELECT {', '.join(cols)} FROM trials ORDER BY id").fetchall()
+        return [{**dict(zip(cols, r)), "extra": json.loads(r[-1]) if r[-1] else {}} for r in rows]
 
     def valid_trials(self, generation: int) -> dict[int, tuple[np.ndarray, TrialResult]]:
         """slot -> (genome, result) of the valid trials journaled for ``generation``."""
@@ -187,6 +248,10 @@ class Journal:
         out["best.json"].write_text(json.dumps(best, indent=2) + "\n")
         out["settings.json"].write_text(json.dumps(self.settings(), indent=2, sort_keys=True) + "\n")
         return out
+
+
+def _json_or_none(d: dict[str, Any] | None) -> str | None:
+    return None if d is None else json.dumps(d, allow_nan=True)
 
 
 def _result(values: tuple) -> TrialResult:

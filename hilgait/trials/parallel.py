@@ -30,6 +30,7 @@ class Outcome:
     result: TrialResult | None
     valid: bool = True
     reason: str | None = None
+    extra: dict[str, float] | None = None  # on-robot measurements besides the score (journaled)
 
 
 class Evaluator(Protocol):

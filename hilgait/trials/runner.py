@@ -1,10 +1,14 @@
 """The asynchronous trial runner: one gait on the rig (or the twin) as concurrent asyncio tasks.
 
 A trial is a smooth move into the gait's start pose, an unscored warm-up and
-the scored periods. Three tasks share it:
+the scored periods. Four tasks share it:
 
 * control: a fixed tick (default 100 Hz) that reads the joints and the hub and
   writes the next targets; blocking bus calls run in a worker thread;
+* odometry (20 Hz, real time): the fused hub odometer read between period
+  boundaries, feeding the Kalman filter with the encoder's lines and the
+  camera thread's frames, and stopping the trial when tracking is lost (the
+  control task reads it itself exactly at each period boundary, for scoring);
 * telemetry (~1 Hz): the servos' temperatures and voltages for the log and
   the operator view (the driver itself checks every reading against the
   ``SafetyPolicy`` and raises ``ThermalStop``/``VoltageStop``/``LoadStop``);
@@ -32,6 +36,7 @@ import numpy as np
 
 from hilgait.clock import Clock, WallClock
 from hilgait.gait.controller import joint_trajectory
+from hilgait.robot.encoder import StaleOdometry
 from hilgait.robot.faults import BusError, LoadStop, RobotError, ServoFault, ThermalStop, VoltageStop
 from hilgait.robot.interface import HubReading, Odometer, Robot
 from hilgait.robot.safety import Telemetry
@@ -151,6 +156,7 @@ class TrialRunner:
         realtime: bool | None = None,
         move_s: float = 1.5,
         telemetry_hz: float = 1.0,
+        odometry_hz: float = 20.0,
         max_sigma_m: float = 0.05,
         commands: queue.Queue[str] | None = None,
     ) -> None:
@@ -160,6 +166,8 @@ class TrialRunner:
         self._realtime = realtime
         self.move_s = move_s
         self.telemetry_hz = telemetry_hz
+        self.odometry_hz = odometry_hz
+        self._latest: HubReading | None = None
         self.max_sigma_m = max_sigma_m
         self.commands = commands
         self.log = TrialLog()
@@ -179,7 +187,8 @@ class TrialRunner:
         clock = AsyncClock(self.robot.clock, realtime)
         done = asyncio.Event()
         control = asyncio.ensure_future(self._control(clock, np.asarray(genome, dtype=float)))
-        helpers = [asyncio.ensure_future(self._telemetry(clock, done))]
+        self._latest = None
+        helpers = [asyncio.ensure_future(self._telemetry(clock, done)), asyncio.ensure_future(self._odometry(clock, done))]
         if self.commands is not None:
             helpers.append(asyncio.ensure_future(self._supervise(done)))
         try:
@@ -228,7 +237,10 @@ class TrialRunner:
         for k in range(total + 1):
             log.lateness.append(clock.now() - (t0 + times[k]))
             positions[k] = (await clock.io(robot.read)).position
-            hub = self._hub()
+            # Scoring needs the hub exactly at period boundaries; in real time the odometry task
+            # keeps the filter fed (and watches for lost tracking) between them.
+            boundary = k == 0 or (k >= first and (k - first) % n == 0)
+            hub = self._hub() if boundary or not clock.realtime or self._latest is None else self._latest
             arc[k], pitch[k], sigma[k] = hub.arc, hub.pitch, hub.sigma
             log.phase = "warmup" if k < first else "scored"
             if k >= first:
@@ -251,10 +263,23 @@ class TrialRunner:
         )
 
     def _hub(self) -> HubReading:
-        hub = self.odometer.read()
+        try:
+            hub = self.odometer.read()
+        except StaleOdometry as exc:
+            raise TrackingLost(str(exc)) from None
         if not math.isfinite(hub.arc) or hub.sigma > self.max_sigma_m:
             raise TrackingLost(f"hub position uncertain ({hub.sigma * 100:.1f} cm 1-sigma > {self.max_sigma_m * 100:.1f} cm): check the encoder and the camera's view of the marker")
+        self._latest = hub
         return hub
+
+    async def _odometry(self, clock: AsyncClock, done: asyncio.Event) -> None:
+        """Real time: read the fused odometer at ``odometry_hz`` (encoder lines and camera frames into the filter)."""
+        if not clock.realtime:
+            return  # simulated time: the control task reads the odometer every tick
+        while not done.is_set():
+            if self.log.phase != "move":  # the filter may still be waking up while the legs move into pose
+                self._hub()
+            await asyncio.sleep(1.0 / self.odometry_hz)
 
     async def _telemetry(self, clock: AsyncClock, done: asyncio.Event) -> None:
         fn = self._telemetry_fn()

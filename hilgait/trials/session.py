@@ -47,8 +47,15 @@ class SessionSettings:
     tick_hz: float = 100.0
     gait_period: float = 1.0  # s
     duty: float = 0.6
+    # Warm start: genomes that replace the first slots of generation 0 (from a twin session's best).
+    # Stored in the settings, so a resumed session never depends on the folder they came from.
+    seed_genomes: tuple[tuple[float, ...], ...] = ()
 
     def __post_init__(self) -> None:
+        object.__setattr__(self, "seed_genomes", tuple(tuple(float(x) for x in g) for g in self.seed_genomes))
+        n = genome_length(morphology(self.morphology)) if self.morphology in MORPHOLOGIES else 0
+        if any(len(g) != n for g in self.seed_genomes) or len(self.seed_genomes) > self.pop:
+            raise ValueError(f"seed genomes must be at most pop = {self.pop} genomes of {n} genes for {self.morphology}")
         if self.morphology not in MORPHOLOGIES:
             raise ValueError(f"unknown morphology {self.morphology!r}: choose one of {', '.join(MORPHOLOGIES)}")
         if self.optimizer not in OPTIMIZERS:
@@ -103,9 +110,13 @@ def run_session(
 ) -> Optimizer:
     """Evolve until the optimizer stops, journaling every trial; safe to call again after a crash."""
     opt = open_optimizer(journal)
+    seeds = np.array(SessionSettings.from_dict(journal.settings()).seed_genomes, dtype=float)
     while not opt.stop():
         g = opt.generation
         genomes = opt.ask()
+        if g == 0 and len(seeds):
+            genomes = genomes.copy()
+            genomes[: len(seeds)] = seeds  # deterministic: the same on every resume
         done = journal.valid_trials(g)
         for slot, (genome, _) in done.items():
             if slot >= len(genomes) or not np.array_equal(genome, genomes[slot]):
@@ -116,7 +127,7 @@ def run_session(
             if not missing:
                 break
             for slot, outcome in zip(missing, evaluator.evaluate([genomes[s] for s in missing])):
-                journal.add_trial(g, slot, genomes[slot], outcome.result, outcome.valid, outcome.reason)
+                journal.add_trial(g, slot, genomes[slot], outcome.result, outcome.valid, outcome.reason, outcome.extra)
                 if outcome.valid and outcome.result is not None:
                     results[slot] = outcome.result
                 if on_trial is not None:

@@ -1,0 +1,257 @@
+"""On-robot sessions: the evolution loop's trials walked one by one on a ``Robot`` in real time.
+
+``RigEvaluator`` is the session's ``Evaluator`` for the rig (and for the twin
+through the same runner). Around every trial it:
+
+* handles the operator: ``pause`` waits (torque off) for ``resume``, ``abort``
+  ends the session with everything journaled;
+* rests the servos, torque off, when one is warmer than the policy's
+  ``warm_c`` until all are at ``cool_c``, and refuses to start outside the
+  start window (heat, battery);
+* walks the reference gait every ``reference_every`` trials and, once per
+  generation, the best genome so far (for optimizers whose population does not
+  already re-walk it), journaled as checks the optimizer never sees, to see
+  drift from the battery, wear and heat.
+
+Torque is on only inside each trial's ``with robot:``; every way out of a
+trial or of the session turns it off.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import queue
+import time
+from collections.abc import Callable, Iterator, Sequence
+from dataclasses import replace
+
+import numpy as np
+
+from hilgait.gait.genome import default_genome
+from hilgait.robot.faults import BusError, SafetyStop
+from hilgait.robot.interface import Odometer, Robot
+from hilgait.robot.safety import SafetyPolicy, Telemetry, check_start, cool_enough, needs_rest
+from hilgait.optimizer import Optimizer
+from hilgait.trials.config import Config
+from hilgait.trials.journal import Journal
+from hilgait.trials.live import SessionView, live_view
+from hilgait.trials.parallel import Outcome
+from hilgait.trials.rigs import Rig
+from hilgait.trials.runner import TrialRunner
+from hilgait.trials.session import SessionSettings, run_session
+from hilgait.trials.trial import TrialConfig
+
+
+class SessionStopped(Exception):
+    """The session cannot go on (operator abort, flat battery, bus gone); the journal is consistent: --resume."""
+
+
+class RigEvaluator:
+    """Trials one at a time through the asyncio ``TrialRunner``; implements the session's ``Evaluator``."""
+
+    def __init__(
+        self,
+        robot: Robot,
+        odometer: Odometer,
+        journal: Journal,
+        config: TrialConfig = TrialConfig(),
+        policy: SafetyPolicy = SafetyPolicy(),
+        move_s: float = 1.5,
+        reference_every: int = 10,
+        reevaluate_elite: bool = True,
+        view: SessionView | None = None,
+        commands: queue.Queue[str] | None = None,
+        rest_poll_s: float = 5.0,
+        bus_wait_s: float = 10.0,
+        sleep: Callable[[float], None] = time.sleep,
+    ) -> None:
+        self.robot, self.journal, self.policy = robot, journal, policy
+        self.commands = commands if commands is not None else queue.Queue()
+        self.runner = TrialRunner(robot, odometer, config, move_s=move_s, commands=self.commands)
+        self.reference = default_genome(robot.morphology)
+        self.reference_every = reference_every
+        self.reevaluate_elite = reevaluate_elite
+        self.view = view or SessionView(joint_names=robot.morphology.joint_names)
+        self.rest_poll_s, self.bus_wait_s, self._sleep = rest_poll_s, bus_wait_s, sleep
+        self.generation = 0
+
+    # -- Evaluator --------------------------------------------------------------
+    def evaluate(self, genomes: Sequence[np.ndarray]) -> Iterator[Outcome]:
+        for k, genome in enumerate(genomes):
+            if self.reference_every and self.journal.trials_since("reference") >= self.reference_every:
+                self.check("reference", self.reference)
+            self.view.slot = f"{k + 1}/{len(genomes)}"
+            yield self.trial(genome)
+
+    def close(self) -> None:
+        """Nothing to release: the caller owns the robot and the odometer."""
+
+    def on_generation(self, generation: int, optimizer_name: str) -> None:
+        """After generation ``generation``: re-walk the best genome so far, unless the optimizer already does."""
+        self.generation = generation + 1
+        if not self.reevaluate_elite or optimizer_name == "ga":  # the paper's GA re-walks its elite every generation
+            return
+        if any(c["generation"] == generation for c in self.journal.checks("elite")):
+            return  # already done before an interruption
+        best = self.journal.best()
+        if best is not None:
+            self.check("elite", np.array(best["genome"]), generation)
+
+    # -- trials -------------------------------------------------------------------
+    def check(self, kind: str, genome: np.ndarray, generation: int | None = None) -> Outcome:
+        """Walk a genome outside the population and journal it as a check."""
+        slot = self.view.slot
+        self.view.slot = kind
+        outcome = self.trial(genome)
+        self.view.slot = slot
+        self.journal.add_check(self.generation if generation is None else generation, kind, genome, outcome.result, outcome.valid, outcome.reason, outcome.extra)
+        return outcome
+
+    def trial(self, genome: np.ndarray) -> Outcome:
+        """One trial, after the operator's commands and a thermal rest; torque off when it returns."""
+        self._between_trials()
+        view = self.view
+        view.status = "walking"
+        start = time.monotonic()
+        with self.robot:
+            outcome, log = asyncio.run(self._run_with_view(genome))
+        view.trial_seconds.append(time.monotonic() - start)
+        view.trial += 1
+        view.remaining_trials = max(0, view.remaining_trials - 1)
+        if outcome.valid and outcome.result is not None:
+            view.best_speed = np.nanmax([view.best_speed, outcome.result.speed])
+            view.best_fitness = np.nanmax([view.best_fitness, outcome.result.fitness])
+        else:
+            view.faults.append(f"trial {view.trial}: {outcome.reason}")
+        if self.runner.aborted:
+            raise SessionStopped("aborted by the operator")
+        return replace(outcome, extra=log.summary())
+
+    async def _run_with_view(self, genome: np.ndarray):
+        """The trial, with a small task copying live numbers into the view twice a second."""
+        runner, view = self.runner, self.view
+
+        async def mirror() -> None:
+            while True:
+                view.phase = runner.log.phase
+                view.live_distance, view.live_speed = runner.log.live_distance, runner.log.live_speed
+                tel = runner.last_telemetry
+                if tel is not None:
+                    view.temperature, view.voltage = tel.temperature_c, float(np.nanmin(tel.voltage_v))
+                await asyncio.sleep(0.5)
+
+        task = asyncio.ensure_future(mirror())
+        try:
+            return await runner.run(genome)
+        finally:
+            task.cancel()
+
+    # -- between trials -------------------------------------------------------------
+    def _between_trials(self) -> None:
+        self._obey_operator()
+        tel = self._telemetry()
+        if tel is None:
+            return
+        if needs_rest(tel, self.policy):
+            tel = self._rest(tel)
+        try:
+            check_start(tel, self.policy)
+        except SafetyStop as exc:
+            raise SessionStopped(f"{exc}; then continue with --resume") from None
+
+    def _obey_operator(self) -> None:
+        paused = self.runner.paused
+        while True:
+            try:
+                command = self.commands.get(timeout=0.2) if paused else self.commands.get_nowait()
+            except queue.Empty:
+                if not paused:
+                    return
+                continue
+            if command == "abort":
+                raise SessionStopped("aborted by the operator")
+            paused = command == "pause" or (paused and command != "resume")
+            self.view.status = "paused: press r to resume" if paused else "walking"
+            self.runner.paused = paused
+
+    def _telemetry(self) -> Telemetry | None:
+        read = getattr(self.robot, "telemetry", None)
+        if not callable(read):
+            return None
+        deadline = time.monotonic() + self.bus_wait_s
+        while True:
+            try:
+                return read()
+            except BusError as exc:
+                if time.monotonic() > deadline:
+                    raise SessionStopped(f"bus lost for {self.bus_wait_s:.0f} s ({exc}); check the cable and power, then --resume") from None
+                self.view.faults.append(f"between trials: {exc}")
+                self._sleep(0.5)
+
+    def _rest(self, tel: Telemetry) -> Telemetry:
+        while not cool_enough(tel, self.policy):
+            hot = int(np.argmax(tel.temperature_c))
+            self.view.status = f"resting: servo {tel.ids[hot]} at {tel.temperature_c[hot]:.0f} C, waiting for {self.policy.cool_c:.0f} C"
+            self.view.temperature = tel.temperature_c
+            self._sleep(self.rest_poll_s)
+            self._obey_operator()
+            tel = self._telemetry() or tel
+        return tel
+
+
+def settings_for(cfg: Config, seed_genomes: tuple[tuple[float, ...], ...] = ()) -> SessionSettings:
+    """The journal's session settings (what decides the results) from a validated config."""
+    s = cfg.session
+    return SessionSettings(
+        morphology=cfg.rig.morphology, optimizer=s.optimizer, pop=s.pop, gens=s.gens, mutation=s.mutation, seed=s.seed, sigma0=s.sigma0,
+        robot=cfg.rig.robot, periods=s.periods, warmup_periods=s.warmup_periods, tick_hz=s.tick_hz, gait_period=s.gait_period, duty=s.duty,
+        seed_genomes=seed_genomes,
+    )
+
+
+def seeds_from(folder: str, morphology_name: str, n: int) -> tuple[tuple[float, ...], ...]:
+    """The ``n`` best distinct valid genomes of a (twin) session, for a warm start."""
+    if not folder:
+        return ()
+    journal = Journal.open(folder)
+    try:
+        theirs = SessionSettings.from_dict(journal.settings()).morphology
+        if theirs != morphology_name:
+            raise ValueError(f"--seed-from {folder}: that session evolved the {theirs} morphology, this one is {morphology_name}")
+        rows = sorted((r for r in journal.trial_rows() if r["valid"]), key=lambda r: -r["fitness"])
+        genomes = journal.genomes([r["id"] for r in rows])
+    finally:
+        journal.close()
+    out: list[tuple[float, ...]] = []
+    for g in genomes:
+        t = tuple(float(x) for x in g)
+        if t not in out:
+            out.append(t)
+        if len(out) == n:
+            break
+    return tuple(out)
+
+
+def run_rig_session(journal: Journal, rig: Rig, cfg: Config, live: bool = True) -> Optimizer:
+    """Evolve on the rig (or a dry run) until done; every trial journaled; raises ``SessionStopped`` to pause it."""
+    settings = SessionSettings.from_dict(journal.settings())
+    s = cfg.session
+    valid, _ = journal.count_trials()
+    view = SessionView(
+        title=f"hilgait: {settings.morphology}, {settings.optimizer}, pop {settings.pop} x {settings.gens} on the {settings.robot}",
+        generations=settings.gens, joint_names=rig.robot.morphology.joint_names, remaining_trials=max(0, settings.pop * settings.gens - valid),
+        generation=len(journal.generations()),
+    )
+    commands: queue.Queue[str] = queue.Queue()
+    evaluator = RigEvaluator(
+        rig.robot, rig.odometer, journal, settings.trial_config(), cfg.safety, move_s=s.move_s, reference_every=s.reference_every,
+        reevaluate_elite=s.reevaluate_elite, view=view, commands=commands,
+    )
+    evaluator.generation = view.generation
+
+    def on_generation(g: int, stats: dict[str, float]) -> None:
+        view.generation = min(g + 1, settings.gens - 1)
+        evaluator.on_generation(g, settings.optimizer)
+
+    with live_view(view, commands, enabled=live):
+        return run_session(journal, evaluator, on_generation=on_generation, max_attempts=s.max_attempts)

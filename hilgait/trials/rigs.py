@@ -1,0 +1,159 @@
+"""Assemble what an on-robot session drives: the robot and the hub odometer, on the rig or in a dry run.
+
+``open_hardware`` builds the real thing from the config: the Dynamixel driver
+(joint map + calibrated zero offsets + safety policy), the hub encoder and/or
+the camera tracker, fused by the Kalman filter. ``open_dry_run`` builds the
+very same driver, reader, tracker and filter against virtual hardware, all
+driven by one twin in real time: the virtual AX-18 bus and the virtual
+encoder in the rig process, the synthetic camera rendered here from the rig's
+ground truth at 30 fps. Both are context managers that close everything,
+whatever happens inside.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import math
+import time
+from collections.abc import Iterator
+from dataclasses import dataclass, replace
+from typing import Any
+
+from hilgait.morphology import AX18_TICK_RAD, morphology
+from hilgait.robot.interface import Odometer, Robot
+from hilgait.robot.jointmap import JointMap, default_joint_map, load_joint_map
+from hilgait.robot.safety import SafetyPolicy
+from hilgait.trials.config import Config, ConfigError
+
+ENCODER_COUNTS_PER_LAP = 2400.0  # the virtual encoder's (a 600-line quadrature encoder)
+CAMERA_FPS = 30.0
+
+
+@dataclass
+class Rig:
+    robot: Robot
+    odometer: Odometer
+    truth: Odometer | None = None  # the twin's ground truth, in a dry run
+    handle: Any = None  # the virtual rig process, in a dry run (for fault injection)
+
+
+def calibrated_joint_map(jmap: JointMap, offsets_rad: tuple[float, ...]) -> JointMap:
+    """Fold calibrated zero offsets (reading minus true angle, rad) into the map's tick offsets.
+
+    q = dir (ticks - 512 - off) tick, so subtracting d rad from every reading is off += dir d / tick.
+    """
+    joints = tuple(
+        replace(j, zero_offset_ticks=j.zero_offset_ticks + round(j.direction * d / AX18_TICK_RAD)) for j, d in zip(jmap.joints, offsets_rad)
+    )
+    return replace(jmap, joints=joints)
+
+
+@contextlib.contextmanager
+def open_hardware(cfg: Config, port: str | None = None) -> Iterator[Rig]:
+    """The rig from ``[rig]``: the servo bus and the hub sensors, closed on the way out."""
+    from hilgait.calibration.file import Calibration, load_calibration
+    from hilgait.robot.dynamixel import DynamixelRobot
+    from hilgait.robot.encoder import HubEncoder
+    from hilgait.robot.fusion import FusedOdometer
+
+    rig = cfg.rig
+    port = port or rig.port
+    if not port:
+        raise ConfigError("[rig].port: the servo bus's serial port is needed (e.g. port = \"/dev/ttyUSB0\", or --port)")
+    if not rig.encoder_port and not rig.camera:
+        raise ConfigError("[rig]: no hub sensor: set encoder_port and/or camera, so trials can be measured")
+    morph = morphology(rig.morphology)
+    cal = load_calibration(rig.calibration) if rig.calibration else Calibration()
+    jmap = load_joint_map(rig.joint_map) if rig.joint_map else default_joint_map(morph)
+    if cal.joints is not None:
+        if cal.joints.names != morph.joint_names:
+            raise ConfigError(f"{rig.calibration}: [joints] calibrates {list(cal.joints.names)}, the {morph.name} robot has {list(morph.joint_names)}")
+        jmap = calibrated_joint_map(jmap, cal.joints.offsets)
+    with contextlib.ExitStack() as stack:
+        encoder = camera = None
+        if rig.encoder_port:
+            if cal.hub.counts_per_lap is None:
+                raise ConfigError(f"{rig.calibration or 'calibration'}: [hub] counts_per_lap is unknown: run `hilgait calibrate hub --encoder {rig.encoder_port}`")
+            encoder = stack.enter_context(HubEncoder(rig.encoder_port, cal.hub.counts_per_lap, cal.hub.path_radius))
+        if rig.camera:
+            camera = stack.enter_context(_camera_feed(rig.camera, cal))
+        robot = DynamixelRobot(port, morph, jmap, baud=rig.baud, safety=cfg.safety)
+        yield Rig(robot=robot, odometer=FusedOdometer(encoder=encoder, camera=camera))
+
+
+@contextlib.contextmanager
+def _camera_feed(source: str, cal: Any) -> Iterator[Any]:
+    from hilgait.robot.camera import CameraFeed, MarkerTracker, VideoSource
+
+    feed = CameraFeed(MarkerTracker(cal.require_camera(), cal.marker), VideoSource(int(source) if source.isdigit() else source), cal.hub.path_radius)
+    feed.start()
+    try:
+        yield feed
+    finally:
+        feed.stop()
+
+
+@dataclass(frozen=True)
+class DryRunFaults:
+    """What a dry run injects: bus faults (virtual AX-18s), encoder dropouts and lost camera frames."""
+
+    drop: float = 0.0  # fraction of bus replies never sent
+    corrupt: float = 0.0  # fraction of bus replies with a flipped byte
+    heat: tuple[int, float] | None = None  # (servo index, C): that servo starts this hot
+    silent: tuple[float, float] | None = None  # (at s, for s): the bus goes silent
+    voltage: float = 12.0  # V
+    encoder_dropouts: tuple[tuple[float, float], ...] = ()  # (at s, for s) silent periods of the encoder
+    lost_frames: float = 0.05  # fraction of camera frames dropped
+    seed: int = 0
+
+
+@contextlib.contextmanager
+def open_dry_run(morphology_name: str, faults: DryRunFaults = DryRunFaults(), policy: SafetyPolicy = SafetyPolicy(), camera: bool = True) -> Iterator[Rig]:
+    """The hardware path against the twin: real SDK, reader, tracker and filter; virtual servos, encoder and camera."""
+    from hilgait.robot.camera import CameraFeed, MarkerTracker
+    from hilgait.robot.dynamixel import DynamixelRobot
+    from hilgait.robot.encoder import HubEncoder
+    from hilgait.robot.fusion import FusedOdometer
+    from hilgait.sim_twin.odometry_trial import synthetic_calibration
+    from hilgait.sim_twin.synthetic_camera import SyntheticCamera
+    from hilgait.sim_twin.virtual_bus import Faults
+    from hilgait.sim_twin.virtual_rig import AttachmentSpec, start_rig
+
+    morph = morphology(morphology_name)
+    bus_faults = Faults(drop=faults.drop, corrupt=faults.corrupt, heat=faults.heat, silent=faults.silent, voltage=faults.voltage, seed=faults.seed)
+    encoder_spec = AttachmentSpec(
+        "hilgait.sim_twin.virtual_encoder:VirtualEncoder",
+        {"counts_per_lap": ENCODER_COUNTS_PER_LAP, "noise_counts": 0.3, "dropouts": faults.encoder_dropouts, "seed": faults.seed},
+    )
+    with contextlib.ExitStack() as stack:
+        handle = stack.enter_context(start_rig(morph.name, faults=bus_faults, attachments=[encoder_spec]))
+        encoder = stack.enter_context(HubEncoder(handle.attachments[0]["port"], ENCODER_COUNTS_PER_LAP, morph.hub_radius))
+        feed = None
+        if camera:
+            cam_cal, marker_cal = synthetic_calibration()
+            feed = CameraFeed(MarkerTracker(cam_cal, marker_cal), SyntheticCamera(_paced_truth(handle, CAMERA_FPS), drop=faults.lost_frames, seed=faults.seed), morph.hub_radius)
+            feed.start()
+            stack.callback(feed.stop)
+        # A dry run shares 2 cores with physics, the camera and the SDK's busy-waits: allow a late reply.
+        robot = DynamixelRobot(handle.port, morph, safety=policy, margin_ms=20.0)
+        yield Rig(robot=robot, odometer=FusedOdometer(encoder=encoder, camera=feed), truth=handle.odometer(), handle=handle)
+
+
+def _paced_truth(handle: Any, fps: float):
+    """The rig's (t, yaw, pitch) once per frame period: a camera exposing at ``fps``."""
+    state = {"next": time.monotonic()}
+
+    def truth() -> tuple[float, float, float] | None:
+        state["next"] += 1.0 / fps
+        delay = state["next"] - time.monotonic()
+        if delay > 0:
+            time.sleep(delay)
+        else:
+            state["next"] = time.monotonic()  # fell behind: do not burst
+        try:
+            s = handle.truth()
+        except (OSError, EOFError, RuntimeError):
+            return None  # the rig is gone: the camera's stream ends
+        return (s.t, s.yaw, s.pitch) if math.isfinite(s.yaw) else None
+
+    return truth
