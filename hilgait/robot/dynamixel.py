@@ -101,6 +101,8 @@ class Bus:
                 raise BusError(f"{self.name}: {what} servo {servo_id}: port failed ({exc})") from None
             if len(out) == 3:
                 data, result, error = out
+                if result == COMM_SUCCESS and fn == self.packet.readTxRx and len(data) != args[-1]:
+                    result = COMM_RX_CORRUPT  # a late reply to an earlier request (same ID, other length): retry
             else:
                 result, error = out
             if result == COMM_PORT_BUSY:
