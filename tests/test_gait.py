@@ -150,6 +150,15 @@ def test_kick_peaks_at_amount_after_amount_over_speed() -> None:
     assert not kick(tau, 0.0, speed).any() and not kick(tau, amount, 0.0).any()
 
 
+@pytest.mark.parametrize("amount", [1e-310, 5e-324, 1e-12])
+def test_a_vanishing_kick_is_zero_not_nan(amount: float) -> None:
+    """Found by hypothesis through the driver: speed / amount overflowed to inf, and 0 * inf is NaN."""
+    k = kick(np.array([0.0, 1e-3, 0.2]), amount, math.radians(270))
+    assert np.isfinite(k).all() and np.abs(k).max() <= amount
+    g = np.array([0.8, 0.6, 0.2, 0.2, 0.4, 0.2, amount, 1.0, 0.0])
+    assert np.isfinite(joint_trajectory(g, ACTIVE, np.linspace(0, 1, 101)).q).all()
+
+
 def test_kick_starts_at_the_offset_and_is_zero_on_the_ground() -> None:
     s = np.array([np.nan, 0.1, 0.29, 0.31, 0.5])
     k = lift_kick(s, 0.4, math.radians(45), math.radians(200), offset=0.3)

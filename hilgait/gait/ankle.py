@@ -25,7 +25,9 @@ def kick(tau: np.ndarray, amount: float, speed: float) -> np.ndarray:
     tau = np.asarray(tau, dtype=float)
     if amount <= 0.0 or speed <= 0.0:
         return np.zeros_like(tau)
-    u = np.where(tau > 0.0, speed * tau / amount, 0.0)
+    # speed / amount overflows for a vanishing amount; past u = 30 the pulse is 0 to machine precision.
+    rate = min(speed / amount, 1e9)
+    u = np.minimum(np.maximum(tau, 0.0) * rate, 30.0)
     return amount * u**2 * np.exp(1.0 - u**2)
 
 
