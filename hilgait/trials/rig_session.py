@@ -27,6 +27,7 @@ from dataclasses import replace
 
 import numpy as np
 
+from hilgait.gait.controller import joint_trajectory
 from hilgait.gait.genome import default_genome
 from hilgait.robot.faults import BusError, SafetyStop
 from hilgait.robot.interface import Odometer, Robot
@@ -64,6 +65,7 @@ class RigEvaluator:
         rest_poll_s: float = 5.0,
         bus_wait_s: float = 10.0,
         sleep: Callable[[float], None] = time.sleep,
+        prepare: Callable[[np.ndarray], None] | None = None,
     ) -> None:
         self.robot, self.journal, self.policy = robot, journal, policy
         self.commands = commands if commands is not None else queue.Queue()
@@ -74,6 +76,8 @@ class RigEvaluator:
         self.view = view or SessionView(joint_names=robot.morphology.joint_names)
         self.rest_poll_s, self.bus_wait_s, self._sleep = rest_poll_s, bus_wait_s, sleep
         self.generation = 0
+        self.prepare = prepare
+        self._timing = config.timing
 
     # -- Evaluator --------------------------------------------------------------
     def evaluate(self, genomes: Sequence[np.ndarray]) -> Iterator[Outcome]:
@@ -110,6 +114,8 @@ class RigEvaluator:
     def trial(self, genome: np.ndarray) -> Outcome:
         """One trial, after the operator's commands and a thermal rest; torque off when it returns."""
         self._between_trials()
+        if self.prepare is not None:
+            self.prepare(joint_trajectory(genome, self.robot.morphology, np.zeros(1), self._timing).q[0])
         view = self.view
         view.status = "walking"
         start = time.monotonic()
@@ -245,7 +251,7 @@ def run_rig_session(journal: Journal, rig: Rig, cfg: Config, live: bool = True) 
     commands: queue.Queue[str] = queue.Queue()
     evaluator = RigEvaluator(
         rig.robot, rig.odometer, journal, settings.trial_config(), cfg.safety, move_s=s.move_s, reference_every=s.reference_every,
-        reevaluate_elite=s.reevaluate_elite, view=view, commands=commands,
+        reevaluate_elite=s.reevaluate_elite, view=view, commands=commands, prepare=rig.prepare,
     )
     evaluator.generation = view.generation
 

@@ -15,9 +15,11 @@ from __future__ import annotations
 import contextlib
 import math
 import time
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass, replace
 from typing import Any
+
+import numpy as np
 
 from hilgait.morphology import AX18_TICK_RAD, morphology
 from hilgait.robot.interface import Odometer, Robot
@@ -35,6 +37,9 @@ class Rig:
     odometer: Odometer
     truth: Odometer | None = None  # the twin's ground truth, in a dry run
     handle: Any = None  # the virtual rig process, in a dry run (for fault injection)
+    # Before each trial, with the gait's start pose: the twin rebuilds its world there, so every
+    # trial (and every resumed session) is repeatable; real robots move there instead (None).
+    prepare: Callable[[np.ndarray], None] | None = None
 
 
 def calibrated_joint_map(jmap: JointMap, offsets_rad: tuple[float, ...]) -> JointMap:
@@ -46,6 +51,18 @@ def calibrated_joint_map(jmap: JointMap, offsets_rad: tuple[float, ...]) -> Join
         replace(j, zero_offset_ticks=j.zero_offset_ticks + round(j.direction * d / AX18_TICK_RAD)) for j, d in zip(jmap.joints, offsets_rad)
     )
     return replace(jmap, joints=joints)
+
+
+@contextlib.contextmanager
+def open_twin(morphology_name: str, gui: bool = False) -> Iterator[Rig]:
+    """The PyBullet twin behind the same runner: simulated time, ground-truth odometry."""
+    from hilgait.sim_twin.twin import TwinRobot
+
+    twin = TwinRobot(morphology(morphology_name), gui=gui)
+    try:
+        yield Rig(robot=twin, odometer=twin.odometer, truth=twin.odometer, prepare=twin.reset)
+    finally:
+        twin.close()
 
 
 @contextlib.contextmanager
@@ -105,6 +122,44 @@ class DryRunFaults:
     encoder_dropouts: tuple[tuple[float, float], ...] = ()  # (at s, for s) silent periods of the encoder
     lost_frames: float = 0.05  # fraction of camera frames dropped
     seed: int = 0
+
+
+def parse_dry_run_faults(text: str) -> DryRunFaults:
+    """``drop=0.01,corrupt=0.01,heat=2:66,silent=20:2,voltage=11.1,encoder_dropout=5:0.3,lost_frames=0.05,seed=1``.
+
+    heat = servo index:C (it starts that hot); silent and encoder_dropout = at s:for s
+    (encoder_dropout may repeat).
+    """
+    f: dict[str, Any] = {}
+    dropouts: list[tuple[float, float]] = []
+    for item in filter(None, (x.strip() for x in text.split(","))):
+        key, _, value = item.partition("=")
+        try:
+            if key in ("drop", "corrupt", "voltage", "lost_frames"):
+                f[key] = float(value)
+            elif key == "seed":
+                f[key] = int(value)
+            elif key in ("heat", "silent", "encoder_dropout"):
+                a, b = value.split(":")
+                pair = (int(a) if key == "heat" else float(a), float(b))
+                if key == "encoder_dropout":
+                    dropouts.append(pair)
+                else:
+                    f[key] = pair
+            else:
+                raise KeyError(key)
+        except (ValueError, KeyError):
+            raise ValueError(
+                f"--faults: cannot read {item!r}; use drop=F, corrupt=F, heat=SERVO:C, silent=AT:FOR, voltage=V, "
+                "encoder_dropout=AT:FOR, lost_frames=F, seed=N (comma-separated)"
+            ) from None
+    return DryRunFaults(encoder_dropouts=tuple(dropouts), **f)
+
+
+def faults_from_dict(d: dict[str, Any]) -> DryRunFaults:
+    """The JSON form a journal stores (lists for tuples) back into ``DryRunFaults``."""
+    fix = {k: (tuple(tuple(x) for x in v) if k == "encoder_dropouts" else tuple(v)) if isinstance(v, list) else v for k, v in d.items()}
+    return DryRunFaults(**fix)
 
 
 @contextlib.contextmanager
