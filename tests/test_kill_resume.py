@@ -1,0 +1,114 @@
+"""SIGKILL a running session at random moments, resume it each time: the final optimizer state
+is bit-for-bit the uninterrupted run's, no finished trial is repeated and none is lost."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from hilgait.trials.journal import Journal
+
+TWIN_FLAGS = ["--robot", "twin", "--morphology", "active", "--optimizer", "ga", "--pop", "8", "--gens", "4", "--periods", "3", "--warmup", "0", "--seed", "3"]
+
+
+def _hilgait(*args: str) -> list[str]:
+    return [sys.executable, "-m", "hilgait", *args]
+
+
+def _final_state(folder: Path) -> dict:
+    journal = Journal.open(folder)
+    try:
+        return journal.last_state()
+    finally:
+        journal.close()
+
+
+def _kill_and_resume(first: list[str], resume: list[str], folder: Path, kills: int, rng: np.random.Generator, window: tuple[float, float]) -> int:
+    """Start ``first``, SIGKILL it after a random delay, then resume with ``resume`` until a run completes."""
+    cmd, killed = first, 0
+    while True:
+        proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, env={**os.environ, "PYTHONUNBUFFERED": "1"})
+        if killed < kills:
+            try:
+                proc.wait(timeout=rng.uniform(*window))
+            except subprocess.TimeoutExpired:
+                proc.send_signal(signal.SIGKILL)
+                proc.wait()
+                killed += 1
+                cmd = resume if (folder / "journal.sqlite").exists() else first
+                continue
+        _, err = proc.communicate(timeout=300)
+        assert proc.returncode == 0, err.decode()
+        return killed
+
+
+def _check_journal(folder: Path, pop: int, gens: int) -> None:
+    journal = Journal.open(folder)
+    try:
+        valid = journal._db.execute("SELECT generation, slot, count(*) FROM trials WHERE valid = 1 GROUP BY generation, slot").fetchall()
+    finally:
+        journal.close()
+    assert len(valid) == pop * gens and all(n == 1 for _, _, n in valid)  # every slot once: none lost, none repeated
+
+
+def _timed(cmd: list[str]) -> float:
+    start = time.monotonic()
+    subprocess.run(cmd, check=True, capture_output=True, timeout=300)
+    return time.monotonic() - start
+
+
+def test_sigkill_anywhere_then_resume_gives_the_uninterrupted_state_twin_batch(tmp_path: Path) -> None:
+    whole = tmp_path / "whole"
+    took = _timed(_hilgait("evolve", *TWIN_FLAGS, "--workers", "1", "--out", str(whole)))
+    cut = tmp_path / "cut"
+    killed = _kill_and_resume(
+        _hilgait("evolve", *TWIN_FLAGS, "--workers", "1", "--out", str(cut)), _hilgait("evolve", "--resume", str(cut), "--workers", "1"),
+        cut, kills=3, rng=np.random.default_rng(20261213), window=(0.2 * took, 0.45 * took),
+    )
+    assert killed >= 2  # several kills, each at a random moment (a short remainder may finish first)
+    assert json.dumps(_final_state(cut), sort_keys=True) == json.dumps(_final_state(whole), sort_keys=True)
+    _check_journal(cut, 8, 4)
+
+
+def test_sigkill_an_on_robot_session_on_the_twin_then_resume(tmp_path: Path) -> None:
+    """The asyncio runner's path (rig sessions): each trial starts from the gait's pose, so resume is exact too."""
+    config = tmp_path / "twin.toml"
+    config.write_text('[rig]\nrobot = "twin"\nmorphology = "static"\n[session]\noptimizer = "cmaes"\npop = 6\ngens = 4\nperiods = 3\nwarmup_periods = 0\nmove_s = 0.2\nreference_every = 5\nseed = 2\n')
+    whole = tmp_path / "whole"
+    took = _timed(_hilgait("evolve", "--config", str(config), "--no-live", "--out", str(whole)))
+    cut = tmp_path / "cut"
+    killed = _kill_and_resume(
+        _hilgait("evolve", "--config", str(config), "--no-live", "--out", str(cut)), _hilgait("evolve", "--resume", str(cut), "--no-live"),
+        cut, kills=3, rng=np.random.default_rng(7), window=(0.2 * took, 0.45 * took),
+    )
+    assert killed >= 2  # several kills, each at a random moment (a short remainder may finish first)
+    assert json.dumps(_final_state(cut), sort_keys=True) == json.dumps(_final_state(whole), sort_keys=True)
+    _check_journal(cut, 6, 4)
+
+
+@pytest.mark.parametrize(
+    "text, field",
+    [
+        ('[session]\npop = "ten"\n', "[session].pop"),
+        ('[safety]\nstop_c = 80\n', "[safety].stop_c"),
+        ('[rig]\nmorphology = "tripod"\n', "[rig].morphology"),
+        ('[rig]\nmorphologyy = "active"\n', "unknown key 'morphologyy'"),
+        ('[session\npop = 4\n', "not valid TOML"),
+    ],
+)
+def test_a_broken_config_names_the_field_and_writes_nothing(tmp_path: Path, text: str, field: str) -> None:
+    config = tmp_path / "rig.toml"
+    config.write_text(text)
+    out = tmp_path / "session"
+    proc = subprocess.run(_hilgait("evolve", "--config", str(config), "--port", "/dev/null", "--out", str(out)), capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 2
+    assert field in proc.stderr and "Traceback" not in proc.stderr
+    assert not out.exists()
