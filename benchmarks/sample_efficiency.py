@@ -98,6 +98,10 @@ def main() -> None:
     args.out.mkdir(parents=True, exist_ok=True)
     results_path = args.out / "curves.json"
     results = json.loads(results_path.read_text()) if results_path.exists() else {}
+    stale = [k for k, v in results.items() if not (isinstance(v, dict) and "curve" in v)]
+    if stale:
+        print(f"ignoring {len(stale)} entries of an older format in {results_path}: {', '.join(stale)}")
+        results = {k: v for k, v in results.items() if k not in stale}
     if not args.report_only:
         dim = genome_length(morphology("active"))
         evaluator = make_evaluator("active", TrialConfig(), workers=args.workers)
