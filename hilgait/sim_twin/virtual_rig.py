@@ -24,6 +24,7 @@ import importlib
 import multiprocessing
 import os
 import select
+import threading
 import time
 import tty
 from collections.abc import Callable, Sequence
@@ -114,13 +115,15 @@ class RigHandle:
 
     def __init__(self, process: multiprocessing.process.BaseProcess, conn: Any, port: str, attachments: tuple[dict, ...], morphology_name: str) -> None:
         self._process, self._conn = process, conn
+        self._lock = threading.Lock()  # one request at a time: the camera thread asks for truth too
         self.port = port
         self.attachments = attachments
         self.morphology = morphology(morphology_name)
 
     def _ask(self, *message: Any) -> Any:
-        self._conn.send(message)
-        kind, value = self._conn.recv()
+        with self._lock:
+            self._conn.send(message)
+            kind, value = self._conn.recv()
         if kind == "error":
             raise RuntimeError(f"virtual rig: {value}")
         return value
@@ -275,7 +278,10 @@ class _Rig:
     def physics(self, now: float) -> None:
         if self.held:
             if not self.bus.torque().any():
+                idle = now - self.t0 - self.twin.sim_time  # since the last call
                 self.t0 = now - self.twin.sim_time
+                self.temps = thermal_step(self.temps, np.zeros_like(self.temps), idle)  # held servos cool
+                self._publish()
                 yaw, pitch = self.twin.hub_angles()
                 for a in self.attachments:  # a held robot is still: its sensors go on streaming
                     a.on_tick(now, yaw, pitch)

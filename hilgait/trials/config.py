@@ -33,6 +33,7 @@ class RigConfig:
     morphology: str = "active"
     port: str = ""  # serial port of the servo bus, e.g. /dev/ttyUSB0
     baud: int = 1_000_000
+    reply_margin_ms: float = 2.0  # extra wait for a servo's reply beyond wire time + latency timer (slow hosts, hubs)
     joint_map: str = ""  # JSON joint map; empty = the default map for the morphology
     calibration: str = ""  # calibration file; empty = uncalibrated defaults (0.55 m path radius)
     encoder_port: str = ""  # hub encoder's serial port; empty = no encoder
@@ -42,6 +43,7 @@ class RigConfig:
         _one_of("robot", self.robot, ("dynamixel", "twin"))
         _one_of("morphology", self.morphology, MORPHOLOGIES)
         _positive("baud", self.baud)
+        _positive("reply_margin_ms", self.reply_margin_ms)
 
 
 def check_safety(policy: SafetyPolicy) -> None:

@@ -238,7 +238,7 @@ def seeds_from(folder: str, morphology_name: str, n: int) -> tuple[tuple[float, 
     return tuple(out)
 
 
-def run_rig_session(journal: Journal, rig: Rig, cfg: Config, live: bool = True) -> Optimizer:
+def run_rig_session(journal: Journal, rig: Rig, cfg: Config, live: bool = True, commands: queue.Queue[str] | None = None) -> Optimizer:
     """Evolve on the rig (or a dry run) until done; every trial journaled; raises ``SessionStopped`` to pause it."""
     settings = SessionSettings.from_dict(journal.settings())
     s = cfg.session
@@ -248,7 +248,7 @@ def run_rig_session(journal: Journal, rig: Rig, cfg: Config, live: bool = True) 
         generations=settings.gens, joint_names=rig.robot.morphology.joint_names, remaining_trials=max(0, settings.pop * settings.gens - valid),
         generation=len(journal.generations()),
     )
-    commands: queue.Queue[str] = queue.Queue()
+    commands = commands if commands is not None else queue.Queue()
     evaluator = RigEvaluator(
         rig.robot, rig.odometer, journal, settings.trial_config(), cfg.safety, move_s=s.move_s, reference_every=s.reference_every,
         reevaluate_elite=s.reevaluate_elite, view=view, commands=commands, prepare=rig.prepare,

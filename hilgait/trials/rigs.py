@@ -94,7 +94,7 @@ def open_hardware(cfg: Config, port: str | None = None) -> Iterator[Rig]:
             encoder = stack.enter_context(HubEncoder(rig.encoder_port, cal.hub.counts_per_lap, cal.hub.path_radius))
         if rig.camera:
             camera = stack.enter_context(_camera_feed(rig.camera, cal))
-        robot = DynamixelRobot(port, morph, jmap, baud=rig.baud, safety=cfg.safety)
+        robot = DynamixelRobot(port, morph, jmap, baud=rig.baud, safety=cfg.safety, margin_ms=rig.reply_margin_ms)
         yield Rig(robot=robot, odometer=FusedOdometer(encoder=encoder, camera=camera))
 
 

@@ -277,7 +277,12 @@ class TrialRunner:
         if not clock.realtime:
             return  # simulated time: the control task reads the odometer every tick
         while not done.is_set():
-            if self.log.phase != "move":  # the filter may still be waking up while the legs move into pose
+            if self.log.phase == "move":
+                try:  # feed the filter while the legs move into pose; it may still be waking up
+                    self._hub()
+                except TrackingLost:
+                    pass
+            else:
                 self._hub()
             await asyncio.sleep(1.0 / self.odometry_hz)
 

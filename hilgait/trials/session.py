@@ -56,6 +56,7 @@ class SessionSettings:
         n = genome_length(morphology(self.morphology)) if self.morphology in MORPHOLOGIES else 0
         if any(len(g) != n for g in self.seed_genomes) or len(self.seed_genomes) > self.pop:
             raise ValueError(f"seed genomes must be at most pop = {self.pop} genomes of {n} genes for {self.morphology}")
+        self.new_optimizer()  # refuse an impossible budget (e.g. a GA population < 4) before any folder exists
         if self.morphology not in MORPHOLOGIES:
             raise ValueError(f"unknown morphology {self.morphology!r}: choose one of {', '.join(MORPHOLOGIES)}")
         if self.optimizer not in OPTIMIZERS:
