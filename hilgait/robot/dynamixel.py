@@ -191,11 +191,11 @@ class ServoInfo:
     torque_enabled: bool
 
 
-def scan(bus: Bus, ids: range | tuple[int, ...] = range(0, 254)) -> list[ServoInfo]:
-    """Ping ``ids`` and describe each servo that answers."""
+def scan(bus: Bus, ids: range | tuple[int, ...] = range(0, 254), tries: int = 2) -> list[ServoInfo]:
+    """Ping ``ids`` (each up to ``tries`` times: one lost reply must not hide a servo) and describe each that answers."""
     found = []
     for i in ids:
-        model = bus.ping(i)
+        model = next((m for m in (bus.ping(i) for _ in range(tries)) if m is not None), None)
         if model is None:
             continue
         found.append(ServoInfo(

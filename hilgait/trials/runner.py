@@ -40,9 +40,8 @@ from hilgait.robot.encoder import StaleOdometry
 from hilgait.robot.faults import BusError, LoadStop, RobotError, ServoFault, ThermalStop, VoltageStop
 from hilgait.robot.interface import HubReading, Odometer, Robot
 from hilgait.robot.safety import Telemetry
-from hilgait.trials.fitness import fitness
 from hilgait.trials.parallel import Outcome
-from hilgait.trials.trial import TrialConfig, TrialResult, score_ticks
+from hilgait.trials.trial import TrialConfig, TrialResult, result_from_ticks
 
 
 class TrialStopped(Exception):
@@ -250,17 +249,8 @@ class TrialRunner:
             if k < total:
                 await clock.io(robot.write, traj.q[k + 1])
                 await clock.advance_until(t0 + times[k + 1])
-        dpos, travel, angle = score_ticks(cfg, positions, arc, pitch)
-        dist = float(dpos.sum())
         log.distance_sigma = float(math.hypot(sigma[first], sigma[-1]))
-        return TrialResult(
-            fitness=fitness(dpos, travel, angle),
-            distance=dist,
-            speed=dist / (cfg.periods * cfg.timing.period),
-            joint_travel=float(travel.sum()),
-            clamped=scored.clamped,
-            period_distance=tuple(float(d) for d in dpos),
-        )
+        return result_from_ticks(cfg, positions, arc, pitch, scored.clamped)
 
     def _hub(self) -> HubReading:
         try:

@@ -85,6 +85,11 @@ def run_trial(robot: Robot, odometer: Odometer, genome: object, config: TrialCon
         if k < total:
             robot.write(traj.q[k + 1])
             clock.sleep_until(t0 + times[k + 1])
+    return result_from_ticks(config, positions, arc, pitch, scored.clamped)
+
+
+def result_from_ticks(config: TrialConfig, positions: np.ndarray, arc: np.ndarray, pitch: np.ndarray, clamped: int) -> TrialResult:
+    """Score a trial's per-tick records (Eq. 2 over the scored periods) into its result."""
     dpos, travel, angle = score_ticks(config, positions, arc, pitch)
     dist = float(dpos.sum())
     return TrialResult(
@@ -92,6 +97,6 @@ def run_trial(robot: Robot, odometer: Odometer, genome: object, config: TrialCon
         distance=dist,
         speed=dist / (config.periods * config.timing.period),
         joint_travel=float(travel.sum()),
-        clamped=scored.clamped,
+        clamped=clamped,
         period_distance=tuple(float(d) for d in dpos),
     )
