@@ -29,7 +29,7 @@ import numpy as np
 
 from hilgait.gait.controller import joint_trajectory
 from hilgait.gait.genome import default_genome
-from hilgait.robot.faults import BusError, SafetyStop
+from hilgait.robot.faults import BusError, RobotError, SafetyStop
 from hilgait.robot.interface import Odometer, Robot
 from hilgait.robot.safety import SafetyPolicy, Telemetry, check_start, cool_enough, needs_rest
 from hilgait.optimizer import Optimizer
@@ -38,7 +38,7 @@ from hilgait.trials.journal import Journal
 from hilgait.trials.live import SessionView, live_view
 from hilgait.trials.parallel import Outcome
 from hilgait.trials.rigs import Rig
-from hilgait.trials.runner import TrialRunner
+from hilgait.trials.runner import TrialLog, TrialRunner, reason_for
 from hilgait.trials.session import SessionSettings, run_session
 from hilgait.trials.trial import TrialConfig
 
@@ -119,8 +119,15 @@ class RigEvaluator:
         view = self.view
         view.status = "walking"
         start = time.monotonic()
-        with self.robot:
-            outcome, log = asyncio.run(self._run_with_view(genome))
+        ran: tuple[Outcome, TrialLog] | None = None
+        try:
+            with self.robot:  # torque on; its exit turns torque off on every path
+                ran = asyncio.run(self._run_with_view(genome))
+        except RobotError as exc:
+            if ran is not None:  # the trial ran, but torque-off could not be confirmed: stop everything
+                raise SessionStopped(f"{exc}; the journal is consistent, --resume when the robot is safe") from None
+            ran = Outcome(None, valid=False, reason=reason_for(exc)), TrialLog()  # would not start: re-run later
+        outcome, log = ran
         view.trial_seconds.append(time.monotonic() - start)
         view.trial += 1
         view.remaining_trials = max(0, view.remaining_trials - 1)
