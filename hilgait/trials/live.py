@@ -65,7 +65,7 @@ class SessionView:
         if self.temperature is not None and len(self.joint_names):
             temps.add_row(*[f"{t:.0f} C" for t in self.temperature])
         faults = "\n".join(self.faults) if self.faults else "none"
-        keys = "keys: " + "  ".join(f"[{k}] {v}" for k, v in KEYS.items())
+        keys = "keys: " + "  ".join(f"\\[{k}] {v}" for k, v in KEYS.items())  # \[ : a literal bracket, not rich markup
         return Panel(Group(head, temps, f"last faults:\n{faults}", f"battery {self.voltage:.1f} V", keys), title=self.title)
 
 

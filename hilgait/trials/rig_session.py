@@ -13,8 +13,11 @@ through the same runner). Around every trial it:
   already re-walk it), journaled as checks the optimizer never sees, to see
   drift from the battery, wear and heat.
 
-Torque is on only inside each trial's ``with robot:``; every way out of a
-trial or of the session turns it off.
+Torque stays on from one trial to the next, so the robot does not drop onto
+its support and stand up again for every trial (and the stall watch does not
+mistake standing up for a blocked joint); it goes off for rests and pauses,
+after a trial stopped by the robot (heat, a fault, the bus), and on every way
+out of the session (``close``, which ``run_rig_session`` always calls).
 """
 
 from __future__ import annotations
@@ -78,6 +81,7 @@ class RigEvaluator:
         self.generation = 0
         self.prepare = prepare
         self._timing = config.timing
+        self._torque = False
 
     # -- Evaluator --------------------------------------------------------------
     def evaluate(self, genomes: Sequence[np.ndarray]) -> Iterator[Outcome]:
@@ -88,7 +92,19 @@ class RigEvaluator:
             yield self.trial(genome)
 
     def close(self) -> None:
-        """Nothing to release: the caller owns the robot and the odometer."""
+        """Torque off (the caller owns the robot and the odometer and closes them)."""
+        self.torque_off()
+
+    def torque_on(self) -> None:
+        if not self._torque:
+            self.robot.__enter__()  # the driver cleans up after itself when this raises
+            self._torque = True
+
+    def torque_off(self) -> None:
+        """Every servo limp; raises (the driver's ``BusError``) if that could not be confirmed."""
+        if self._torque:
+            self._torque = False
+            self.robot.__exit__(None, None, None)
 
     def on_generation(self, generation: int, optimizer_name: str) -> None:
         """After generation ``generation``: re-walk the best genome so far, unless the optimizer already does."""
@@ -119,15 +135,18 @@ class RigEvaluator:
         view = self.view
         view.status = "walking"
         start = time.monotonic()
-        ran: tuple[Outcome, TrialLog] | None = None
         try:
-            with self.robot:  # torque on; its exit turns torque off on every path
-                ran = asyncio.run(self._run_with_view(genome))
-        except RobotError as exc:
-            if ran is not None:  # the trial ran, but torque-off could not be confirmed: stop everything
-                raise SessionStopped(f"{exc}; the journal is consistent, --resume when the robot is safe") from None
-            ran = Outcome(None, valid=False, reason=reason_for(exc)), TrialLog()  # would not start: re-run later
-        outcome, log = ran
+            self.torque_on()
+        except RobotError as exc:  # would not start (bus silent, a servo fault, too hot): re-run later
+            outcome, log = Outcome(None, valid=False, reason=reason_for(exc)), TrialLog()
+        else:
+            try:
+                outcome, log = asyncio.run(self._run_with_view(genome))
+            except BaseException:  # Ctrl-C, SIGTERM (SystemExit), a bug: limp first, then let it go
+                self._torque_off_or_stop()
+                raise
+            if not outcome.valid and not (outcome.reason or "").startswith(("tracking lost", "skipped")):
+                self._torque_off_or_stop()  # the robot stopped the trial: re-verify it before the next one
         view.trial_seconds.append(time.monotonic() - start)
         view.trial += 1
         view.remaining_trials = max(0, view.remaining_trials - 1)
@@ -139,6 +158,12 @@ class RigEvaluator:
         if self.runner.aborted:
             raise SessionStopped("aborted by the operator")
         return replace(outcome, extra=log.summary())
+
+    def _torque_off_or_stop(self) -> None:
+        try:
+            self.torque_off()
+        except RobotError as exc:
+            raise SessionStopped(f"{exc}; the journal is consistent, --resume when the robot is safe") from None
 
     async def _run_with_view(self, genome: np.ndarray):
         """The trial, with a small task copying live numbers into the view twice a second."""
@@ -166,6 +191,7 @@ class RigEvaluator:
         if tel is None:
             return
         if needs_rest(tel, self.policy):
+            self._torque_off_or_stop()
             tel = self._rest(tel)
         try:
             check_start(tel, self.policy)
@@ -184,6 +210,8 @@ class RigEvaluator:
             if command == "abort":
                 raise SessionStopped("aborted by the operator")
             paused = command == "pause" or (paused and command != "resume")
+            if paused:
+                self._torque_off_or_stop()
             self.view.status = "paused: press r to resume" if paused else "walking"
             self.runner.paused = paused
 
@@ -251,7 +279,8 @@ def run_rig_session(journal: Journal, rig: Rig, cfg: Config, live: bool = True, 
     s = cfg.session
     valid, _ = journal.count_trials()
     view = SessionView(
-        title=f"hilgait: {settings.morphology}, {settings.optimizer}, pop {settings.pop} x {settings.gens} on the {settings.robot}",
+        title=f"hilgait: {settings.morphology}, {settings.optimizer}, pop {settings.pop} x {settings.gens}, "
+        + ("dry run (virtual rig)" if rig.handle is not None else f"on the {settings.robot}"),
         generations=settings.gens, joint_names=rig.robot.morphology.joint_names, remaining_trials=max(0, settings.pop * settings.gens - valid),
         generation=len(journal.generations()),
     )
@@ -267,4 +296,7 @@ def run_rig_session(journal: Journal, rig: Rig, cfg: Config, live: bool = True, 
         evaluator.on_generation(g, settings.optimizer)
 
     with live_view(view, commands, enabled=live):
-        return run_session(journal, evaluator, on_generation=on_generation, max_attempts=s.max_attempts)
+        try:
+            return run_session(journal, evaluator, on_generation=on_generation, max_attempts=s.max_attempts)
+        finally:
+            evaluator.close()  # torque off on every way out
