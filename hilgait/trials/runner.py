@@ -44,6 +44,9 @@ from hilgait.trials.parallel import Outcome
 from hilgait.trials.trial import TrialConfig, TrialResult, result_from_ticks
 
 
+MAX_OVERRUN = 0.2  # a trial whose scored part runs > 20% longer than planned (late ticks) is invalid
+
+
 class TrialStopped(Exception):
     """Ends a trial early; ``reason`` goes into the journal."""
 
@@ -233,7 +236,10 @@ class TrialRunner:
         sigma = np.empty(total + 1)
         first = cfg.warmup_periods * n
         t0 = clock.now()
+        t_first = t0
         for k in range(total + 1):
+            if k == first:
+                t_first = clock.now()
             log.lateness.append(clock.now() - (t0 + times[k]))
             positions[k] = (await clock.io(robot.read)).position
             # Scoring needs the hub exactly at period boundaries; in real time the odometry task
@@ -250,6 +256,15 @@ class TrialRunner:
                 await clock.io(robot.write, traj.q[k + 1])
                 await clock.advance_until(t0 + times[k + 1])
         log.distance_sigma = float(math.hypot(sigma[first], sigma[-1]))
+        # A late tick delays every later one (the gait runs slower, it never skips): fitness is per
+        # gait period and unaffected, but a badly dilated trial is a different, slower gait.
+        planned = cfg.periods * cfg.timing.period
+        took = clock.now() - t_first
+        if took > (1.0 + MAX_OVERRUN) * planned:
+            raise TrialStopped(
+                f"control loop overrun: {planned:.1f} s of scored walking took {took:.1f} s "
+                f"(median tick {1e3 * float(np.median(log.lateness)):.0f} ms late): the host is overloaded, close other programs"
+            )
         return result_from_ticks(cfg, positions, arc, pitch, scored.clamped)
 
     def _hub(self) -> HubReading:
