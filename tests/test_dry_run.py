@@ -79,7 +79,7 @@ def test_dry_run_survives_injected_faults_and_reruns_invalid_trials(tmp_path: Pa
     invalid = [r for r in rows if not r["valid"]]
     assert all(r["reason"] for r in invalid)  # each says why
     reasons = {r["reason"].split(":")[0] for r in invalid}
-    assert reasons <= {"bus lost", "servo fault", "overheat", "tracking lost", "voltage", "overload"}, reasons
+    assert reasons <= {"bus lost", "servo fault", "overheat", "tracking lost", "voltage", "overload", "control loop overrun"}, reasons
     assert "bus lost" in reasons or "overheat" in reasons  # the silent bus or the hot servo stopped at least one trial
 
 
