@@ -73,12 +73,13 @@ def report(results: dict, methods: list[str], out: Path) -> str:
             v = np.array([r[c - 1] for r in runs if len(r) >= c])
             cells.append("" if v.size == 0 else f"{v.mean():.1f}" + (f" +/- {v.std():.1f} (n={v.size})" if v.size > 1 else " (n=1)"))
         lines.append(f"| {method} | " + " | ".join(cells) + " |")
-        n_common = min(len(r) for r in runs)
+        # one curve per method: the mean over all seeds while they all ran, then the longest run alone
+        n_common, tail = min(len(r) for r in runs), max(runs, key=len)
         common = np.array([r[:n_common] for r in runs])
-        curves[f"{method} ({len(runs)} seeds)"] = (np.arange(1, n_common + 1), common.mean(axis=0), common.std(axis=0))
-        longer = [r for r in runs if len(r) > n_common]
-        for r in longer:
-            curves[f"{method} (1 seed, to {len(r):,})"] = (np.arange(1, len(r) + 1), np.array(r), np.zeros(len(r)))
+        mean = np.concatenate([common.mean(axis=0), tail[n_common:]])
+        std = np.concatenate([common.std(axis=0), np.zeros(len(tail) - n_common)])
+        label = f"{method} ({len(runs)} seeds" + (f" to {n_common:,}, 1 to {len(tail):,})" if len(tail) > n_common else ")")
+        curves[label] = (np.arange(1, len(tail) + 1), mean, std)
     table = "\n".join(lines)
     (out / "table.md").write_text(table + "\n")
     sample_efficiency_plot(curves, out / "sample_efficiency.png", "twin, active: best fitness so far")
