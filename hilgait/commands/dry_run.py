@@ -44,7 +44,6 @@ def run(args: argparse.Namespace) -> int:
     base["session"].update(optimizer=args.optimizer, pop=args.pop, gens=args.gens, periods=args.periods, warmup_periods=args.warmup, seed=args.seed)
     cfg = parse_config(base, "dry-run")
     folder = args.out or Path("logs") / f"{time.strftime('%Y%m%d-%H%M%S')}-dryrun-{args.morphology}"
-    journal = start_session(folder, cfg)
-    journal.put_meta("dry_run", asdict(faults))
+    journal = start_session(folder, cfg, dry_run=asdict(faults))
     print(f"dry run: {args.morphology}, {args.optimizer} pop {args.pop} x {args.gens}, {args.periods} scored periods a trial, faults: {args.faults or 'none'}")
     return finish_on_robot(journal, cfg, folder, lambda c: open_dry_run(c.rig.morphology, faults, c.safety), live=not args.no_live)

@@ -30,6 +30,7 @@ from __future__ import annotations
 
 import csv
 import json
+import os
 import sqlite3
 import time
 from pathlib import Path
@@ -78,15 +79,33 @@ class Journal:
         self.folder, self._db = folder, conn
 
     @classmethod
-    def create(cls, folder: str | Path, settings: dict[str, Any]) -> Journal:
+    def create(cls, folder: str | Path, settings: dict[str, Any], meta: dict[str, Any] | None = None) -> Journal:
+        """A new journal holding ``settings`` (and ``meta``), created atomically.
+
+        It is written under a temporary name and renamed into place, so a kill at
+        any moment leaves either no journal or a complete one, never one without
+        its settings.
+        """
         folder = Path(folder)
         if (folder / JOURNAL).exists():
             raise JournalError(f"{folder} already holds a session: use --resume {folder} or choose another --out")
         folder.mkdir(parents=True, exist_ok=True)
-        journal = cls(folder, cls._connect(folder / JOURNAL))
-        with journal._db:
-            journal._db.execute("INSERT INTO settings (id, json) VALUES (0, ?)", (json.dumps(settings, sort_keys=True),))
-        return journal
+        tmp = folder / (JOURNAL + ".new")
+        for stale in (tmp, Path(f"{tmp}-wal"), Path(f"{tmp}-shm")):
+            stale.unlink(missing_ok=True)  # left by a create that was killed
+        db = cls._connect(tmp)
+        with db:
+            db.execute("INSERT INTO settings (id, json) VALUES (0, ?)", (json.dumps(settings, sort_keys=True),))
+            for key, value in (meta or {}).items():
+                db.execute("INSERT INTO meta (key, json) VALUES (?, ?)", (key, json.dumps(value, sort_keys=True)))
+        db.close()  # checkpoints the WAL into the file
+        os.replace(tmp, folder / JOURNAL)
+        dir_fd = os.open(folder, os.O_RDONLY)
+        try:
+            os.fsync(dir_fd)  # the rename itself survives a power cut
+        finally:
+            os.close(dir_fd)
+        return cls(folder, cls._connect(folder / JOURNAL))
 
     @classmethod
     def open(cls, folder: str | Path) -> Journal:

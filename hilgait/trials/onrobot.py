@@ -29,14 +29,11 @@ def config_to_dict(cfg: Config) -> dict[str, Any]:
     return d
 
 
-def start_session(folder: Path, cfg: Config, calibration_text: str = "") -> Journal:
-    """A new session folder holding the settings, the full config and the calibration used."""
+def start_session(folder: Path, cfg: Config, calibration_text: str = "", **meta: Any) -> Journal:
+    """A new session folder holding the settings, the full config and the calibration used (one atomic write)."""
     seeds = seeds_from(cfg.session.seed_from, cfg.rig.morphology, cfg.session.pop)
     settings = settings_for(cfg, seeds)  # validates before anything is written
-    journal = Journal.create(folder, settings.to_dict())
-    journal.put_meta("config", config_to_dict(cfg))
-    journal.put_meta("calibration", calibration_text)
-    return journal
+    return Journal.create(folder, settings.to_dict(), {"config": config_to_dict(cfg), "calibration": calibration_text, **meta})
 
 
 def resume_session(folder: Path) -> tuple[Journal, Config]:
