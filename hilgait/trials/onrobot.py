@@ -50,6 +50,16 @@ def run_folder(journal: Journal, cfg: Config, open_rig: RigOpener, live: bool = 
     try:
         with open_rig(cfg) as rig:
             opt = run_rig_session(journal, rig, cfg, live=live)
-    finally:
-        files = export_session(journal) if journal.count_trials() != (0, 0) else {}
-    return opt, files
+    except BaseException:
+        _export_quietly(journal)  # the CSVs and best.json as far as the session got; the error goes on
+        raise
+    return opt, export_session(journal)
+
+
+def _export_quietly(journal: Journal) -> None:
+    if journal.count_trials() == (0, 0):
+        return
+    try:
+        export_session(journal)
+    except Exception as exc:  # never hide why the session stopped behind an export problem
+        print(f"(could not export the session files: {exc})")
