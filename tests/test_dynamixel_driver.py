@@ -167,3 +167,19 @@ def test_a_whole_trial_never_trips_the_servos_angle_limit(rig) -> None:
     cw, ccw = default_joint_map(ACTIVE).tick_limits
     goals = np.array(rig.truth().goal_ticks)
     assert (goals >= cw).all() and (goals <= ccw).all()
+
+
+def test_telemetry_reads_a_servo_past_its_temperature_limit(rig) -> None:
+    """Between trials a resting session must watch a hot servo cool; its overheating bit is the reading, not a fault."""
+    rig.reset()
+    rig.inject(heat=(1, 80.0))  # above the AX's 75 C limit: every reply carries the overheating bit
+    try:
+        robot = DynamixelRobot(rig.port, ACTIVE)
+        robot.bus.open()
+        with pytest.raises(ServoFault, match="overheating"):  # an ordinary read reports the fault ...
+            robot.bus.read_bytes(2, 36, 2)
+        robot.bus.close()
+        tel = robot.telemetry()  # ... telemetry reads the temperature through it
+        assert tel.temperature_c[1] >= 75.0
+    finally:
+        rig.inject(heat=(1, 30.0))

@@ -66,6 +66,7 @@ class AxPort(PortHandler):
 
 
 _RETRY = (COMM_RX_TIMEOUT, COMM_RX_CORRUPT)
+HEALTH_BITS = int(ErrorBits.OVERHEATING | ErrorBits.INPUT_VOLTAGE | ErrorBits.OVERLOAD)
 
 
 class Bus:
@@ -90,8 +91,8 @@ class Bus:
         if self.port.is_open:
             self.port.closePort()
 
-    def _call(self, what: str, servo_id: int, fn, *args):  # noqa: ANN001
-        """Run one SDK transaction with retries; returns (data, error)."""
+    def _call(self, what: str, servo_id: int, fn, *args, tolerate: int = 0):  # noqa: ANN001
+        """Run one SDK transaction with retries; returns (data, error). Error bits in ``tolerate`` do not raise."""
         result, error, data = COMM_RX_TIMEOUT, 0, None
         for _ in range(self.retries + 1):
             try:
@@ -115,7 +116,7 @@ class Bus:
             raise BusError(f"{self.name}: {what} servo {servo_id}: {self.packet.getTxRxResult(result)} after {self.retries + 1} tries; check power and cabling")
         if error & ErrorBits.CHECKSUM:
             raise BusError(f"{self.name}: {what} servo {servo_id}: checksum errors after {self.retries + 1} tries; check cabling")
-        if error & 0x7F:
+        if error & 0x7F & ~tolerate:
             raise ServoFault(servo_id, error)
         return data, error
 
@@ -133,8 +134,8 @@ class Bus:
         data, _ = self._call(f"read {size} B at {address} from", servo_id, self.packet.readTxRx, address, size)
         return int.from_bytes(bytes(data[:size]), "little")
 
-    def read_bytes(self, servo_id: int, address: int, size: int) -> bytes:
-        data, _ = self._call(f"read {size} B at {address} from", servo_id, self.packet.readTxRx, address, size)
+    def read_bytes(self, servo_id: int, address: int, size: int, tolerate: int = 0) -> bytes:
+        data, _ = self._call(f"read {size} B at {address} from", servo_id, self.packet.readTxRx, address, size, tolerate=tolerate)
         return bytes(data[:size])
 
     def write(self, servo_id: int, address: int, size: int, value: int) -> None:
@@ -392,8 +393,8 @@ class DynamixelRobot:
         self._telemetry_step(t)
         return JointState(t=t, position=self.joint_map.to_rad(ticks), velocity=velocity, effort=effort)
 
-    def _read_health(self, k: int) -> None:
-        raw = self.bus.read_bytes(self._ids[k], REG["present_load"].address, 4)  # load (2), voltage, temperature
+    def _read_health(self, k: int, tolerate: int = 0) -> None:
+        raw = self.bus.read_bytes(self._ids[k], REG["present_load"].address, 4, tolerate)  # load (2), voltage, temperature
         self._load[k] = self._sign[k] * float(ax18.load_raw_to_nm(int.from_bytes(raw[0:2], "little")))
         self._volt[k] = ax18.voltage_raw_to_v(raw[2])
         self._temp[k] = ax18.temperature_raw_to_c(raw[3])
@@ -420,7 +421,9 @@ class DynamixelRobot:
             self.bus.open()
         try:
             for k in range(len(self._ids)):
-                self._read_health(k)
+                # A hot or under-volted servo sets those bits in every reply until it recovers:
+                # here they are the very readings asked for, not a fault.
+                self._read_health(k, tolerate=HEALTH_BITS)
         finally:
             if opened:
                 self.bus.close()

@@ -32,7 +32,7 @@ import numpy as np
 
 from hilgait.gait.controller import joint_trajectory
 from hilgait.gait.genome import default_genome
-from hilgait.robot.faults import BusError, RobotError, SafetyStop
+from hilgait.robot.faults import RobotError, SafetyStop
 from hilgait.robot.interface import Odometer, Robot
 from hilgait.robot.safety import SafetyPolicy, Telemetry, check_start, cool_enough, needs_rest
 from hilgait.optimizer import Optimizer
@@ -223,7 +223,7 @@ class RigEvaluator:
         while True:
             try:
                 return read()
-            except BusError as exc:
+            except RobotError as exc:  # the bus, or a servo fault other than heat and voltage
                 if time.monotonic() > deadline:
                     raise SessionStopped(f"bus lost for {self.bus_wait_s:.0f} s ({exc}); check the cable and power, then --resume") from None
                 self.view.faults.append(f"between trials: {exc}")
