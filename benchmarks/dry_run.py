@@ -48,6 +48,9 @@ def main() -> None:
     print(f"{len(rows)} trials ({valid} valid), {took:.1f} s: {3600 * len(rows) / took:.0f} trials per hour (15.5 s of walking each)")
     print(f"control tick lateness per trial, ms: p50 {np.round(p50, 2).tolist()}  p99 {np.round(p99, 2).tolist()}")
     print(f"median over trials: p50 {np.median(p50):.2f} ms, p99 {np.median(p99):.2f} ms")
+    for r in rows:
+        if not r["valid"]:
+            print(f"invalid trial {r['id']}: {r['reason']}")
 
 
 if __name__ == "__main__":
