@@ -7,7 +7,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from hilgait.morphology import AX18_TICK_RAD, morphology
+from hilgait.morphology import AX18_TICK_RAD
 from hilgait.robot import ax18
 from hilgait.robot.faults import ErrorBits, ServoFault
 from hilgait.robot.protocol1 import (

@@ -218,7 +218,7 @@ def _toml(v: object) -> str:
 
 
 def dumps(cal: Calibration) -> str:
-    lines = [f"# hilgait calibration (see docs/calibration.md)", f"version = {cal.version}"]
+    lines = ["# hilgait calibration (see docs/calibration.md)", f"version = {cal.version}"]
     for name in ("hub", "camera", "marker", "joints"):
         section = getattr(cal, name)
         if section is None:

@@ -29,7 +29,7 @@ from hilgait.morphology import (
     Morphology,
 )
 from hilgait.robot.interface import HubReading, JointState
-from hilgait.sim_twin.rig import HUB_JOINTS, layout, rig_urdf
+from hilgait.sim_twin.rig import HUB_JOINTS, rig_urdf
 
 @contextlib.contextmanager
 def _quiet_stdio() -> Iterator[None]:
