@@ -128,7 +128,7 @@ class RigEvaluator:
         return outcome
 
     def trial(self, genome: np.ndarray) -> Outcome:
-        """One trial, after the operator's commands and a thermal rest; torque off when it returns."""
+        """One trial, after the operator's commands and a thermal rest; torque stays on unless the robot stopped it."""
         self._between_trials()
         if self.prepare is not None:
             self.prepare(joint_trajectory(genome, self.robot.morphology, np.zeros(1), self._timing).q[0])
