@@ -44,6 +44,11 @@ def rng_from_state(state: dict[str, Any]) -> np.random.Generator:
     return np.random.Generator(bit_generator)
 
 
+def budget_stop(generation: int, generations: int) -> list[str]:
+    """The generation budget's stop reason, the same for every optimizer."""
+    return [f"generations: {generation} >= {generations}"] if generation >= generations else []
+
+
 def to_list(a: np.ndarray) -> list:
     """Floats as JSON numbers (``repr`` round-trips float64 exactly)."""
     return np.asarray(a, dtype=float).tolist()

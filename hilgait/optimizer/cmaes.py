@@ -18,7 +18,7 @@ from typing import Any
 
 import numpy as np
 
-from hilgait.optimizer.base import check_state, check_tell, rng_from_state, rng_state, to_list
+from hilgait.optimizer.base import budget_stop, check_state, check_tell, rng_from_state, rng_state, to_list
 
 
 class CMAES:
@@ -78,7 +78,7 @@ class CMAES:
         self.generation += 1
 
     def stop(self) -> list[str]:
-        reasons = [f"generations: {self.generation} >= {self.generations}"] if self.generation >= self.generations else []
+        reasons = budget_stop(self.generation, self.generations)
         reasons += [f"cma {k}: {v}" for k, v in self._es.stop().items() if k != "maxiter"]
         return reasons
 

@@ -39,7 +39,7 @@ from typing import Any
 
 import numpy as np
 
-from hilgait.optimizer.base import check_state, check_tell, rng_from_state, rng_state, to_list
+from hilgait.optimizer.base import budget_stop, check_state, check_tell, rng_from_state, rng_state, to_list
 
 ORIGINS = ("random", "elite", "parent", "child", "novelty")
 
@@ -126,7 +126,7 @@ class PaperGA:
         self.generation += 1
 
     def stop(self) -> list[str]:
-        return [f"generations: {self.generation} >= {self.generations}"] if self.generation >= self.generations else []
+        return budget_stop(self.generation, self.generations)
 
     def state(self) -> dict[str, Any]:
         return {

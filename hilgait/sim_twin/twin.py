@@ -66,11 +66,6 @@ VELOCITY_GAIN = 1.0
 SERVO_DAMPING = AX18_STALL_TORQUE_NM / AX18_MAX_SPEED_RAD_S
 
 
-def quantize(q: np.ndarray) -> np.ndarray:
-    """Round angles to the AX-18's tick (0.29 deg), as the servo's goal and present position do."""
-    return np.round(np.asarray(q, dtype=float) / AX18_TICK_RAD) * AX18_TICK_RAD
-
-
 def tick_limits(lower: np.ndarray, upper: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """The first and last whole tick inside each joint's limits."""
     return np.ceil(np.asarray(lower) / AX18_TICK_RAD - 1e-9), np.floor(np.asarray(upper) / AX18_TICK_RAD + 1e-9)
