@@ -20,10 +20,10 @@ from pathlib import Path
 
 import numpy as np
 
-from hilgait.trials.config import parse_config
-from hilgait.trials.onrobot import start_session
-from hilgait.trials.rig_session import run_rig_session
-from hilgait.trials.rigs import open_dry_run
+from hilgait.trials.session.config import parse_config
+from hilgait.trials.app.onrobot import start_session
+from hilgait.trials.app.onrobot import run_rig_session
+from hilgait.trials.app.rigs import open_dry_run
 
 
 def main() -> None:

@@ -20,16 +20,17 @@ from pathlib import Path
 
 import numpy as np
 
-from hilgait.trials.journal import Journal
-from hilgait.trials.parallel import make_evaluator
-from hilgait.trials.session import SessionSettings, run_session
+from hilgait.trials.session.journal import Journal
+from hilgait.trials.evaluation.twin import make_evaluator
+from hilgait.trials.session.loop import run_session
+from hilgait.trials.session.settings import SessionSettings
 
 HOURS = (1, 2, 4)
 
 
 def best_speed_curve(settings: SessionSettings, workers: int) -> np.ndarray:
     folder = Path(tempfile.mkdtemp()) / "s"
-    journal = Journal.create(folder, settings.to_dict())
+    journal = Journal.create(folder, settings)
     evaluator = make_evaluator(settings.morphology, settings.trial_config(), workers, None)
     try:
         run_session(journal, evaluator)

@@ -2,7 +2,9 @@
 
 Each subcommand lives in its own module in ``hilgait.commands`` with a
 ``register(subparsers)`` function that adds its parser and sets ``func``;
-this file only discovers and dispatches them.
+this file only discovers and dispatches them. A ``UserError`` (hilgait.errors)
+is printed as one line with its hint (exit 2); any other exception is a bug
+and shows its traceback.
 """
 
 from __future__ import annotations
@@ -13,10 +15,7 @@ import pkgutil
 import sys
 
 import hilgait.commands
-
-
-class UserError(Exception):
-    """A problem the user can fix: printed as one clear line, exit status 2."""
+from hilgait.errors import UserError
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -32,7 +31,7 @@ def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
         return int(args.func(args) or 0)
-    except (UserError, ValueError, FileNotFoundError) as exc:
+    except UserError as exc:  # anything else is a bug: its traceback shows
         print(f"hilgait {args.command}: error: {exc}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:

@@ -74,6 +74,7 @@ class Morphology:
     thigh_mass: float = 0.11  # kg: PLA thigh + knee servo
     shank_mass: float = 0.04  # kg: PLA shank (+ ankle servo for the foot designs)
     foot_mass: float = 0.0  # kg
+    ankle_driven: bool = False  # the ankle follows the gait with the Eq. 1 kick (active); else locked flat (static)
     joint_names: tuple[str, ...] = field(default=())
 
     @property
@@ -107,7 +108,7 @@ _FOOT = dict(foot_height=0.04, foot_toe=0.07, foot_heel=0.03, foot_mass=0.03, sh
 
 NOFOOT = Morphology("nofoot", joint_names=_names(2))
 STATIC = Morphology("static", joint_names=_names(3), **_FOOT)
-ACTIVE = Morphology("active", joint_names=_names(3), **_FOOT)
+ACTIVE = Morphology("active", joint_names=_names(3), ankle_driven=True, **_FOOT)
 
 _BY_NAME = {m.name: m for m in (NOFOOT, STATIC, ACTIVE)}
 

@@ -13,6 +13,7 @@ import subprocess
 import sys
 import threading
 import time
+from dataclasses import replace
 from pathlib import Path
 
 import pytest
@@ -20,11 +21,14 @@ import pytest
 from hilgait.calibration.file import Calibration, HubCal, save_calibration
 from hilgait.robot.safety import SafetyPolicy
 from hilgait.sim_twin.virtual_rig import AttachmentSpec, start_rig
-from hilgait.trials.config import parse_config
-from hilgait.trials.journal import Journal
-from hilgait.trials.onrobot import start_session
-from hilgait.trials.rig_session import SessionStopped, run_rig_session
-from hilgait.trials.rigs import ENCODER_COUNTS_PER_LAP, DryRunFaults, open_dry_run
+from hilgait.trials.session.config import parse_config
+from hilgait.trials.session.journal import Journal
+from hilgait.trials.app.onrobot import start_session
+from hilgait.trials.app.onrobot import run_rig_session
+from hilgait.trials.evaluation.rig import SessionStopped
+from hilgait.sim_twin.faults import Faults
+from hilgait.trials.app.rigs import ENCODER_COUNTS_PER_LAP, open_dry_run
+from hilgait.trials.trial.outcome import Invalid
 
 SHORT = {"periods": 2, "warmup_periods": 1, "move_s": 0.5}
 
@@ -34,7 +38,7 @@ def _config(pop: int, gens: int, **session: object):
 
 
 def _slots(journal: Journal) -> list[tuple[int, int, int]]:
-    return journal._db.execute("SELECT generation, slot, count(*) FROM trials WHERE valid = 1 GROUP BY generation, slot").fetchall()
+    return [(g, s, n) for (g, s), n in journal.valid_per_slot().items()]
 
 
 def test_dry_run_completes_a_session_journals_every_trial_and_ends_torque_off(tmp_path: Path) -> None:
@@ -57,7 +61,7 @@ def test_dry_run_completes_a_session_journals_every_trial_and_ends_torque_off(tm
 
 def test_dry_run_survives_injected_faults_and_reruns_invalid_trials(tmp_path: Path) -> None:
     """1% dropped and 1% corrupt replies, a hot servo, the bus silent for 2 s, encoder dropouts, 5% lost frames."""
-    faults = DryRunFaults(
+    faults = Faults(
         drop=0.01, corrupt=0.01, heat=(2, 60.5), silent=(14.0, 2.0), encoder_dropouts=((6.0, 0.3), (22.0, 0.3)), lost_frames=0.05, seed=3
     )
     # A policy with a narrow band so the hot servo's rests take seconds, not minutes.
@@ -68,7 +72,7 @@ def test_dry_run_survives_injected_faults_and_reruns_invalid_trials(tmp_path: Pa
         hot = threading.Timer(30.0, rig.handle.inject, kwargs={"heat": (4, 62.0)})  # a servo overheats mid-session
         hot.start()
         try:
-            opt = run_rig_session(journal, rig, parse_config({**_as_dict(cfg), "safety": _policy_dict(policy)}), live=False)
+            opt = run_rig_session(journal, rig, replace(cfg, safety=policy), live=False)
         finally:
             hot.cancel()
         assert not any(rig.handle.truth().torque)
@@ -78,9 +82,9 @@ def test_dry_run_survives_injected_faults_and_reruns_invalid_trials(tmp_path: Pa
     rows = journal.trial_rows()
     invalid = [r for r in rows if not r["valid"]]
     assert all(r["reason"] for r in invalid)  # each says why
-    reasons = {r["reason"].split(":")[0] for r in invalid}
-    assert reasons <= {"bus lost", "servo fault", "overheat", "tracking lost", "voltage", "overload", "control loop overrun"}, reasons
-    assert "bus lost" in reasons or "overheat" in reasons  # the silent bus or the hot servo stopped at least one trial
+    kinds = {r["invalid"] for r in invalid}
+    assert kinds <= {Invalid.BUS_LOST, Invalid.SERVO_FAULT, Invalid.OVERHEAT, Invalid.TRACKING_LOST, Invalid.VOLTAGE, Invalid.OVERLOAD, Invalid.OVERRUN}, kinds
+    assert Invalid.BUS_LOST in kinds or Invalid.OVERHEAT in kinds  # the silent bus or the hot servo stopped at least one trial
 
 
 def test_operator_abort_stops_cleanly_and_resume_finishes_the_session(tmp_path: Path) -> None:
@@ -126,18 +130,6 @@ def test_a_signalled_rig_session_turns_torque_off_and_resumes(tmp_path: Path, si
         resumed = subprocess.run([sys.executable, "-m", "hilgait", "evolve", "--resume", str(out), "--no-live"], env=env, capture_output=True, text=True, timeout=240)
         assert resumed.returncode == 0, resumed.stderr
         assert not any(rig.truth().torque)
-    journal = Journal.open(out)
-    slots = _slots(journal)
+    with Journal.open(out) as journal:
+        slots = _slots(journal)
     assert len(slots) == 6 and all(n == 1 for *_, n in slots)
-
-
-def _as_dict(cfg) -> dict:  # noqa: ANN001
-    from hilgait.trials.onrobot import config_to_dict
-
-    return config_to_dict(cfg)
-
-
-def _policy_dict(policy: SafetyPolicy) -> dict:
-    from dataclasses import asdict
-
-    return {k: list(v) if isinstance(v, tuple) else v for k, v in asdict(policy).items()}

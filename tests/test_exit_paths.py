@@ -28,7 +28,8 @@ from hilgait.gait.genome import default_genome
 from hilgait.morphology import morphology
 from hilgait.robot.dynamixel import DynamixelRobot
 from hilgait.robot.interface import HubReading
-from hilgait.trials.trial import TrialConfig, run_trial
+from hilgait.trials.trial.loop import run_trial
+from hilgait.trials.trial.plan import TrialConfig
 
 class NoHub:
     def read(self):

@@ -14,7 +14,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from hilgait.trials.journal import Journal
+from hilgait.trials.session.journal import Journal
 
 TWIN_FLAGS = ["--robot", "twin", "--morphology", "active", "--optimizer", "ga", "--pop", "8", "--gens", "4", "--periods", "3", "--warmup", "0", "--seed", "3"]
 
@@ -24,11 +24,8 @@ def _hilgait(*args: str) -> list[str]:
 
 
 def _final_state(folder: Path) -> dict:
-    journal = Journal.open(folder)
-    try:
+    with Journal.open(folder) as journal:
         return journal.last_state()
-    finally:
-        journal.close()
 
 
 def _kill_and_resume(first: list[str], resume: list[str], folder: Path, kills: int, rng: np.random.Generator, window: tuple[float, float]) -> int:
@@ -51,12 +48,9 @@ def _kill_and_resume(first: list[str], resume: list[str], folder: Path, kills: i
 
 
 def _check_journal(folder: Path, pop: int, gens: int) -> None:
-    journal = Journal.open(folder)
-    try:
-        valid = journal._db.execute("SELECT generation, slot, count(*) FROM trials WHERE valid = 1 GROUP BY generation, slot").fetchall()
-    finally:
-        journal.close()
-    assert len(valid) == pop * gens and all(n == 1 for _, _, n in valid)  # every slot once: none lost, none repeated
+    with Journal.open(folder) as journal:
+        valid = journal.valid_per_slot()
+    assert len(valid) == pop * gens and all(n == 1 for n in valid.values())  # every slot once: none lost, none repeated
 
 
 def _timed(cmd: list[str]) -> float:

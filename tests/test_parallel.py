@@ -5,20 +5,23 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from hilgait.trials.journal import Journal
-from hilgait.trials.parallel import PoolEvaluator, RayEvaluator, SerialEvaluator, make_evaluator
-from hilgait.trials.session import SessionSettings, run_session
+from hilgait.errors import UserError
+
+from hilgait.trials.session.journal import Journal
+from hilgait.trials.evaluation.twin import PoolEvaluator, RayEvaluator, SerialEvaluator, make_evaluator
+from hilgait.trials.session.loop import run_session
+from hilgait.trials.session.settings import SessionSettings
 
 SETTINGS = SessionSettings(morphology="active", optimizer="ga", pop=8, gens=2, seed=5, periods=2, warmup_periods=1)
 
 
 def session(tmp_path, name, evaluator):
-    journal = Journal.create(tmp_path / name, SETTINGS.to_dict())
-    try:
-        state = run_session(journal, evaluator).state()
-    finally:
-        evaluator.close()
-    trials = journal._db.execute("SELECT generation, slot, genome, fitness, distance, speed, joint_travel, clamped, period_distance FROM trials ORDER BY generation, slot").fetchall()
+    with Journal.create(tmp_path / name, SETTINGS) as journal:
+        try:
+            state = run_session(journal, evaluator).state()
+        finally:
+            evaluator.close()
+        trials = sorted(journal.trial_results())
     return state, trials
 
 
@@ -28,7 +31,7 @@ def test_serial_pool_and_ray_give_identical_results(tmp_path):
     pool = session(tmp_path, "pool", PoolEvaluator("active", config, workers=2))
     ray = session(tmp_path, "ray", RayEvaluator("active", config, workers=2))
     assert serial == pool == ray
-    assert len(serial[1]) == 16 and len({t[3] for t in serial[1]}) > 4  # real, varied trials
+    assert len(serial[1]) == 16 and len({t[3].fitness for t in serial[1]}) > 4  # real, varied trials
 
 
 def test_pool_yields_in_index_order_with_more_workers_than_work():

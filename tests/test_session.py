@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import csv
 import json
-import sqlite3
 from collections.abc import Iterator, Sequence
 
 import numpy as np
@@ -12,10 +11,13 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from hilgait.trials.journal import Journal, JournalError
-from hilgait.trials.parallel import Outcome, SerialEvaluator
-from hilgait.trials.session import SessionSettings, TrialError, export_session, run_session
-from hilgait.trials.trial import TrialResult
+from hilgait.trials.session.journal import Journal, JournalError
+from hilgait.trials.evaluation.twin import SerialEvaluator
+from hilgait.trials.trial.outcome import Invalid, Outcome
+from hilgait.trials.app.export import export_session
+from hilgait.trials.session.loop import TrialError, run_session
+from hilgait.trials.session.settings import SessionSettings, SettingsError
+from hilgait.trials.trial.result import TrialResult
 
 
 def peak_result(x: np.ndarray) -> TrialResult:
@@ -35,7 +37,7 @@ class PeakEvaluator:
                 raise KeyboardInterrupt
             self.calls += 1
             if self.calls in self.invalid_first:
-                yield Outcome(None, valid=False, reason="servo 3 above 70 C")
+                yield Outcome.failed(Invalid.OVERHEAT, "servo 3 above 70 C")
             else:
                 yield Outcome(peak_result(g))
 
@@ -44,10 +46,10 @@ class PeakEvaluator:
 
 
 def journal_rows(folder):
-    db = sqlite3.connect(folder / "journal.sqlite")
-    trials = db.execute("SELECT generation, slot, genome, fitness, distance, period_distance FROM trials WHERE valid = 1 ORDER BY generation, slot").fetchall()
-    gens = db.execute("SELECT generation, n, best, mean, std, min, median, best_slot FROM generations ORDER BY generation").fetchall()
-    return trials, gens
+    """The valid trials by (generation, slot) and the generation statistics: what resume must reproduce."""
+    with Journal.open(folder) as journal:
+        trials = sorted((g, s, genome, r) for g, s, genome, r in journal.trial_results() if r is not None)
+        return trials, journal.generations()
 
 
 @pytest.fixture(scope="module")
@@ -56,7 +58,7 @@ def reference(tmp_path_factory):
     for kind in ("ga", "cmaes"):
         folder = tmp_path_factory.mktemp(f"ref-{kind}")
         s = SessionSettings(morphology="active", optimizer=kind, pop=8, gens=4, seed=7)
-        opt = run_session(Journal.create(folder, s.to_dict()), PeakEvaluator())
+        opt = run_session(Journal.create(folder, s), PeakEvaluator())
         out[kind] = (opt.state(), journal_rows(folder))
     return out
 
@@ -66,7 +68,7 @@ def reference(tmp_path_factory):
 def test_resume_after_interruptions_anywhere_is_bit_for_bit(tmp_path_factory, reference, kind, cut, second_cut):
     folder = tmp_path_factory.mktemp("cut")
     s = SessionSettings(morphology="active", optimizer=kind, pop=8, gens=4, seed=7)
-    journal = Journal.create(folder, s.to_dict())
+    journal = Journal.create(folder, s)
     with pytest.raises(KeyboardInterrupt):
         run_session(journal, PeakEvaluator(interrupt_after=cut))
     journal.close()
@@ -84,33 +86,33 @@ def test_resume_after_interruptions_anywhere_is_bit_for_bit(tmp_path_factory, re
 
 def test_invalid_trials_are_rerun_and_journaled(tmp_path, reference):
     s = SessionSettings(morphology="active", optimizer="ga", pop=8, gens=4, seed=7)
-    journal = Journal.create(tmp_path, s.to_dict())
+    journal = Journal.create(tmp_path, s)
     opt = run_session(journal, PeakEvaluator(invalid_first={2, 12, 13}))
     assert opt.state() == reference["ga"][0]
     assert journal.count_trials() == (32, 3)
-    reasons = sqlite3.connect(tmp_path / "journal.sqlite").execute("SELECT reason FROM trials WHERE valid = 0").fetchall()
-    assert reasons == [("servo 3 above 70 C",)] * 3
+    invalid = [(r["invalid"], r["reason"]) for r in journal.trial_rows() if not r["valid"]]
+    assert invalid == [(Invalid.OVERHEAT, "overheat: servo 3 above 70 C")] * 3
 
 
 def test_trial_that_stays_invalid_stops_the_session_with_a_reason(tmp_path):
     class Broken(PeakEvaluator):
         def evaluate(self, genomes):
             for _ in genomes:
-                yield Outcome(None, valid=False, reason="hub encoder lost")
+                yield Outcome.failed(Invalid.TRACKING_LOST, "hub encoder lost")
 
     s = SessionSettings(morphology="nofoot", optimizer="random", pop=4, gens=2)
     with pytest.raises(TrialError, match="still invalid after 3 attempts"):
-        run_session(Journal.create(tmp_path, s.to_dict()), Broken())
+        run_session(Journal.create(tmp_path, s), Broken())
 
 
 def test_journal_refuses_to_overwrite_or_open_nothing(tmp_path):
-    s = SessionSettings(pop=4, gens=1).to_dict()
-    Journal.create(tmp_path, s)
+    s = SessionSettings(pop=4, gens=1)
+    Journal.create(tmp_path, s).close()
     with pytest.raises(JournalError, match="--resume"):
         Journal.create(tmp_path, s)
     with pytest.raises(JournalError, match="no session journal"):
         Journal.open(tmp_path / "nothing")
-    with pytest.raises(ValueError, match="unknown optimizer"):
+    with pytest.raises(SettingsError, match="optimizer: 'pso' is not one of"):
         SessionSettings(optimizer="pso")
 
 
@@ -129,9 +131,9 @@ def test_twin_session_resumes_exactly_and_exports(tmp_path):
                 self.n += 1
                 yield outcome
 
-    full = run_session(Journal.create(tmp_path / "full", s.to_dict()), twin)
+    full = run_session(Journal.create(tmp_path / "full", s), twin)
     with pytest.raises(KeyboardInterrupt):
-        run_session(Journal.create(tmp_path / "cut", s.to_dict()), Interrupting(11))
+        run_session(Journal.create(tmp_path / "cut", s), Interrupting(11))
     journal = Journal.open(tmp_path / "cut")
     resumed = Interrupting(None)
     assert run_session(journal, resumed).state() == full.state()

@@ -10,7 +10,8 @@ from dynamixel_sdk import COMM_RX_CORRUPT, COMM_RX_TIMEOUT, COMM_SUCCESS, GroupS
 
 from hilgait.robot.faults import ErrorBits
 from hilgait.robot.protocol1 import encode
-from hilgait.sim_twin.virtual_bus import Faults, VirtualBus, parse_faults, thermal_step
+from hilgait.sim_twin.faults import Faults, FaultsError, parse_faults
+from hilgait.sim_twin.virtual_bus import VirtualBus, thermal_step
 from hilgait.sim_twin.virtual_rig import start_rig
 
 
@@ -150,5 +151,7 @@ def test_thermal_model_and_fault_parsing() -> None:
         t = thermal_step(t, np.array([1.8, 0.0]), 1.0)
     assert t[0] == pytest.approx(135.0, abs=0.5) and t[1] == pytest.approx(25.0)
     assert parse_faults("drop=0.1,heat=2:71,silent=5:1.5") == Faults(drop=0.1, heat=(2, 71.0), silent=(5.0, 1.5))
-    with pytest.raises(ValueError, match="use drop="):
+    with pytest.raises(FaultsError, match="cannot read 'melt=1'; use drop="):
         parse_faults("melt=1")
+    with pytest.raises(FaultsError, match="servo index 9 does not exist; use 0..5"):
+        Faults(heat=(9, 70.0)).check_servos(6)

@@ -12,13 +12,14 @@ import tomllib
 from dataclasses import asdict, dataclass, fields, replace
 from pathlib import Path
 
-import numpy as np
+from hilgait.errors import UserError
+from hilgait.robot.camera_model import CameraCal, MarkerCal
 
 VERSION = 1
 DEFAULT_PATH = "calibration.toml"
 
 
-class CalibrationError(ValueError):
+class CalibrationError(UserError):
     """The calibration file is missing, unreadable, or a field is wrong."""
 
 
@@ -26,36 +27,6 @@ class CalibrationError(ValueError):
 class HubCal:
     path_radius: float = 0.55  # m, hub axis to the body centre
     counts_per_lap: float | None = None  # encoder counts per forward lap (signed)
-
-
-@dataclass(frozen=True)
-class CameraCal:
-    width: int
-    height: int
-    matrix: tuple[tuple[float, float, float], ...]  # 3x3 intrinsics, px
-    distortion: tuple[float, ...]  # OpenCV k1 k2 p1 p2 k3
-    rms_px: float  # reprojection error of the checkerboard fit
-    latency: float = 0.0  # s, exposure to frame delivery (live cameras)
-
-    @property
-    def K(self) -> np.ndarray:
-        return np.array(self.matrix, dtype=float)
-
-    @property
-    def dist(self) -> np.ndarray:
-        return np.array(self.distortion, dtype=float)
-
-
-@dataclass(frozen=True)
-class MarkerCal:
-    dictionary: str = "DICT_4X4_50"
-    id: int = 0
-    size: float = 0.10  # m, black square side
-    centre: tuple[float, float, float] | None = None  # m, circle centre in the camera frame
-    normal: tuple[float, float, float] | None = None  # unit hub axis; forward walking turns positively about it
-    zero: tuple[float, float, float] | None = None  # unit, in the circle plane: direction of angle 0
-    radius: float | None = None  # m, the marker's circle radius
-    rms: float | None = None  # m, radial residual of the circle fit
 
 
 @dataclass(frozen=True)

@@ -23,7 +23,7 @@ import cv2
 import numpy as np
 
 from hilgait.calibration.file import CameraCal, MarkerCal
-from hilgait.robot.camera import aruco_detector, detect_marker, marker_centre
+from hilgait.robot.aruco import aruco_detector, detect_marker, marker_centre
 from hilgait.robot.encoder import wrap_delta
 
 

@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 import math
 
-from hilgait.cli import UserError
+from hilgait.errors import UserError
 
 
 def _pattern(text: str) -> tuple[int, int]:

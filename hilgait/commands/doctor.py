@@ -61,7 +61,7 @@ def diagnose(port: str, baud: int, morph_name: str, joint_map: str | None) -> li
 
 
 def run(args: argparse.Namespace) -> int:
-    from hilgait.cli import UserError
+    from hilgait.errors import UserError
     from hilgait.robot.faults import RobotError
 
     try:

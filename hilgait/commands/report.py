@@ -13,13 +13,6 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from hilgait.trials.journal import Journal
-    from hilgait.trials.report import write_report
+    from hilgait.trials.app.report import report
 
-    journal = Journal.open(args.folder)
-    try:
-        _, text = write_report(journal)
-    finally:
-        journal.close()
-    print(text)
-    return 0
+    return report(args.folder)

@@ -25,7 +25,7 @@ def parse_ids(text: str) -> range:
 
 
 def run(args: argparse.Namespace) -> int:
-    from hilgait.cli import UserError
+    from hilgait.errors import UserError
     from hilgait.robot.dynamixel import Bus, scan
     from hilgait.robot.faults import RobotError
 

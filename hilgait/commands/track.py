@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 import time
 
-from hilgait.cli import UserError
+from hilgait.errors import UserError
 
 
 def register(sub: argparse._SubParsersAction) -> None:

@@ -18,7 +18,7 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from hilgait.sim_twin.virtual_bus import parse_faults
+    from hilgait.sim_twin.faults import parse_faults
     from hilgait.sim_twin.virtual_rig import start_rig
 
     faults = parse_faults(args.faults)

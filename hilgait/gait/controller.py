@@ -56,10 +56,10 @@ def static_ankle(morph: Morphology) -> float:
 def leg_angles(params: GaitParams, morph: Morphology, phase: np.ndarray, timing: GaitTiming) -> tuple[np.ndarray, np.ndarray]:
     """One leg's joint angles (n, joints_per_leg) at gait phases, and which samples were clamped."""
     xy, lift = foot_path(params, phase, morph.stance_height, timing.duty)
-    if morph.name == "nofoot":
+    if not morph.has_ankle:
         q1, q2, clamped = leg_ik(xy, morph.thigh, morph.shank)
         q = np.stack([q1, q2], axis=1)
-    elif morph.name == "static":
+    elif not morph.ankle_driven:
         # The ankle is locked at q3 = static_ankle(morph), so knee -> sole is one rigid link:
         #   l2e e(q1 - q2 + delta) = shank e(q1 - q2) + h e(q1 - q2 + q3),
         #   l2e = sqrt(shank^2 + h^2 + 2 shank h cos q3),  delta = atan2(h sin q3, shank + h cos q3).

@@ -45,7 +45,7 @@ ANKLE_GENES: tuple[Gene, ...] = (
 
 def genes(morph: Morphology) -> tuple[Gene, ...]:
     """The genes of a morphology: only the active ankle is driven by genes."""
-    return SPLINE_GENES + (ANKLE_GENES if morph.name == "active" else ())
+    return SPLINE_GENES + (ANKLE_GENES if morph.ankle_driven else ())
 
 
 def genome_length(morph: Morphology) -> int:
@@ -105,12 +105,12 @@ def parse_genome(text: str, morph: Morphology) -> np.ndarray:
 def default_genome(morph: Morphology) -> np.ndarray:
     """A sensible hand-made gait: a long, low stride with a moderate ankle kick."""
     spline = [0.8, 0.6, 0.2, 0.2, 0.4, 0.2]
-    ankle = [0.3, 0.6, 0.2] if morph.name == "active" else []
+    ankle = [0.3, 0.6, 0.2] if morph.ankle_driven else []
     return np.array(spline + ankle, dtype=float)
 
 
 def zero_stride_genome(morph: Morphology) -> np.ndarray:
     """A gait that steps in place: touchdown = liftoff = 0, controls straight above."""
     spline = [0.0, 0.0, 0.5, 1.0, 1.0, 0.5]
-    ankle = [0.0, 0.0, 0.0] if morph.name == "active" else []
+    ankle = [0.0, 0.0, 0.0] if morph.ankle_driven else []
     return np.array(spline + ankle, dtype=float)

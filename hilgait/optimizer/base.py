@@ -9,6 +9,7 @@ resume rule the session journal relies on.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
@@ -27,6 +28,9 @@ class Optimizer(Protocol):
 
     def stop(self) -> list[str]:
         """Reasons to stop (empty while the run should go on)."""
+
+    def inject(self, genomes: Sequence[Sequence[float]]) -> None:
+        """A warm start: these genomes take the first slots of the next ``ask`` (kept in ``state``)."""
 
     def state(self) -> dict[str, Any]:
         """A JSON-able dict from which ``restore`` rebuilds this optimizer exactly."""
@@ -65,6 +69,14 @@ def check_tell(expected: np.ndarray, genomes: np.ndarray, fitnesses: np.ndarray)
     if not np.isfinite(f).all():
         raise ValueError("tell() got a NaN/inf fitness: re-run invalid trials before telling")
     return f
+
+
+def check_inject(genomes: Sequence[Sequence[float]], dim: int, pop: int) -> np.ndarray:
+    """Validate genomes to inject: at most ``pop`` of ``dim`` genes in [0, 1]; returns them as float64 rows."""
+    g = np.asarray(genomes, dtype=float).reshape(-1, dim) if len(genomes) else np.empty((0, dim))
+    if g.shape[0] > pop or not np.isfinite(g).all() or g.min(initial=0.0) < 0.0 or g.max(initial=0.0) > 1.0:
+        raise ValueError(f"inject() takes at most {pop} genomes of {dim} genes in [0, 1], got shape {g.shape}")
+    return g
 
 
 def check_state(state: dict[str, Any], kind: str) -> None:

@@ -4,7 +4,8 @@ pycma minimizes and keeps its state in Python objects that do not serialize
 to JSON. Exact resume is by seeded replay: pycma draws all its randomness
 through the ``randn`` option, which is bound to the injected Generator; the
 JSON state holds that Generator's initial state, the settings and every
-told fitness vector. ``from_state`` rebuilds a fresh strategy and replays
+told fitness vector, plus the genomes injected before each generation's ask
+(a warm start: pycma's ``inject``). ``from_state`` rebuilds a fresh strategy and replays
 ask/tell with the recorded fitnesses, which reproduces the strategy bit for bit
 (pycma's update is deterministic given its samples). Replay costs
 O(generations) cheap linear-algebra updates, milliseconds for hardware budgets.
@@ -14,11 +15,12 @@ Genes are kept in [0, 1] with pycma's ``bounds`` (a boundary transformation).
 from __future__ import annotations
 
 import warnings
+from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
 
-from hilgait.optimizer.base import budget_stop, check_state, check_tell, rng_from_state, rng_state, to_list
+from hilgait.optimizer.base import budget_stop, check_inject, check_state, check_tell, rng_from_state, rng_state, to_list
 
 
 class CMAES:
@@ -39,6 +41,7 @@ class CMAES:
         self.rng = rng
         self.x0 = np.full(dim, 0.5) if x0 is None else np.asarray(x0, dtype=float)
         self.history: list[list[float]] = []
+        self.injected: dict[int, list[list[float]]] = {}  # generation -> genomes injected before its ask
         self.generation = 0
         self._es = self._new_strategy()
         self._pending: np.ndarray | None = None
@@ -62,7 +65,23 @@ class CMAES:
     def ask(self) -> np.ndarray:
         if self._pending is None:
             self._pending = np.clip(np.array(self._es.ask(), dtype=float), 0.0, 1.0)
+            injected = self.injected.get(self.generation, [])
+            if injected:  # exactly as given (pycma's boundary transform round trip moves them by ~1e-17)
+                self._pending[: len(injected)] = injected
         return self._pending.copy()
+
+    def inject(self, genomes: Sequence[Sequence[float]]) -> None:
+        """The genomes become the first candidates of this generation's ask (pycma's ``inject``, unmodified: ``force``)."""
+        if self._pending is not None:
+            raise ValueError("inject() must come before this generation's ask()")
+        g = check_inject(genomes, self.dim, self.pop)
+        self.injected.setdefault(self.generation, []).extend(to_list(g))
+        self._inject(g)
+
+    def _inject(self, g: np.ndarray) -> None:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            self._es.inject(list(g), force=True)
 
     def tell(self, genomes: np.ndarray, fitnesses: np.ndarray) -> None:
         f = check_tell(self.ask(), genomes, fitnesses)
@@ -88,7 +107,7 @@ class CMAES:
         return np.asarray(self._es.mean, dtype=float)
 
     def state(self) -> dict[str, Any]:
-        return {
+        state = {
             "kind": self.kind,
             "dim": self.dim,
             "pop": self.pop,
@@ -99,14 +118,23 @@ class CMAES:
             "history": [list(h) for h in self.history],
             "generation": self.generation,
         }
+        if self.injected:  # absent without a warm start: the same state as before injection existed
+            state["injected"] = {str(g): v for g, v in self.injected.items()}
+        return state
 
     @classmethod
     def from_state(cls, state: dict[str, Any]) -> CMAES:
         check_state(state, cls.kind)
         es = cls(int(state["dim"]), rng_from_state(state["rng0"]), pop=int(state["pop"]), generations=int(state["generations"]), sigma0=float(state["sigma0"]), x0=np.array(state["x0"], dtype=float))
-        for f in state["history"]:
+        injected = {int(g): [[float(x) for x in row] for row in v] for g, v in state.get("injected", {}).items()}
+        es.injected = injected
+        for g, f in enumerate(state["history"]):
+            if g in injected:
+                es._inject(np.array(injected[g], dtype=float))
             es._tell(np.array(f, dtype=float))
             es.history.append([float(v) for v in f])
+        if es.generation in injected:
+            es._inject(np.array(injected[es.generation], dtype=float))
         if es.generation != int(state["generation"]):
             raise ValueError("CMA-ES state is inconsistent: history length != generation")
         return es

@@ -35,11 +35,12 @@ Readings the paper left open (also in docs/optimizer.md):
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
 
-from hilgait.optimizer.base import budget_stop, check_state, check_tell, rng_from_state, rng_state, to_list
+from hilgait.optimizer.base import budget_stop, check_inject, check_state, check_tell, rng_from_state, rng_state, to_list
 
 ORIGINS = ("random", "elite", "parent", "child", "novelty")
 
@@ -110,6 +111,12 @@ class PaperGA:
 
     def ask(self) -> np.ndarray:
         return self.population.copy()
+
+    def inject(self, genomes: Sequence[Sequence[float]]) -> None:
+        """The genomes replace the first slots of the population to be evaluated next (generation 0 for a warm start)."""
+        g = check_inject(genomes, self.dim, self.pop)
+        self.population[: len(g)] = g
+        self.origins[: len(g)] = ["injected"] * len(g)
 
     def tell(self, genomes: np.ndarray, fitnesses: np.ndarray) -> None:
         f = check_tell(self.population, genomes, fitnesses)

@@ -2,11 +2,12 @@
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
 
-from hilgait.optimizer.base import budget_stop, check_state, check_tell, rng_from_state, rng_state, to_list
+from hilgait.optimizer.base import budget_stop, check_inject, check_state, check_tell, rng_from_state, rng_state, to_list
 
 
 class RandomSearch:
@@ -21,6 +22,11 @@ class RandomSearch:
 
     def ask(self) -> np.ndarray:
         return self.population.copy()
+
+    def inject(self, genomes: Sequence[Sequence[float]]) -> None:
+        """The genomes replace the first of the next random samples."""
+        g = check_inject(genomes, self.dim, self.pop)
+        self.population[: len(g)] = g
 
     def tell(self, genomes: np.ndarray, fitnesses: np.ndarray) -> None:
         check_tell(self.population, genomes, fitnesses)

@@ -1,8 +1,12 @@
-"""The two hardware boundaries every trial uses: ``Robot`` and ``Odometer``.
+"""The two hardware boundaries every trial uses, ``Robot`` and ``Odometer``, and two capabilities.
 
 Implementations: the PyBullet twin (``hilgait.sim_twin.twin.TwinRobot``) and the
 Dynamixel driver (``hilgait.robot``). The trial runner never knows which one it
 drives. All quantities are SI: rad, rad/s, N m, m, s.
+
+Capabilities a session uses where a robot has them, as small Protocols:
+``Torque`` (switch torque on and off between trials, not only on ``with``'s
+exit) and ``Telemetered`` (servo temperatures, voltages and loads).
 """
 
 from __future__ import annotations
@@ -15,6 +19,7 @@ import numpy as np
 
 from hilgait.clock import Clock
 from hilgait.morphology import Morphology
+from hilgait.robot.safety import Telemetry
 
 
 @dataclass(frozen=True, slots=True)
@@ -53,6 +58,28 @@ class Robot(Protocol):
     def read(self) -> JointState: ...
 
     def write(self, targets: np.ndarray) -> None: ...
+
+
+@runtime_checkable
+class Torque(Protocol):
+    """Torque on and off between trials: ``with robot:`` is one ``torque_on`` ... ``torque_off``."""
+
+    def torque_on(self) -> None:
+        """Verify the robot, hold every joint where it is, torque on; cleans up after itself if it raises."""
+        ...
+
+    def torque_off(self) -> None:
+        """Every joint limp; raises ``BusError`` when that cannot be confirmed (cut the power)."""
+        ...
+
+
+@runtime_checkable
+class Telemetered(Protocol):
+    """Servo temperature, voltage and load: read now (between trials), or the latest (no bus traffic, during one)."""
+
+    def telemetry(self) -> Telemetry: ...
+
+    def latest_telemetry(self) -> Telemetry: ...
 
 
 @dataclass(frozen=True, slots=True)

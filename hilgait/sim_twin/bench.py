@@ -19,7 +19,8 @@ from hilgait.gait.controller import joint_trajectory
 from hilgait.gait.genome import default_genome
 from hilgait.morphology import morphology
 from hilgait.sim_twin.twin import PHYSICS_HZ, TwinRobot
-from hilgait.trials.trial import TrialConfig, run_trial
+from hilgait.trials.trial.loop import run_trial
+from hilgait.trials.trial.plan import TrialConfig
 
 
 @dataclass(frozen=True)

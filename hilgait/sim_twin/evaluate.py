@@ -13,7 +13,9 @@ import numpy as np
 from hilgait.gait.controller import joint_trajectory
 from hilgait.morphology import morphology
 from hilgait.sim_twin.twin import TwinRobot
-from hilgait.trials.trial import TrialConfig, TrialResult, run_trial
+from hilgait.trials.trial.loop import run_trial
+from hilgait.trials.trial.plan import TrialConfig
+from hilgait.trials.trial.result import TrialResult
 
 
 class TwinEvaluator:

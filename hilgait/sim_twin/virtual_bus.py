@@ -15,20 +15,21 @@ and feeds back present position, speed, load, voltage and the temperature of
 ``thermal_step``. Wire time: with ``wire_time=True`` a reply is due when its
 last byte would have arrived at the configured baud (10 bits per byte), after
 the instruction's own bytes and the return delay, on one half-duplex bus.
-Faults (``Faults``): drop or corrupt a fraction of replies, heat one servo,
+Faults (``hilgait.sim_twin.faults.Faults``): drop or corrupt a fraction of replies, heat one servo,
 go silent ("unplugged": nothing heard, nothing said) for a while.
 """
 
 from __future__ import annotations
 
 import random
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 
 import numpy as np
 
 from hilgait.morphology import AX18_STALL_TORQUE_NM
 from hilgait.robot.ax18 import CONTROL_TABLE, REG, TABLE_SIZE, baud_from_register
 from hilgait.robot.faults import ErrorBits
+from hilgait.sim_twin.faults import Faults
 from hilgait.robot.protocol1 import (
     ACTION, BROADCAST_ID, PING, READ, REG_WRITE, RESET, SYNC_WRITE, WRITE, Packet, PacketParser, encode,
 )
@@ -42,49 +43,6 @@ def thermal_step(temp_c: np.ndarray, torque_nm: np.ndarray, dt: float) -> np.nda
     """First-order heating by copper loss: dT/dt = (T_amb + K (tau/tau_stall)^2 - T) / tau_th."""
     target = AMBIENT_C + THERMAL_RISE_AT_STALL_K * (np.asarray(torque_nm) / AX18_STALL_TORQUE_NM) ** 2
     return temp_c + (target - temp_c) * (1.0 - np.exp(-dt / THERMAL_TIME_CONSTANT_S))
-
-
-@dataclass(frozen=True)
-class Faults:
-    """Fault injection. ``heat`` = (servo index, C): that servo starts at C. ``silent`` = (at s, for s)."""
-
-    drop: float = 0.0  # fraction of replies never sent
-    corrupt: float = 0.0  # fraction of replies with one byte flipped
-    heat: tuple[int, float] | None = None
-    silent: tuple[float, float] | None = None
-    voltage: float = 12.0  # V, the supply every servo sees
-    seed: int = 0
-
-    def __post_init__(self) -> None:
-        if not (0.0 <= self.drop <= 1.0 and 0.0 <= self.corrupt <= 1.0):
-            raise ValueError(f"drop and corrupt are fractions in [0, 1], got {self.drop}, {self.corrupt}")
-
-
-def parse_faults(text: str) -> Faults:
-    """``drop=0.05,corrupt=0.01,heat=3:72,silent=5:2,voltage=11.1,seed=1`` (heat: servo index:C; silent: at s:for s)."""
-    f = Faults()
-    if not text:
-        return f
-    for item in text.split(","):
-        key, _, value = item.partition("=")
-        try:
-            if key in ("drop", "corrupt", "voltage"):
-                f = replace(f, **{key: float(value)})
-            elif key == "seed":
-                f = replace(f, seed=int(value))
-            elif key == "heat":
-                i, c = value.split(":")
-                f = replace(f, heat=(int(i), float(c)))
-            elif key == "silent":
-                a, d = value.split(":")
-                f = replace(f, silent=(float(a), float(d)))
-            else:
-                raise KeyError(key)
-        except (KeyError, ValueError):
-            raise ValueError(
-                f"bad fault {item!r}: use drop=FRACTION, corrupt=FRACTION, heat=INDEX:CELSIUS, silent=AT_S:FOR_S, voltage=V, seed=N"
-            ) from None
-    return f
 
 
 _DEFAULTS = bytearray(TABLE_SIZE)

@@ -40,7 +40,8 @@ from hilgait.robot import ax18
 from hilgait.robot.interface import HubReading
 from hilgait.robot.jointmap import JointMap, default_joint_map, joint_map_from_dict
 from hilgait.sim_twin.twin import PHYSICS_HZ, POSITION_GAIN, VELOCITY_GAIN, TwinRobot, pybullet  # imported quietly there
-from hilgait.sim_twin.virtual_bus import Faults, Silence, VirtualBus, thermal_step
+from hilgait.sim_twin.faults import Faults
+from hilgait.sim_twin.virtual_bus import Silence, VirtualBus, thermal_step
 
 SPIN_S = 0.0  # wait for due replies in select (spinning starves the host on a 2-core machine)
 
@@ -193,6 +194,7 @@ def start_rig(
         q0 = joint_trajectory(default_genome(morph), morph, np.zeros(1)).q[0]
     jmap = joint_map or default_joint_map(morph)
     jmap.check_for(morph)
+    faults.check_servos(len(jmap.joints))  # before the rig process exists: a clear error, not its traceback
     ctx = multiprocessing.get_context("spawn")
     parent, child = ctx.Pipe()
     process = ctx.Process(

@@ -21,11 +21,24 @@ from typing import Any
 
 import numpy as np
 
+from hilgait.calibration.file import Calibration, load_calibration
 from hilgait.morphology import AX18_TICK_RAD, morphology
-from hilgait.robot.interface import Odometer, Robot
+from hilgait.robot.camera import CameraFeed, MarkerTracker, VideoSource
+from hilgait.robot.dynamixel import DynamixelRobot
+from hilgait.robot.encoder import HubEncoder
+from hilgait.robot.fusion import FusedOdometer
+from hilgait.robot.interface import Odometer
 from hilgait.robot.jointmap import JointMap, default_joint_map, load_joint_map
 from hilgait.robot.safety import SafetyPolicy
-from hilgait.trials.config import Config, ConfigError
+from hilgait.sim_twin.faults import Faults
+from hilgait.sim_twin.odometry_trial import synthetic_calibration
+from hilgait.sim_twin.synthetic_camera import SyntheticCamera
+from hilgait.sim_twin.twin import TwinRobot
+from hilgait.sim_twin.virtual_rig import AttachmentSpec, RigHandle, start_rig
+from hilgait.trials.evaluation.rig import RigRobot
+from hilgait.trials.session.config import Config, ConfigError
+
+DRY_RUN_FAULTS = Faults(lost_frames=0.05)  # a dry run's camera drops 5 % of frames unless told otherwise
 
 ENCODER_COUNTS_PER_LAP = 2400.0  # the virtual encoder's (a 600-line quadrature encoder)
 CAMERA_FPS = 30.0
@@ -33,10 +46,12 @@ CAMERA_FPS = 30.0
 
 @dataclass
 class Rig:
-    robot: Robot
+    """What an on-robot session drives: the robot and the hub odometer (and, in a dry run, the virtual rig)."""
+
+    robot: RigRobot
     odometer: Odometer
     truth: Odometer | None = None  # the twin's ground truth, in a dry run
-    handle: Any = None  # the virtual rig process, in a dry run (for fault injection)
+    handle: RigHandle | None = None  # the virtual rig process, in a dry run (for fault injection)
     # Before each trial, with the gait's start pose: the twin rebuilds its world there, so every
     # trial (and every resumed session) is repeatable; real robots move there instead (None).
     prepare: Callable[[np.ndarray], None] | None = None
@@ -56,8 +71,6 @@ def calibrated_joint_map(jmap: JointMap, offsets_rad: tuple[float, ...]) -> Join
 @contextlib.contextmanager
 def open_twin(morphology_name: str, gui: bool = False) -> Iterator[Rig]:
     """The PyBullet twin behind the same runner: simulated time, ground-truth odometry."""
-    from hilgait.sim_twin.twin import TwinRobot
-
     twin = TwinRobot(morphology(morphology_name), gui=gui)
     try:
         yield Rig(robot=twin, odometer=twin.odometer, truth=twin.odometer, prepare=twin.reset)
@@ -68,18 +81,13 @@ def open_twin(morphology_name: str, gui: bool = False) -> Iterator[Rig]:
 @contextlib.contextmanager
 def open_hardware(cfg: Config, port: str | None = None) -> Iterator[Rig]:
     """The rig from ``[rig]``: the servo bus and the hub sensors, closed on the way out."""
-    from hilgait.calibration.file import Calibration, load_calibration
-    from hilgait.robot.dynamixel import DynamixelRobot
-    from hilgait.robot.encoder import HubEncoder
-    from hilgait.robot.fusion import FusedOdometer
-
     rig = cfg.rig
     port = port or rig.port
     if not port:
         raise ConfigError("[rig].port: the servo bus's serial port is needed (e.g. port = \"/dev/ttyUSB0\", or --port)")
     if not rig.encoder_port and not rig.camera:
         raise ConfigError("[rig]: no hub sensor: set encoder_port and/or camera, so trials can be measured")
-    morph = morphology(rig.morphology)
+    morph = morphology(cfg.session.morphology)
     cal = load_calibration(rig.calibration) if rig.calibration else Calibration()
     jmap = load_joint_map(rig.joint_map) if rig.joint_map else default_joint_map(morph)
     if cal.joints is not None:
@@ -99,9 +107,7 @@ def open_hardware(cfg: Config, port: str | None = None) -> Iterator[Rig]:
 
 
 @contextlib.contextmanager
-def _camera_feed(source: str, cal: Any) -> Iterator[Any]:
-    from hilgait.robot.camera import CameraFeed, MarkerTracker, VideoSource
-
+def _camera_feed(source: str, cal: Calibration) -> Iterator[CameraFeed]:
     feed = CameraFeed(MarkerTracker(cal.require_camera(), cal.marker), VideoSource(int(source) if source.isdigit() else source), cal.hub.path_radius)
     feed.start()
     try:
@@ -110,78 +116,16 @@ def _camera_feed(source: str, cal: Any) -> Iterator[Any]:
         feed.stop()
 
 
-@dataclass(frozen=True)
-class DryRunFaults:
-    """What a dry run injects: bus faults (virtual AX-18s), encoder dropouts and lost camera frames."""
-
-    drop: float = 0.0  # fraction of bus replies never sent
-    corrupt: float = 0.0  # fraction of bus replies with a flipped byte
-    heat: tuple[int, float] | None = None  # (servo index, C): that servo starts this hot
-    silent: tuple[float, float] | None = None  # (at s, for s): the bus goes silent
-    voltage: float = 12.0  # V
-    encoder_dropouts: tuple[tuple[float, float], ...] = ()  # (at s, for s) silent periods of the encoder
-    lost_frames: float = 0.05  # fraction of camera frames dropped
-    seed: int = 0
-
-
-def parse_dry_run_faults(text: str) -> DryRunFaults:
-    """``drop=0.01,corrupt=0.01,heat=2:66,silent=20:2,voltage=11.1,encoder_dropout=5:0.3,lost_frames=0.05,seed=1``.
-
-    heat = servo index:C (it starts that hot); silent and encoder_dropout = at s:for s
-    (encoder_dropout may repeat).
-    """
-    f: dict[str, Any] = {}
-    dropouts: list[tuple[float, float]] = []
-    for item in filter(None, (x.strip() for x in text.split(","))):
-        key, _, value = item.partition("=")
-        try:
-            if key in ("drop", "corrupt", "voltage", "lost_frames"):
-                f[key] = float(value)
-            elif key == "seed":
-                f[key] = int(value)
-            elif key in ("heat", "silent", "encoder_dropout"):
-                a, b = value.split(":")
-                pair = (int(a) if key == "heat" else float(a), float(b))
-                if key == "encoder_dropout":
-                    dropouts.append(pair)
-                else:
-                    f[key] = pair
-            else:
-                raise KeyError(key)
-        except (ValueError, KeyError):
-            raise ValueError(
-                f"--faults: cannot read {item!r}; use drop=F, corrupt=F, heat=SERVO:C, silent=AT:FOR, voltage=V, "
-                "encoder_dropout=AT:FOR, lost_frames=F, seed=N (comma-separated)"
-            ) from None
-    return DryRunFaults(encoder_dropouts=tuple(dropouts), **f)
-
-
-def faults_from_dict(d: dict[str, Any]) -> DryRunFaults:
-    """The JSON form a journal stores (lists for tuples) back into ``DryRunFaults``."""
-    fix = {k: (tuple(tuple(x) for x in v) if k == "encoder_dropouts" else tuple(v)) if isinstance(v, list) else v for k, v in d.items()}
-    return DryRunFaults(**fix)
-
-
 @contextlib.contextmanager
-def open_dry_run(morphology_name: str, faults: DryRunFaults = DryRunFaults(), policy: SafetyPolicy = SafetyPolicy(), camera: bool = True) -> Iterator[Rig]:
+def open_dry_run(morphology_name: str, faults: Faults = DRY_RUN_FAULTS, policy: SafetyPolicy = SafetyPolicy(), camera: bool = True) -> Iterator[Rig]:
     """The hardware path against the twin: real SDK, reader, tracker and filter; virtual servos, encoder and camera."""
-    from hilgait.robot.camera import CameraFeed, MarkerTracker
-    from hilgait.robot.dynamixel import DynamixelRobot
-    from hilgait.robot.encoder import HubEncoder
-    from hilgait.robot.fusion import FusedOdometer
-    from hilgait.sim_twin.odometry_trial import synthetic_calibration
-    from hilgait.sim_twin.synthetic_camera import SyntheticCamera
-    from hilgait.sim_twin.virtual_bus import Faults
-    from hilgait.sim_twin.virtual_rig import AttachmentSpec, start_rig
-
     morph = morphology(morphology_name)
-    bus_faults = Faults(drop=faults.drop, corrupt=faults.corrupt, heat=faults.heat, silent=faults.silent, voltage=faults.voltage, seed=faults.seed)
     encoder_spec = AttachmentSpec(
         "hilgait.sim_twin.virtual_encoder:VirtualEncoder",
         {"counts_per_lap": ENCODER_COUNTS_PER_LAP, "noise_counts": 0.3, "dropouts": faults.encoder_dropouts, "seed": faults.seed},
     )
     with contextlib.ExitStack() as stack:
-        handle = stack.enter_context(start_rig(morph.name, faults=bus_faults, attachments=[encoder_spec]))
+        handle = stack.enter_context(start_rig(morph.name, faults=faults, attachments=[encoder_spec]))
         encoder = stack.enter_context(HubEncoder(handle.attachments[0]["port"], ENCODER_COUNTS_PER_LAP, morph.hub_radius))
         feed = None
         if camera:
@@ -194,7 +138,7 @@ def open_dry_run(morphology_name: str, faults: DryRunFaults = DryRunFaults(), po
         yield Rig(robot=robot, odometer=FusedOdometer(encoder=encoder, camera=feed), truth=handle.odometer(), handle=handle)
 
 
-def _paced_truth(handle: Any, fps: float):
+def _paced_truth(handle: RigHandle, fps: float) -> Callable[[], tuple[float, float, float] | None]:
     """The rig's (t, yaw, pitch) once per frame period: a camera exposing at ``fps``."""
     state = {"next": time.monotonic()}
 

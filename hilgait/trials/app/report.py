@@ -14,8 +14,8 @@ import numpy as np
 
 from hilgait.gait.genome import decode, genes
 from hilgait.morphology import morphology
-from hilgait.trials.journal import Journal
-from hilgait.trials.session import SessionSettings, export_session
+from hilgait.trials.app.export import export_session
+from hilgait.trials.session.journal import Journal
 
 
 def write_report(journal: Journal) -> tuple[Path, str]:
@@ -24,7 +24,7 @@ def write_report(journal: Journal) -> tuple[Path, str]:
     from matplotlib.figure import Figure
 
     export_session(journal)
-    settings = SessionSettings.from_dict(journal.settings())
+    settings = journal.settings
     morph = morphology(settings.morphology)
     rows = journal.trial_rows()
     checks = journal.checks()
@@ -80,7 +80,7 @@ def write_report(journal: Journal) -> tuple[Path, str]:
     valid, invalid = journal.count_trials()
     reasons: dict[str, int] = {}
     for r in bad:
-        key = (r["reason"] or "?").split(":")[0]
+        key = r["invalid"].value if r["invalid"] is not None else "?"
         reasons[key] = reasons.get(key, 0) + 1
     lines = [f"{journal.folder}: {len(gens)}/{settings.gens} generations, {valid} valid and {invalid} invalid trials"]
     if reasons:
@@ -94,3 +94,11 @@ def write_report(journal: Journal) -> tuple[Path, str]:
         lines.append(f"reference gait: {refs[0]['speed']:.3f} m/s first, {refs[-1]['speed']:.3f} m/s last ({len(refs)} walks): drift {refs[-1]['speed'] - refs[0]['speed']:+.3f} m/s")
     lines.append(f"report: {path}")
     return path, "\n".join(lines)
+
+
+def report(folder: Path) -> int:
+    """``hilgait report DIR``: draw the report and print its summary."""
+    with Journal.open(folder) as journal:
+        _, text = write_report(journal)
+    print(text)
+    return 0

@@ -28,26 +28,29 @@ import time
 from collections.abc import Callable, Iterator, Sequence
 from dataclasses import replace
 
+from typing import Protocol
+
 import numpy as np
 
+from hilgait.errors import UserError
 from hilgait.gait.controller import joint_trajectory
 from hilgait.gait.genome import default_genome
 from hilgait.robot.faults import RobotError, SafetyStop
-from hilgait.robot.interface import Odometer, Robot
+from hilgait.robot.interface import Odometer, Robot, Telemetered, Torque
 from hilgait.robot.safety import SafetyPolicy, Telemetry, check_start, cool_enough, needs_rest
-from hilgait.optimizer import Optimizer
-from hilgait.trials.config import Config
-from hilgait.trials.journal import Journal
-from hilgait.trials.live import SessionView, live_view
-from hilgait.trials.parallel import Outcome
-from hilgait.trials.rigs import Rig
-from hilgait.trials.runner import TrialLog, TrialRunner, reason_for
-from hilgait.trials.session import SessionSettings, run_session
-from hilgait.trials.trial import TrialConfig
+from hilgait.trials.evaluation.view import SessionView
+from hilgait.trials.session.journal import Journal
+from hilgait.trials.trial.outcome import Outcome
+from hilgait.trials.trial.plan import TrialConfig
+from hilgait.trials.trial.runner import TrialLog, TrialRunner, failed_outcome
 
 
-class SessionStopped(Exception):
+class SessionStopped(UserError):
     """The session cannot go on (operator abort, flat battery, bus gone); the journal is consistent: --resume."""
+
+
+class RigRobot(Robot, Torque, Protocol):
+    """What the rig evaluator drives: a ``Robot`` whose torque it switches between trials."""
 
 
 class RigEvaluator:
@@ -55,7 +58,7 @@ class RigEvaluator:
 
     def __init__(
         self,
-        robot: Robot,
+        robot: RigRobot,
         odometer: Odometer,
         journal: Journal,
         config: TrialConfig = TrialConfig(),
@@ -97,14 +100,14 @@ class RigEvaluator:
 
     def torque_on(self) -> None:
         if not self._torque:
-            self.robot.__enter__()  # the driver cleans up after itself when this raises
+            self.robot.torque_on()  # the driver cleans up after itself when this raises
             self._torque = True
 
     def torque_off(self) -> None:
         """Every servo limp; raises (the driver's ``BusError``) if that could not be confirmed."""
         if self._torque:
             self._torque = False
-            self.robot.__exit__(None, None, None)
+            self.robot.torque_off()
 
     def on_generation(self, generation: int, optimizer_name: str) -> None:
         """After generation ``generation``: re-walk the best genome so far, unless the optimizer already does."""
@@ -124,7 +127,7 @@ class RigEvaluator:
         self.view.slot = kind
         outcome = self.trial(genome)
         self.view.slot = slot
-        self.journal.add_check(self.generation if generation is None else generation, kind, genome, outcome.result, outcome.valid, outcome.reason, outcome.extra)
+        self.journal.add_check(self.generation if generation is None else generation, kind, genome, outcome)
         return outcome
 
     def trial(self, genome: np.ndarray) -> Outcome:
@@ -138,14 +141,14 @@ class RigEvaluator:
         try:
             self.torque_on()
         except RobotError as exc:  # would not start (bus silent, a servo fault, too hot): re-run later
-            outcome, log = Outcome(None, valid=False, reason=reason_for(exc)), TrialLog()
+            outcome, log = failed_outcome(exc), TrialLog()
         else:
             try:
                 outcome, log = asyncio.run(self._run_with_view(genome))
             except BaseException:  # Ctrl-C, SIGTERM (SystemExit), a bug: limp first, then let it go
                 self._torque_off_or_stop()
                 raise
-            if not outcome.valid and not (outcome.reason or "").startswith(("tracking lost", "skipped")):
+            if outcome.invalid is not None and outcome.invalid.limp_after:
                 self._torque_off_or_stop()  # the robot stopped the trial: re-verify it before the next one
         view.trial_seconds.append(time.monotonic() - start)
         view.trial += 1
@@ -216,9 +219,9 @@ class RigEvaluator:
             self.runner.paused = paused
 
     def _telemetry(self) -> Telemetry | None:
-        read = getattr(self.robot, "telemetry", None)
-        if not callable(read):
+        if not isinstance(self.robot, Telemetered):
             return None
+        read = self.robot.telemetry
         deadline = time.monotonic() + self.bus_wait_s
         while True:
             try:
@@ -238,65 +241,3 @@ class RigEvaluator:
             self._obey_operator()
             tel = self._telemetry() or tel
         return tel
-
-
-def settings_for(cfg: Config, seed_genomes: tuple[tuple[float, ...], ...] = ()) -> SessionSettings:
-    """The journal's session settings (what decides the results) from a validated config."""
-    s = cfg.session
-    return SessionSettings(
-        morphology=cfg.rig.morphology, optimizer=s.optimizer, pop=s.pop, gens=s.gens, mutation=s.mutation, seed=s.seed, sigma0=s.sigma0,
-        robot=cfg.rig.robot, periods=s.periods, warmup_periods=s.warmup_periods, tick_hz=s.tick_hz, gait_period=s.gait_period, duty=s.duty,
-        seed_genomes=seed_genomes,
-    )
-
-
-def seeds_from(folder: str, morphology_name: str, n: int) -> tuple[tuple[float, ...], ...]:
-    """The ``n`` best distinct valid genomes of a (twin) session, for a warm start."""
-    if not folder:
-        return ()
-    journal = Journal.open(folder)
-    try:
-        theirs = SessionSettings.from_dict(journal.settings()).morphology
-        if theirs != morphology_name:
-            raise ValueError(f"--seed-from {folder}: that session evolved the {theirs} morphology, this one is {morphology_name}")
-        rows = sorted((r for r in journal.trial_rows() if r["valid"]), key=lambda r: -r["fitness"])
-        genomes = journal.genomes([r["id"] for r in rows])
-    finally:
-        journal.close()
-    out: list[tuple[float, ...]] = []
-    for g in genomes:
-        t = tuple(float(x) for x in g)
-        if t not in out:
-            out.append(t)
-        if len(out) == n:
-            break
-    return tuple(out)
-
-
-def run_rig_session(journal: Journal, rig: Rig, cfg: Config, live: bool = True, commands: queue.Queue[str] | None = None) -> Optimizer:
-    """Evolve on the rig (or a dry run) until done; every trial journaled; raises ``SessionStopped`` to pause it."""
-    settings = SessionSettings.from_dict(journal.settings())
-    s = cfg.session
-    valid, _ = journal.count_trials()
-    view = SessionView(
-        title=f"hilgait: {settings.morphology}, {settings.optimizer}, pop {settings.pop} x {settings.gens}, "
-        + ("dry run (virtual rig)" if rig.handle is not None else f"on the {settings.robot}"),
-        generations=settings.gens, joint_names=rig.robot.morphology.joint_names, remaining_trials=max(0, settings.pop * settings.gens - valid),
-        generation=len(journal.generations()),
-    )
-    commands = commands if commands is not None else queue.Queue()
-    evaluator = RigEvaluator(
-        rig.robot, rig.odometer, journal, settings.trial_config(), cfg.safety, move_s=s.move_s, reference_every=s.reference_every,
-        reevaluate_elite=s.reevaluate_elite, view=view, commands=commands, prepare=rig.prepare,
-    )
-    evaluator.generation = view.generation
-
-    def on_generation(g: int, stats: dict[str, float]) -> None:
-        view.generation = min(g + 1, settings.gens - 1)
-        evaluator.on_generation(g, settings.optimizer)
-
-    with live_view(view, commands, enabled=live):
-        try:
-            return run_session(journal, evaluator, on_generation=on_generation, max_attempts=s.max_attempts)
-        finally:
-            evaluator.close()  # torque off on every way out

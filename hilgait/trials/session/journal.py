@@ -16,7 +16,13 @@ Tables:
 
 Trials and checks carry an ``extra`` JSON object: what the on-robot runner
 measured besides the score (distance uncertainty, peak temperature, lowest
-voltage, control-tick lateness).
+voltage, control-tick lateness), and an invalid one its ``Invalid`` kind
+(column ``invalid``) beside the free-text ``reason``.
+
+Schema versions (SQLite's ``user_version``): 1 = the first (no ``invalid``
+column; the settings lacked the rig-only session settings, kept in the
+stored config); 2 = now. A version-1 journal is upgraded in place when
+opened, in one transaction; a journal newer than this hilgait is refused.
 
 A generation's statistics and the state after its ``tell`` are written in one
 transaction, so "generation g finished" and "state g + 1 stored" are the same
@@ -38,9 +44,13 @@ from typing import Any
 
 import numpy as np
 
-from hilgait.trials.trial import TrialResult
+from hilgait.errors import UserError
+from hilgait.trials.session.settings import SessionSettings, SettingsError, setting_names
+from hilgait.trials.trial.outcome import Invalid, Outcome
+from hilgait.trials.trial.result import TrialResult
 
 JOURNAL = "journal.sqlite"
+SCHEMA_VERSION = 2
 RESULT_FIELDS = ("fitness", "distance", "speed", "joint_travel", "clamped", "period_distance")
 
 _SCHEMA = """
@@ -48,7 +58,7 @@ CREATE TABLE IF NOT EXISTS settings (id INTEGER PRIMARY KEY CHECK (id = 0), json
 CREATE TABLE IF NOT EXISTS trials (
     id INTEGER PRIMARY KEY AUTOINCREMENT, generation INTEGER NOT NULL, slot INTEGER NOT NULL,
     genome TEXT NOT NULL, fitness REAL, distance REAL, speed REAL, joint_travel REAL, clamped INTEGER,
-    period_distance TEXT, valid INTEGER NOT NULL, reason TEXT, wall_time REAL NOT NULL, extra TEXT);
+    period_distance TEXT, valid INTEGER NOT NULL, reason TEXT, wall_time REAL NOT NULL, extra TEXT, invalid TEXT);
 CREATE UNIQUE INDEX IF NOT EXISTS one_valid_trial ON trials (generation, slot) WHERE valid = 1;
 CREATE TABLE IF NOT EXISTS generations (
     generation INTEGER PRIMARY KEY, n INTEGER NOT NULL, best REAL NOT NULL, mean REAL NOT NULL, std REAL NOT NULL,
@@ -58,12 +68,12 @@ CREATE TABLE IF NOT EXISTS meta (key TEXT PRIMARY KEY, json TEXT NOT NULL);
 CREATE TABLE IF NOT EXISTS checks (
     id INTEGER PRIMARY KEY AUTOINCREMENT, generation INTEGER NOT NULL, kind TEXT NOT NULL, after_trial INTEGER NOT NULL,
     genome TEXT NOT NULL, fitness REAL, distance REAL, speed REAL, valid INTEGER NOT NULL, reason TEXT,
-    wall_time REAL NOT NULL, extra TEXT);
+    wall_time REAL NOT NULL, extra TEXT, invalid TEXT);
 """
 
 
-class JournalError(ValueError):
-    """The journal is missing, from another program, or inconsistent (a ValueError: the CLI prints it)."""
+class JournalError(UserError):
+    """The journal is missing, from another program, too new, or inconsistent."""
 
 
 def generation_stats(fitness: np.ndarray) -> dict[str, float]:
@@ -73,13 +83,24 @@ def generation_stats(fitness: np.ndarray) -> dict[str, float]:
 
 
 class Journal:
-    """The session's SQLite journal; ``Journal.create`` for a new session, ``Journal.open`` to resume."""
+    """The session's SQLite journal; ``Journal.create`` for a new session, ``Journal.open`` to resume.
+
+    ``settings`` is the session's ``SessionSettings``, read once when the journal opens.
+    A context manager: ``with Journal.open(folder) as journal: ...`` closes it.
+    """
 
     def __init__(self, folder: Path, conn: sqlite3.Connection) -> None:
         self.folder, self._db = folder, conn
+        self.settings = self._read_settings()
+
+    def __enter__(self) -> Journal:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
 
     @classmethod
-    def create(cls, folder: str | Path, settings: dict[str, Any], meta: dict[str, Any] | None = None) -> Journal:
+    def create(cls, folder: str | Path, settings: SessionSettings, meta: dict[str, Any] | None = None) -> Journal:
         """A new journal holding ``settings`` (and ``meta``), created atomically.
 
         It is written under a temporary name and renamed into place, so a kill at
@@ -95,7 +116,7 @@ class Journal:
             stale.unlink(missing_ok=True)  # left by a create that was killed
         db = cls._connect(tmp)
         with db:
-            db.execute("INSERT INTO settings (id, json) VALUES (0, ?)", (json.dumps(settings, sort_keys=True),))
+            db.execute("INSERT INTO settings (id, json) VALUES (0, ?)", (json.dumps(settings.to_dict(), sort_keys=True),))
             for key, value in (meta or {}).items():
                 db.execute("INSERT INTO meta (key, json) VALUES (?, ?)", (key, json.dumps(value, sort_keys=True)))
         db.close()  # checkpoints the WAL into the file
@@ -112,10 +133,7 @@ class Journal:
         folder = Path(folder)
         if not (folder / JOURNAL).is_file():
             raise JournalError(f"no session journal in {folder} (expected {folder / JOURNAL})")
-        journal = cls(folder, cls._connect(folder / JOURNAL))
-        if journal._db.execute("SELECT count(*) FROM settings").fetchone()[0] != 1:
-            raise JournalError(f"{folder / JOURNAL} has no settings: not a hilgait session journal")
-        return journal
+        return cls(folder, cls._connect(folder / JOURNAL))
 
     @staticmethod
     def _connect(path: Path) -> sqlite3.Connection:
@@ -123,7 +141,17 @@ class Journal:
             db = sqlite3.connect(path, isolation_level="DEFERRED")
             db.execute("PRAGMA journal_mode=WAL")
             db.execute("PRAGMA synchronous=FULL")
-            db.executescript(_SCHEMA)
+            version = _schema_version(db)
+            if version > SCHEMA_VERSION:
+                raise JournalError(
+                    f"{path} is a journal of schema version {version}; this hilgait reads versions up to {SCHEMA_VERSION}",
+                    "open it with the newer hilgait that wrote it (pip install -U hilgait)",
+                )
+            if version == 1:
+                _upgrade_from_1(db)
+            else:
+                db.executescript(_SCHEMA)
+                db.execute(f"PRAGMA user_version = {SCHEMA_VERSION}")
         except sqlite3.DatabaseError as exc:
             raise JournalError(f"{path} is not a usable SQLite journal: {exc}") from None
         return db
@@ -131,22 +159,27 @@ class Journal:
     def close(self) -> None:
         self._db.close()
 
-    def settings(self) -> dict[str, Any]:
-        return json.loads(self._db.execute("SELECT json FROM settings").fetchone()[0])
+    def _read_settings(self) -> SessionSettings:
+        rows = self._db.execute("SELECT json FROM settings").fetchall()
+        if len(rows) != 1:
+            raise JournalError(f"{self.folder / JOURNAL} has no settings: not a hilgait session journal")
+        try:
+            return SessionSettings.from_dict(json.loads(rows[0][0]), f"{self.folder / JOURNAL}")
+        except SettingsError as exc:
+            raise JournalError(str(exc)) from None
 
-    def add_trial(
-        self, generation: int, slot: int, genome: np.ndarray, result: TrialResult | None, valid: bool = True, reason: str | None = None, extra: dict[str, Any] | None = None
-    ) -> None:
+    def add_trial(self, generation: int, slot: int, genome: np.ndarray, outcome: Outcome) -> None:
         """Record one attempt (committed before returning: a crash loses at most the trial running)."""
-        values = [None] * len(RESULT_FIELDS)
+        result = outcome.result if outcome.valid else None
+        values: list[Any] = [None] * len(RESULT_FIELDS)
         if result is not None:
             values = [getattr(result, k) for k in RESULT_FIELDS]
             values[-1] = json.dumps(list(values[-1]))
         with self._db:
             self._db.execute(
-                "INSERT INTO trials (generation, slot, genome, fitness, distance, speed, joint_travel, clamped, period_distance, valid, reason, wall_time, extra)"
-                " VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
-                (generation, slot, json.dumps(np.asarray(genome, dtype=float).tolist()), *values, int(valid), reason, time.time(), _json_or_none(extra)),
+                "INSERT INTO trials (generation, slot, genome, fitness, distance, speed, joint_travel, clamped, period_distance, valid, reason, wall_time,"
+                " extra, invalid) VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
+                (generation, slot, _genome_json(genome), *values, int(outcome.valid), outcome.reason, time.time(), _json_or_none(outcome.extra), _kind(outcome)),
             )
 
     def put_meta(self, key: str, value: Any) -> None:
@@ -157,24 +190,27 @@ class Journal:
         row = self._db.execute("SELECT json FROM meta WHERE key = ?", (key,)).fetchone()
         return None if row is None else json.loads(row[0])
 
-    def add_check(self, generation: int, kind: str, genome: np.ndarray, result: TrialResult | None, valid: bool, reason: str | None, extra: dict[str, Any] | None = None) -> None:
+    def add_check(self, generation: int, kind: str, genome: np.ndarray, outcome: Outcome) -> None:
         """Record an elite or reference trial (not part of the population; the optimizer never sees it)."""
         last = self._db.execute("SELECT coalesce(max(id), 0) FROM trials").fetchone()[0]
-        fit, dist, speed = (None, None, None) if result is None else (result.fitness, result.distance, result.speed)
+        r = outcome.result if outcome.valid else None
+        fit, dist, speed = (None, None, None) if r is None else (r.fitness, r.distance, r.speed)
         with self._db:
             self._db.execute(
-                "INSERT INTO checks (generation, kind, after_trial, genome, fitness, distance, speed, valid, reason, wall_time, extra) VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
-                (generation, kind, last, json.dumps(np.asarray(genome, dtype=float).tolist()), fit, dist, speed, int(valid), reason, time.time(), _json_or_none(extra)),
+                "INSERT INTO checks (generation, kind, after_trial, genome, fitness, distance, speed, valid, reason, wall_time, extra, invalid)"
+                " VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
+                (generation, kind, last, _genome_json(genome), fit, dist, speed, int(outcome.valid), outcome.reason, time.time(), _json_or_none(outcome.extra), _kind(outcome)),
             )
 
     def checks(self, kind: str | None = None) -> list[dict[str, Any]]:
-        cols = ("id", "generation", "kind", "after_trial", "genome", "fitness", "distance", "speed", "valid", "reason", "wall_time", "extra")
+        cols = ("id", "generation", "kind", "after_trial", "genome", "fitness", "distance", "speed", "valid", "reason", "wall_time", "extra", "invalid")
         where, args = ("WHERE kind = ?", (kind,)) if kind else ("", ())
         rows = self._db.execute(f"SELECT {', '.join(cols)} FROM checks {where} ORDER BY id", args).fetchall()
         out = []
         for r in rows:
             d = dict(zip(cols, r))
             d["genome"], d["extra"] = json.loads(d["genome"]), json.loads(d["extra"]) if d["extra"] else {}
+            d["invalid"] = Invalid(d["invalid"]) if d["invalid"] else None
             out.append(d)
         return out
 
@@ -189,10 +225,22 @@ class Journal:
         return [json.loads(rows[i]) for i in trial_ids]
 
     def trial_rows(self) -> list[dict[str, Any]]:
-        """Every attempt in order, with its extra measurements (for reports)."""
-        cols = ("id", "generation", "slot", "valid", "reason", "fitness", "distance", "speed", "wall_time", "extra")
+        """Every attempt in order, with its extra measurements and its ``Invalid`` kind (None when valid), for reports."""
+        cols = ("id", "generation", "slot", "valid", "reason", "fitness", "distance", "speed", "wall_time", "invalid", "extra")
         rows = self._db.execute(f"SELECT {', '.join(cols)} FROM trials ORDER BY id").fetchall()
-        return [{**dict(zip(cols, r)), "extra": json.loads(r[-1]) if r[-1] else {}} for r in rows]
+        return [{**dict(zip(cols, r)), "invalid": Invalid(r[-2]) if r[-2] else None, "extra": json.loads(r[-1]) if r[-1] else {}} for r in rows]
+
+    def valid_per_slot(self) -> dict[tuple[int, int], int]:
+        """(generation, slot) -> how many valid trials it holds (the journal keeps at most one)."""
+        rows = self._db.execute("SELECT generation, slot, count(*) FROM trials WHERE valid = 1 GROUP BY generation, slot").fetchall()
+        return {(g, s): n for g, s, n in rows}
+
+    def trial_results(self) -> list[tuple[int, int, list[float], TrialResult | None]]:
+        """Every attempt in order: (generation, slot, genome, result or None)."""
+        rows = self._db.execute(
+            "SELECT generation, slot, genome, valid, fitness, distance, speed, joint_travel, clamped, period_distance FROM trials ORDER BY id"
+        ).fetchall()
+        return [(g, s, json.loads(genome), _result(r) if valid else None) for g, s, genome, valid, *r in rows]
 
     def valid_trials(self, generation: int) -> dict[int, tuple[np.ndarray, TrialResult]]:
         """slot -> (genome, result) of the valid trials journaled for ``generation``."""
@@ -265,8 +313,50 @@ class Journal:
         if best is not None and gene_names and len(gene_names) == len(best["genome"]):
             best["genes"] = dict(zip(gene_names, best["genome"]))
         out["best.json"].write_text(json.dumps(best, indent=2) + "\n")
-        out["settings.json"].write_text(json.dumps(self.settings(), indent=2, sort_keys=True) + "\n")
+        out["settings.json"].write_text(json.dumps(self.settings.to_dict(), indent=2, sort_keys=True) + "\n")
         return out
+
+
+def _schema_version(db: sqlite3.Connection) -> int:
+    """0 = a new, empty file; 1 = the first schema (no user_version, but a settings table); else user_version."""
+    version = int(db.execute("PRAGMA user_version").fetchone()[0])
+    if version == 0 and db.execute("SELECT count(*) FROM sqlite_master WHERE name = 'settings'").fetchone()[0]:
+        return 1
+    return version
+
+
+def _upgrade_from_1(db: sqlite3.Connection) -> None:
+    """Schema 1 -> 2 in one transaction: the ``invalid`` kind column, and the rig-only settings moved into the settings."""
+    db.executescript(_SCHEMA)  # tables an early journal lacks (created with the new columns)
+    db.execute("BEGIN IMMEDIATE")  # explicit: sqlite3 would run the ALTERs outside a transaction
+    try:
+        for table in ("trials", "checks"):
+            if "invalid" not in {r[1] for r in db.execute(f"PRAGMA table_info({table})")}:
+                db.execute(f"ALTER TABLE {table} ADD COLUMN invalid TEXT")
+            for row_id, reason in db.execute(f"SELECT id, reason FROM {table} WHERE valid = 0").fetchall():
+                db.execute(f"UPDATE {table} SET invalid = ? WHERE id = ?", (Invalid.from_label(reason).value, row_id))
+        row = db.execute("SELECT json FROM settings").fetchone()
+        config_row = db.execute("SELECT json FROM meta WHERE key = 'config'").fetchone()
+        if row is not None and config_row is not None:
+            settings, config = json.loads(row[0]), json.loads(config_row[0])
+            names = setting_names()
+            settings.update({k: v for k, v in config.get("session", {}).items() if k in names and k not in settings})
+            rig = {k: v for k, v in config.get("rig", {}).items() if k not in ("robot", "morphology")}
+            db.execute("UPDATE settings SET json = ?", (json.dumps(settings, sort_keys=True),))
+            db.execute("UPDATE meta SET json = ? WHERE key = 'config'", (json.dumps({"rig": rig, "safety": config.get("safety", {})}, sort_keys=True),))
+        db.execute(f"PRAGMA user_version = {SCHEMA_VERSION}")
+    except BaseException:
+        db.rollback()
+        raise
+    db.commit()
+
+
+def _genome_json(genome: np.ndarray) -> str:
+    return json.dumps(np.asarray(genome, dtype=float).tolist())
+
+
+def _kind(outcome: Outcome) -> str | None:
+    return None if outcome.invalid is None else outcome.invalid.value
 
 
 def _json_or_none(d: dict[str, Any] | None) -> str | None:

@@ -1,10 +1,8 @@
 """Batch evaluation of genomes on the twin: serial, a local process pool, or Ray.
 
-The seam the evolution session uses is ``Evaluator``: ``evaluate(genomes)``
+Each is an ``Evaluator`` (``hilgait.trials.trial.outcome``): ``evaluate(genomes)``
 yields one ``Outcome`` per genome, in index order, as each finishes (so the
-session journals trial by trial). An on-robot trial source implements the
-same Protocol, one genome at a time, and may yield invalid outcomes (with a
-reason) that the session re-runs.
+session journals trial by trial).
 
 Every backend runs the same deterministic ``TwinEvaluator`` (one per worker
 process, per morphology and trial settings), and results are ordered by
@@ -13,41 +11,25 @@ index, so a seed gives the same results on any backend and worker count.
 
 from __future__ import annotations
 
+import multiprocessing
 import os
 from collections.abc import Iterator, Sequence
-from dataclasses import dataclass
-from typing import Protocol
+from typing import Any
 
 import numpy as np
 
-from hilgait.trials.trial import TrialConfig, TrialResult
+from hilgait.errors import UserError
+from hilgait.sim_twin.evaluate import TwinEvaluator
+from hilgait.trials.trial.outcome import Evaluator, Outcome
+from hilgait.trials.trial.plan import TrialConfig
+from hilgait.trials.trial.result import TrialResult
 
 
-@dataclass(frozen=True)
-class Outcome:
-    """One trial's result; ``valid=False`` (with ``reason``) means it must be re-run."""
-
-    result: TrialResult | None
-    valid: bool = True
-    reason: str | None = None
-    extra: dict[str, float] | None = None  # on-robot measurements besides the score (journaled)
-
-
-class Evaluator(Protocol):
-    def evaluate(self, genomes: Sequence[np.ndarray]) -> Iterator[Outcome]:
-        """Evaluate each genome; yield its outcome in input order."""
-
-    def close(self) -> None:
-        """Release workers, bullet clients or the robot."""
-
-
-_WORKER_EVALUATORS: dict = {}  # per worker process: (morphology, config) -> TwinEvaluator
+_WORKER_EVALUATORS: dict[tuple[str, TrialConfig], TwinEvaluator] = {}  # per worker process: (morphology, config) -> TwinEvaluator
 
 
 def evaluate_one(morphology_name: str, config: TrialConfig, genome: np.ndarray) -> TrialResult:
     """Run one twin trial in this process, reusing this process's ``TwinEvaluator``."""
-    from hilgait.sim_twin.evaluate import TwinEvaluator
-
     key = (morphology_name, config)
     if key not in _WORKER_EVALUATORS:
         _WORKER_EVALUATORS[key] = TwinEvaluator(morphology_name, config)
@@ -62,8 +44,6 @@ class SerialEvaluator:
     """All trials in this process, one after another."""
 
     def __init__(self, morphology_name: str, config: TrialConfig = TrialConfig()) -> None:
-        from hilgait.sim_twin.evaluate import TwinEvaluator
-
         self._twin = TwinEvaluator(morphology_name, config)
 
     def evaluate(self, genomes: Sequence[np.ndarray]) -> Iterator[Outcome]:
@@ -78,11 +58,9 @@ class PoolEvaluator:
     """A local process pool (spawned, so no forked bullet or thread state); each worker holds its own twin."""
 
     def __init__(self, morphology_name: str, config: TrialConfig = TrialConfig(), workers: int | None = None) -> None:
-        import multiprocessing
-
         self.workers = workers or os.cpu_count() or 1
         if self.workers < 1:
-            raise ValueError(f"workers must be >= 1, got {self.workers}")
+            raise UserError(f"--workers must be >= 1, got {self.workers}")
         self.morphology_name, self.config = morphology_name, config
         self._pool = multiprocessing.get_context("spawn").Pool(self.workers)
 
@@ -146,7 +124,7 @@ def make_evaluator(morphology_name: str, config: TrialConfig = TrialConfig(), wo
     if ray:
         return RayEvaluator(morphology_name, config, workers, None if ray in (True, "local") else str(ray))
     if workers is not None and workers < 1:
-        raise ValueError(f"--workers must be >= 1, got {workers}")
+        raise UserError(f"--workers must be >= 1, got {workers}")
     if (workers or os.cpu_count() or 1) == 1:
         return SerialEvaluator(morphology_name, config)
     return PoolEvaluator(morphology_name, config, workers)

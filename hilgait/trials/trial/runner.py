@@ -38,21 +38,22 @@ from hilgait.clock import Clock, WallClock
 from hilgait.gait.controller import joint_trajectory
 from hilgait.robot.encoder import StaleOdometry
 from hilgait.robot.faults import BusError, LoadStop, RobotError, ServoFault, ThermalStop, VoltageStop
-from hilgait.robot.interface import HubReading, Odometer, Robot
+from hilgait.robot.interface import HubReading, Odometer, Robot, Telemetered
 from hilgait.robot.safety import Telemetry
-from hilgait.trials.parallel import Outcome
-from hilgait.trials.trial import TrialConfig, TrialResult, result_from_ticks
+from hilgait.trials.trial.outcome import Invalid, Outcome
+from hilgait.trials.trial.plan import TrialConfig
+from hilgait.trials.trial.result import TrialResult, result_from_ticks
 
 
 MAX_OVERRUN = 0.2  # a trial whose scored part runs > 20% longer than planned (late ticks) is invalid
 
 
 class TrialStopped(Exception):
-    """Ends a trial early; ``reason`` goes into the journal."""
+    """Ends a trial early, of ``kind``; the detail goes into the journal."""
 
-    def __init__(self, reason: str) -> None:
-        super().__init__(reason)
-        self.reason = reason
+    def __init__(self, kind: Invalid, detail: str) -> None:
+        super().__init__(detail)
+        self.kind, self.detail = kind, detail
 
 
 class TrackingLost(RobotError):
@@ -133,18 +134,20 @@ def smooth_move(q_from: np.ndarray, q_to: np.ndarray, n: int) -> np.ndarray:
     return q_from + (q_to - q_from) * (1.0 - np.cos(np.pi * s)) / 2.0
 
 
-def reason_for(exc: BaseException) -> str:
-    """The journal's short validity reason for what stopped a trial."""
-    kinds = [
-        (ThermalStop, "overheat"), (VoltageStop, "voltage"), (LoadStop, "overload"),
-        (ServoFault, "servo fault"), (BusError, "bus lost"), (TrackingLost, "tracking lost"),
-    ]
-    for kind, label in kinds:
-        if isinstance(exc, kind):
-            return f"{label}: {exc}"
+_KINDS: tuple[tuple[type[BaseException], Invalid], ...] = (
+    (ThermalStop, Invalid.OVERHEAT), (VoltageStop, Invalid.VOLTAGE), (LoadStop, Invalid.OVERLOAD),
+    (ServoFault, Invalid.SERVO_FAULT), (BusError, Invalid.BUS_LOST), (TrackingLost, Invalid.TRACKING_LOST),
+)
+
+
+def failed_outcome(exc: BaseException) -> Outcome:
+    """The invalid outcome, typed by what stopped the trial (the exception's text is the detail)."""
     if isinstance(exc, TrialStopped):
-        return exc.reason
-    return f"error: {type(exc).__name__}: {exc}"
+        return Outcome.failed(exc.kind, exc.detail)
+    for cls, kind in _KINDS:
+        if isinstance(exc, cls):
+            return Outcome.failed(kind, str(exc))
+    return Outcome.failed(Invalid.ERROR, f"{type(exc).__name__}: {exc}")
 
 
 class TrialRunner:
@@ -179,8 +182,7 @@ class TrialRunner:
 
     def _telemetry_fn(self) -> Callable[[], Telemetry] | None:
         # The latest round-robin readings, without bus traffic of its own (the control task owns the bus).
-        fn = getattr(self.robot, "latest_telemetry", None)
-        return fn if callable(fn) else None
+        return self.robot.latest_telemetry if isinstance(self.robot, Telemetered) else None
 
     async def run(self, genome: np.ndarray) -> tuple[Outcome, TrialLog]:
         """One trial; the outcome is invalid with a reason when anything stopped it."""
@@ -204,7 +206,7 @@ class TrialRunner:
             return Outcome(control.result()), self.log
         except (RobotError, TrialStopped, OSError) as exc:
             self.log.phase = "stopped"
-            return Outcome(None, valid=False, reason=reason_for(exc)), self.log
+            return failed_outcome(exc), self.log
         finally:
             done.set()
             for task in [control, *helpers]:
@@ -262,7 +264,8 @@ class TrialRunner:
         took = clock.now() - t_first
         if took > (1.0 + MAX_OVERRUN) * planned:
             raise TrialStopped(
-                f"control loop overrun: {planned:.1f} s of scored walking took {took:.1f} s "
+                Invalid.OVERRUN,
+                f"{planned:.1f} s of scored walking took {took:.1f} s "
                 f"(median tick {1e3 * float(np.median(log.lateness)):.0f} ms late): the host is overloaded, close other programs"
             )
         return result_from_ticks(cfg, positions, arc, pitch, scored.clamped)
@@ -317,9 +320,9 @@ class TrialRunner:
             if command == "pause":
                 # Walking on after a pause would spoil the timing and the distance: stop, re-run later.
                 self.paused = True
-                raise TrialStopped("paused by the operator")
+                raise TrialStopped(Invalid.PAUSED, "by the operator")
             if command == "skip":
-                raise TrialStopped("skipped by the operator")
+                raise TrialStopped(Invalid.SKIPPED, "by the operator")
             if command == "abort":
                 self.aborted = True
-                raise TrialStopped("aborted by the operator")
+                raise TrialStopped(Invalid.ABORTED, "by the operator")

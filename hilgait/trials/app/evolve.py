@@ -1,0 +1,97 @@
+"""Evolution on the twin: a session on the serial, pool or Ray backend, with a progress bar, journal, exports and plot."""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
+
+from hilgait.errors import UserError
+from hilgait.optimizer import Optimizer
+from hilgait.trials.app.export import export_session
+from hilgait.trials.evaluation.twin import make_evaluator
+from hilgait.trials.session.journal import Journal
+from hilgait.trials.session.loop import TrialError, run_session
+from hilgait.trials.session.settings import SessionSettings
+from hilgait.trials.session.warmstart import with_seeds
+from hilgait.trials.trial.outcome import Outcome
+
+
+def evolve(folder: Path, settings: SessionSettings | None, workers: int | None = None, ray: str | None = None, show: bool = True) -> tuple[Journal, Optimizer, dict[str, Path]]:
+    """Run (``settings`` given) or resume (``settings`` None) the twin session in ``folder``; export at the end.
+
+    The journal comes back open: the caller closes it.
+    """
+    journal = Journal.create(folder, with_seeds(settings)) if settings is not None else Journal.open(folder)
+    s = journal.settings
+    done_before = journal.count_trials()[0]
+    gens = journal.generations()
+    evaluator = make_evaluator(s.morphology, s.trial_config(), workers, ray)
+    columns = (TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(), TextColumn("ETA"), TimeRemainingColumn())
+    try:
+        with Progress(*columns, disable=not show, transient=False) as progress:
+            task = progress.add_task(_describe(len(gens), s.gens, gens[-1] if gens else None), total=s.pop * s.gens, completed=done_before)
+
+            def on_trial(g: int, slot: int, outcome: Outcome) -> None:
+                progress.advance(task, 1 if outcome.valid else 0)
+
+            def on_generation(g: int, stats: dict[str, float]) -> None:
+                progress.update(task, description=_describe(g + 1, s.gens, stats))
+
+            opt = run_session(journal, evaluator, on_trial, on_generation)
+    except TrialError as exc:
+        journal.close()
+        raise UserError(f"{exc} (session {folder})") from None
+    except KeyboardInterrupt:
+        journal.close()
+        print(f"interrupted: continue with  hilgait evolve --resume {folder}")
+        raise
+    finally:
+        evaluator.close()
+    return journal, opt, export_session(journal)
+
+
+def evolve_twin(settings: SessionSettings | None, resume: Path | None, out: Path | None, workers: int | None, ray: str | None) -> int:
+    """``hilgait evolve --robot twin``: a new session (``settings``) or ``resume``; prints the best and where the files are."""
+    if resume is not None:
+        folder, settings = resume, None
+    else:
+        assert settings is not None
+        folder = out or Path("logs") / f"{time.strftime('%Y%m%d-%H%M%S')}-{settings.morphology}-{settings.optimizer}-s{settings.seed}"
+    journal, opt, files = evolve(folder, settings, workers, ray)
+    with journal:
+        best = journal.best()
+    print(f"stopped: {'; '.join(opt.stop())}")
+    if best is not None:
+        print(f"best fitness {best['fitness']:.2f} (distance {best['distance']:.3f} m, speed {best['speed']:.3f} m/s) at generation {best['generation']}")
+    print(f"session folder: {folder}")
+    print(f"plot: {files['fitness.png']}")
+    print(f"best genome: {files['best.json']}")
+    return 0
+
+
+DEMO = SessionSettings(morphology="active", optimizer="ga", pop=24, gens=8, mutation=0.5, seed=1)
+
+
+def demo(out: Path | None, workers: int) -> int:
+    """``hilgait demo``: the main job on its embedded default, the twin: a 1-2 minute GA session."""
+    folder = out or Path("logs") / f"{time.strftime('%Y%m%d-%H%M%S')}-demo-active-ga-s1"
+    print(f"hilgait demo: the paper's GA on the PyBullet twin, active morphology, pop {DEMO.pop} x {DEMO.gens} generations, {workers} workers")
+    journal, _, files = evolve(folder, DEMO, workers=workers)
+    with journal:
+        gens = journal.generations()
+        best = journal.best()
+    assert best is not None  # a finished session has valid trials
+    print(f"generation 1 mean {gens[0]['mean']:.2f}, best {gens[0]['best']:.2f}; generation {len(gens)} mean {gens[-1]['mean']:.2f}, best {gens[-1]['best']:.2f}")
+    print(f"best gait: fitness {best['fitness']:.2f}, {best['distance']:.2f} m at {best['speed']:.3f} m/s")
+    print(f"log: {folder}  (evaluations.csv, generations.csv, best.json, journal.sqlite)")
+    print(f"plot: {files['fitness.png']}")
+    print(f"replay the best gait: hilgait play --morphology active --genome {','.join(f'{g:.4f}' for g in best['genome'])}")
+    return 0
+
+
+def _describe(done: int, total: int, stats: dict[str, float] | None) -> str:
+    if stats is None:
+        return f"gen {done}/{total}"
+    return f"gen {done}/{total}  best {stats['best']:8.2f}  mean {stats['mean']:8.2f}"

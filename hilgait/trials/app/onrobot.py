@@ -1,0 +1,189 @@
+"""On-robot sessions from start to end: config checks, the journal, the rig, the live view, the exports.
+
+Order matters for "nothing is lost": a broken config (or a missing port,
+calibration or sensor) is refused before any folder exists; the journal keeps
+the settings, the rig config and the calibration it ran with, so ``--resume``
+needs nothing else. The same path runs on the rig, in a dry run (the virtual
+rig; its faults stored in the journal) and on the twin through the runner.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import queue
+import time
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+from hilgait.errors import UserError
+from hilgait.optimizer import Optimizer
+from hilgait.sim_twin.faults import Faults, parse_faults
+from hilgait.trials.app.export import export_session
+from hilgait.trials.app.live import live_view
+from hilgait.trials.app.rigs import DRY_RUN_FAULTS, Rig, open_dry_run, open_hardware, open_twin
+from hilgait.trials.evaluation.rig import RigEvaluator, SessionStopped
+from hilgait.trials.evaluation.view import SessionView
+from hilgait.trials.session.config import Config, load_config, parse_config
+from hilgait.trials.session.journal import Journal
+from hilgait.trials.session.loop import TrialError, run_session
+from hilgait.trials.session.settings import on_robot_defaults
+from hilgait.trials.session.warmstart import with_seeds
+
+RigOpener = Callable[[Config], contextlib.AbstractContextManager[Rig]]
+DRY_RUN_DEFAULTS = on_robot_defaults().with_values(pop=6, gens=2, periods=4, warmup_periods=1)  # a few minutes
+
+
+def start_session(folder: Path, cfg: Config, calibration_text: str = "", **meta: Any) -> Journal:
+    """A new session folder holding the settings, the rig config and the calibration used (one atomic write)."""
+    return Journal.create(folder, cfg.session, {"config": cfg.rig_dict(), "calibration": calibration_text, **meta})
+
+
+def config_of(journal: Journal) -> Config:
+    """The config a rig session was started with: its stored ``[rig]`` and ``[safety]``, and the journal's settings."""
+    stored = journal.meta("config")
+    if stored is None:
+        raise UserError(f"{journal.folder} is a twin session (no rig config stored)", f"resume it with plain `hilgait evolve --resume {journal.folder}`")
+    return parse_config(stored, f"{journal.folder} (stored config)", base=journal.settings)
+
+
+def is_rig_session(folder: Path) -> bool:
+    with Journal.open(folder) as journal:
+        return journal.meta("config") is not None
+
+
+def run_rig_session(journal: Journal, rig: Rig, cfg: Config, live: bool = True, commands: queue.Queue[str] | None = None) -> Optimizer:
+    """Evolve on the rig (or a dry run) until done; every trial journaled; raises ``SessionStopped`` to pause it."""
+    s = journal.settings
+    valid, _ = journal.count_trials()
+    where = "dry run (virtual rig)" if rig.handle is not None else f"on the {s.robot}"
+    view = SessionView(
+        title=f"hilgait: {s.morphology}, {s.optimizer}, pop {s.pop} x {s.gens}, {where}",
+        generations=s.gens, joint_names=rig.robot.morphology.joint_names, remaining_trials=max(0, s.pop * s.gens - valid),
+        generation=len(journal.generations()),
+    )
+    commands = commands if commands is not None else queue.Queue()
+    evaluator = RigEvaluator(
+        rig.robot, rig.odometer, journal, s.trial_config(), cfg.safety, move_s=s.move_s, reference_every=s.reference_every,
+        reevaluate_elite=s.reevaluate_elite, view=view, commands=commands, prepare=rig.prepare,
+    )
+    evaluator.generation = view.generation
+
+    def on_generation(g: int, stats: dict[str, float]) -> None:
+        view.generation = min(g + 1, s.gens - 1)
+        evaluator.on_generation(g, s.optimizer)
+
+    with live_view(view, commands, enabled=live):
+        try:
+            return run_session(journal, evaluator, on_generation=on_generation)
+        finally:
+            evaluator.close()  # torque off on every way out
+
+
+def run_folder(journal: Journal, cfg: Config, open_rig: RigOpener, live: bool = True) -> tuple[Optimizer, dict[str, Path]]:
+    """Drive the session in ``journal`` on the rig ``open_rig`` builds; export on every way out."""
+    try:
+        with open_rig(cfg) as rig:
+            opt = run_rig_session(journal, rig, cfg, live=live)
+    except BaseException:
+        _export_quietly(journal)  # the CSVs and best.json as far as the session got; the error goes on
+        raise
+    return opt, export_session(journal)
+
+
+def opener_for(journal: Journal, port: str | None = None) -> RigOpener:
+    """How to open the rig a journal's session runs on: its dry run's virtual rig, the twin, or the hardware."""
+    dry = journal.meta("dry_run")
+    if dry is not None:
+        faults = Faults.from_dict(dry)
+        return lambda c: open_dry_run(c.session.morphology, faults, c.safety)
+    if journal.settings.robot == "twin":
+        return lambda c: open_twin(c.session.morphology)
+    return lambda c: open_hardware(c, port)
+
+
+def new_session(config: Path | None, given: dict[str, Any], port: str | None, out: Path | None, live: bool) -> int:
+    """``evolve --config`` / ``--robot dynamixel``: a new on-robot session; flags given win over the config file."""
+    cfg = load_config(config) if config else Config()
+    cfg = _with_flags(cfg, given, port)
+    if cfg.session.robot == "dynamixel" and not cfg.rig.port:
+        raise UserError("the robot needs its servo bus", "give --port PORT or [rig].port in --config")
+    cal_text = _calibration_text(cfg)
+    cfg = Config(cfg.rig, cfg.safety, with_seeds(cfg.session))
+    s = cfg.session
+    folder = out or Path("logs") / f"{time.strftime('%Y%m%d-%H%M%S')}-{s.robot}-{s.morphology}-{s.optimizer}-s{s.seed}"
+    journal = start_session(folder, cfg, cal_text)
+    return finish(journal, cfg, opener_for(journal, port), live)
+
+
+def resume(folder: Path, port: str | None, live: bool) -> int:
+    """``evolve --resume DIR`` of an on-robot session: its stored settings, config and faults (``--port`` may move)."""
+    journal = Journal.open(folder)
+    cfg = config_of(journal)
+    return finish(journal, cfg, opener_for(journal, port), live)
+
+
+def dry_run(config: Path | None, given: dict[str, Any], faults_text: str, out: Path | None, live: bool) -> int:
+    """``hilgait dry-run``: a short session through the real driver, reader, tracker, filter and runner, on the virtual rig."""
+    faults = parse_faults(faults_text, DRY_RUN_FAULTS)
+    cfg = load_config(config, base=DRY_RUN_DEFAULTS) if config else Config(session=DRY_RUN_DEFAULTS)
+    cfg = _with_flags(cfg, {**given, "robot": "dynamixel"}, "virtual")
+    cfg = Config(cfg.rig, cfg.safety, with_seeds(cfg.session))
+    s = cfg.session
+    folder = out or Path("logs") / f"{time.strftime('%Y%m%d-%H%M%S')}-dryrun-{s.morphology}"
+    journal = start_session(folder, cfg, dry_run=faults.to_dict())
+    print(f"dry run: {s.describe()}, {s.periods} scored periods a trial, faults: {faults_text or 'none'}")
+    return finish(journal, cfg, opener_for(journal), live)
+
+
+def finish(journal: Journal, cfg: Config, opener: RigOpener, live: bool) -> int:
+    """Run the session to its end (or its stop), then print where everything is."""
+    folder = journal.folder
+    try:
+        opt, _ = run_folder(journal, cfg, opener, live=live)
+    except (SessionStopped, TrialError) as exc:
+        raise UserError(str(exc), f"session kept in {folder}: continue with  hilgait evolve --resume {folder}") from None
+    except KeyboardInterrupt:
+        print(f"interrupted, torque off; continue with  hilgait evolve --resume {folder}")
+        raise
+    finally:
+        journal.close()
+    with Journal.open(folder) as journal:
+        best = journal.best()
+        valid, invalid = journal.count_trials()
+    print(f"stopped: {'; '.join(opt.stop())}; {valid} valid and {invalid} invalid trials")
+    if best is not None:
+        print(f"best fitness {best['fitness']:.2f} (distance {best['distance']:.3f} m, speed {best['speed']:.3f} m/s) at generation {best['generation']}")
+    print(f"session folder: {folder}")
+    print(f"report: hilgait report {folder}")
+    return 0
+
+
+def _with_flags(cfg: Config, given: dict[str, Any], port: str | None) -> Config:
+    """Flags given on the command line over the config file (a flag not given never overwrites it), validated as a whole."""
+    d = cfg.to_dict()
+    for key in ("robot", "morphology"):
+        if given.get(key) is not None:
+            d["rig"][key] = given[key]
+    d["session"].update({k: v for k, v in given.items() if v is not None and k not in ("robot", "morphology")})
+    if port is not None:
+        d["rig"]["port"] = port
+    return parse_config(d, "command line", base=cfg.session)
+
+
+def _calibration_text(cfg: Config) -> str:
+    if not cfg.rig.calibration:
+        return ""
+    try:
+        return Path(cfg.rig.calibration).read_text(encoding="utf-8")
+    except OSError as exc:
+        raise UserError(f"[rig].calibration: cannot read {cfg.rig.calibration!r} ({exc.strerror})", "fix the path, or run `hilgait calibrate` to make the file") from None
+
+
+def _export_quietly(journal: Journal) -> None:
+    if journal.count_trials() == (0, 0):
+        return
+    try:
+        export_session(journal)
+    except Exception as exc:  # never hide why the session stopped behind an export problem
+        print(f"(could not export the session files: {exc})")

@@ -1,0 +1,96 @@
+"""Walk one gait on the twin or the robot and print distance, speed and fitness (``hilgait play``)."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from hilgait.errors import UserError
+from hilgait.gait.genome import default_genome, parse_genome
+from hilgait.morphology import Morphology, morphology
+from hilgait.robot.dynamixel import DynamixelRobot
+from hilgait.robot.faults import RobotError
+from hilgait.robot.interface import HubReading, JointState
+from hilgait.robot.jointmap import load_joint_map
+from hilgait.robot.latency import latency_advice
+from hilgait.sim_twin.evaluate import TwinEvaluator
+from hilgait.trials.trial.loop import run_trial
+from hilgait.trials.trial.plan import TrialConfig
+from hilgait.trials.trial.result import TrialResult
+
+
+def format_result(name: str, r: TrialResult) -> str:
+    return (
+        f"{name:7s} distance {r.distance:7.3f} m   speed {r.speed:6.3f} m/s   fitness {r.fitness:8.2f}"
+        f"   joint travel {r.joint_travel:6.1f} rad   clamped {r.clamped}"
+    )
+
+
+class _NoHub:
+    """No hub sensor: the hub stays at 0, so distance is not measured (and said so)."""
+
+    def read(self) -> HubReading:
+        return HubReading(t=0.0, angle=0.0, arc=0.0, sigma=math.inf)
+
+
+class _Tracking:
+    """Records commanded and measured joint angles around a robot, for the tracking error."""
+
+    def __init__(self, robot) -> None:  # noqa: ANN001
+        self.robot, self.sent, self.seen = robot, [], []
+        self.morphology, self.clock = robot.morphology, robot.clock
+
+    def read(self) -> JointState:
+        state = self.robot.read()
+        self.seen.append(state.position)
+        return state
+
+    def write(self, targets: np.ndarray) -> None:
+        self.sent.append(np.clip(targets, self.robot.joint_map.lower, self.robot.joint_map.upper))
+        self.robot.write(targets)
+
+    def error(self) -> tuple[float, float]:
+        err = np.array(self.seen[1:]) - np.array(self.sent[: len(self.seen) - 1])
+        return float(np.sqrt((err**2).mean())), float(np.abs(err).max())
+
+
+def play(
+    morphology_name: str, genome_text: str | None, periods: int, warmup: int, robot: str = "twin",
+    port: str | None = None, baud: int = 1_000_000, joint_map: str | None = None, gui: bool = False,
+) -> int:
+    """``hilgait play``: walk one gait (the default gait, or ``genome_text``) on the twin or the robot and print the result."""
+    morph = morphology(morphology_name)
+    genome = parse_genome(genome_text, morph) if genome_text else default_genome(morph)
+    config = TrialConfig(periods=periods, warmup_periods=warmup)
+    if robot == "dynamixel":
+        return _run_dynamixel(port, baud, joint_map, morph, genome, config)
+    evaluator = TwinEvaluator(morph.name, config, gui=gui)
+    try:
+        print(format_result(morph.name, evaluator(genome)))
+    finally:
+        evaluator.close()
+    return 0
+
+
+def _run_dynamixel(port: str | None, baud: int, joint_map: str | None, morph: Morphology, genome: np.ndarray, config: TrialConfig) -> int:
+    if not port:
+        raise UserError("--robot dynamixel needs --port PORT (e.g. /dev/ttyUSB0, or the port `hilgait virtual-bus` prints)")
+    advice = latency_advice(port)
+    if advice:
+        print(f"warning: {advice}")
+    jmap = load_joint_map(joint_map) if joint_map else None
+    robot = DynamixelRobot(port, morph, jmap, baud=baud)
+    tracked = _Tracking(robot)
+    try:
+        with robot:
+            run_trial(tracked, _NoHub(), genome, config)  # type: ignore[arg-type]
+            health = robot.telemetry()
+    except RobotError as exc:
+        raise UserError(str(exc)) from None
+    rms, worst = tracked.error()
+    print(
+        f"{morph.name:7s} distance unmeasured (no hub sensor on this path)   joint tracking RMS {np.degrees(rms):5.2f} deg"
+        f"   worst {np.degrees(worst):5.1f} deg   hottest servo {health.temperature_c.max():.0f} C   supply {health.voltage_v.min():.1f} V"
+    )
+    return 0

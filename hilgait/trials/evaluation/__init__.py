@@ -1,0 +1,1 @@
+"""Evaluation backends behind the session's ``Evaluator``: the twin (serial, pool, Ray) and the rig."""

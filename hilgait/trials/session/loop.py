@@ -1,0 +1,99 @@
+"""The evolution loop: an optimizer, an ``Evaluator`` and a ``Journal``, resumable trial by trial.
+
+``run_session`` asks the optimizer for a generation, evaluates the slots not
+yet journaled (each trial is committed as it finishes), re-runs invalid
+trials up to ``max_attempts`` times, tells the optimizer and stores its state
+with the generation's statistics. Resume (``--resume DIR``) is the same call
+on an existing journal: restore the last state, ask() again (the same
+genomes), reuse the journaled trials, evaluate only what is missing.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+import numpy as np
+
+from hilgait.errors import UserError
+from hilgait.optimizer import Optimizer, restore
+from hilgait.trials.session.journal import Journal, JournalError
+from hilgait.trials.trial.outcome import Evaluator, Invalid, Outcome
+
+MAX_UNCOUNTED = 10  # re-runs per slot for reasons that are not the genome's (host overruns) before the session gives up
+
+
+class TrialError(UserError):
+    """A slot stayed invalid after every allowed attempt."""
+
+
+TrialCallback = Callable[[int, int, Outcome], None]  # (generation, slot, outcome)
+GenerationCallback = Callable[[int, dict[str, float]], None]  # (generation, statistics)
+
+
+def open_optimizer(journal: Journal) -> Optimizer:
+    """The optimizer at the journal's last stored state (or a fresh one, stored as state 0)."""
+    last = journal.last_state()
+    if last is None:
+        opt = journal.settings.new_optimizer()  # with the warm start's genomes injected: part of state 0
+        journal.save_state(0, opt.state())
+        return opt
+    generation, state = last
+    opt = restore(state)
+    if opt.generation != generation:
+        raise JournalError(f"journal state {generation} holds an optimizer at generation {opt.generation}")
+    return opt
+
+
+def run_session(
+    journal: Journal,
+    evaluator: Evaluator,
+    on_trial: TrialCallback | None = None,
+    on_generation: GenerationCallback | None = None,
+) -> Optimizer:
+    """Evolve until the optimizer stops, journaling every trial; safe to call again after a crash.
+
+    A slot is re-run until it is valid, at most ``max_attempts`` times for
+    reasons that count against the genome (``Invalid.counts_as_attempt``);
+    operator actions never count, host overruns up to ``MAX_UNCOUNTED`` times.
+    """
+    max_attempts = journal.settings.max_attempts
+    opt = open_optimizer(journal)
+    while not opt.stop():
+        g = opt.generation
+        genomes = opt.ask()
+        done = journal.valid_trials(g)
+        for slot, (genome, _) in done.items():
+            if slot >= len(genomes) or not np.array_equal(genome, genomes[slot]):
+                raise JournalError(f"journaled trial (generation {g}, slot {slot}) is not the genome the restored optimizer asks for")
+        results = {slot: r for slot, (_, r) in done.items()}
+        counted = dict.fromkeys(range(len(genomes)), 0)
+        uncounted = dict.fromkeys(range(len(genomes)), 0)
+        while True:
+            missing = [s for s in range(len(genomes)) if s not in results and counted[s] < max_attempts and uncounted[s] < MAX_UNCOUNTED]
+            if not missing:
+                break
+            for slot, outcome in zip(missing, evaluator.evaluate([genomes[s] for s in missing])):
+                journal.add_trial(g, slot, genomes[slot], outcome)
+                if outcome.valid and outcome.result is not None:
+                    results[slot] = outcome.result
+                elif _counts(outcome):
+                    counted[slot] += 1
+                elif outcome.invalid is not Invalid.PAUSED and outcome.invalid is not Invalid.SKIPPED:
+                    uncounted[slot] += 1
+                if on_trial is not None:
+                    on_trial(g, slot, outcome)
+        missing = [s for s in range(len(genomes)) if s not in results]
+        if missing:
+            raise TrialError(f"generation {g}: slots {missing} still invalid after {max_attempts} attempts", "fix the cause and --resume")
+        fitness = np.array([results[s].fitness for s in range(len(genomes))], dtype=float)
+        opt.tell(genomes, fitness)
+        stats = journal.finish_generation(g, fitness, opt.state())
+        if on_generation is not None:
+            on_generation(g, stats)
+    return opt
+
+
+def _counts(outcome: Outcome) -> bool:
+    return outcome.invalid is None or outcome.invalid.counts_as_attempt
+
+

@@ -1,0 +1,39 @@
+"""Run one gait on any ``Robot`` and measure it: the synchronous trial loop.
+
+The loop ticks at ``tick_hz`` on the robot's clock: read joints and hub,
+write the next targets, sleep until the next tick. Targets are precomputed
+for every tick (the gait is a pure function of time). A trial starts with an
+unscored warm-up of ``warmup_periods``; then ``periods`` periods are scored by
+Eq. 2 (``hilgait.trials.fitness``).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from hilgait.gait.controller import joint_trajectory
+from hilgait.robot.interface import Odometer, Robot
+from hilgait.trials.trial.plan import TrialConfig
+from hilgait.trials.trial.result import TrialResult, result_from_ticks
+
+
+def run_trial(robot: Robot, odometer: Odometer, genome: object, config: TrialConfig = TrialConfig()) -> TrialResult:
+    """Walk ``genome`` on ``robot`` (already entered) and score it from ``odometer``."""
+    n = config.ticks_per_period
+    total = (config.warmup_periods + config.periods) * n
+    times = np.arange(total + 1) / config.tick_hz
+    traj = joint_trajectory(genome, robot.morphology, times, config.timing)
+    scored = joint_trajectory(genome, robot.morphology, times[config.warmup_periods * n : -1], config.timing)
+    positions = np.empty((total + 1, traj.q.shape[1]))
+    arc = np.empty(total + 1)
+    pitch = np.empty(total + 1)
+    clock = robot.clock
+    t0 = clock.now()
+    for k in range(total + 1):
+        positions[k] = robot.read().position
+        hub = odometer.read()
+        arc[k], pitch[k] = hub.arc, hub.pitch
+        if k < total:
+            robot.write(traj.q[k + 1])
+            clock.sleep_until(t0 + times[k + 1])
+    return result_from_ticks(config, positions, arc, pitch, scored.clamped)

@@ -1,0 +1,53 @@
+"""A trial's result: per-tick records scored by Eq. 2 (``fitness``) over the scored periods."""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass
+
+import numpy as np
+
+from hilgait.trials.trial.fitness import fitness
+from hilgait.trials.trial.plan import TrialConfig
+
+
+@dataclass(frozen=True)
+class TrialResult:
+    fitness: float  # Eq. 2 summed over the scored periods (see hilgait.trials.fitness)
+    distance: float  # m, arc distance walked in the scored periods
+    speed: float  # m/s, distance / scored duration
+    joint_travel: float  # rad, summed |dq| over all joints in the scored periods
+    clamped: int  # (tick x leg) targets clamped to the workspace or joint limits
+    period_distance: tuple[float, ...]  # m, per scored period
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+
+def score_ticks(config: TrialConfig, positions: np.ndarray, arc: np.ndarray, pitch: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Per scored period: distance (m), joint travel (rad) and mean |pitch| (rad) from per-tick records.
+
+    Period i spans ticks [s, e] with s = (warmup + i) * n, e = s + n: distance is
+    arc[e] - arc[s], travel is sum |q[t+1] - q[t]| over the period, pitch is the
+    mean |pitch| over its ticks.
+    """
+    n = config.ticks_per_period
+    starts = (config.warmup_periods + np.arange(config.periods)) * n
+    dpos = arc[starts + n] - arc[starts]
+    step = np.abs(np.diff(positions, axis=0)).sum(axis=1)
+    travel = np.array([step[s : s + n].sum() for s in starts])
+    angle = np.array([np.abs(pitch[s : s + n]).mean() for s in starts])
+    return dpos, travel, angle
+
+
+def result_from_ticks(config: TrialConfig, positions: np.ndarray, arc: np.ndarray, pitch: np.ndarray, clamped: int) -> TrialResult:
+    """Score a trial's per-tick records (Eq. 2 over the scored periods) into its result."""
+    dpos, travel, angle = score_ticks(config, positions, arc, pitch)
+    dist = float(dpos.sum())
+    return TrialResult(
+        fitness=fitness(dpos, travel, angle),
+        distance=dist,
+        speed=dist / (config.periods * config.timing.period),
+        joint_travel=float(travel.sum()),
+        clamped=clamped,
+        period_distance=tuple(float(d) for d in dpos),
+    )

@@ -1,0 +1,102 @@
+"""The layering of docs/architecture.md, checked on the source: what may import what, no cycles, no hidden imports."""
+
+from __future__ import annotations
+
+import ast
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1] / "hilgait"
+
+# Lowest first. A module may import its own layer and the layers below it, never one above.
+LAYERS = (
+    ("hilgait.errors", "hilgait.clock", "hilgait.morphology"),
+    ("hilgait.gait", "hilgait.optimizer"),
+    ("hilgait.robot",),
+    ("hilgait.calibration",),
+    ("hilgait.trials.trial",),
+    ("hilgait.sim_twin",),
+    ("hilgait.trials.session",),
+    ("hilgait.trials.evaluation",),
+    ("hilgait.trials.app",),
+    ("hilgait.commands", "hilgait.cli", "hilgait.__main__"),
+)
+LAZY_OK = ("hilgait.commands", "hilgait.cli")  # import the library inside functions, so `hilgait --help` stays fast
+
+
+def _module_name(path: Path) -> str:
+    parts = path.relative_to(ROOT.parent).with_suffix("").parts
+    return ".".join(parts[:-1] if parts[-1] == "__init__" else parts)
+
+
+def _imports(path: Path) -> tuple[set[str], set[str]]:
+    """(hilgait modules imported at the top, hilgait modules imported inside functions or classes)."""
+    tree = ast.parse(path.read_text())
+    top: set[str] = set()
+    nested: set[str] = set()
+
+    def names(node: ast.AST) -> list[str]:
+        if isinstance(node, ast.Import):
+            return [a.name for a in node.names]
+        if isinstance(node, ast.ImportFrom) and node.module and node.level == 0:
+            return [node.module]
+        return []
+
+    for node in tree.body:
+        top.update(n for n in names(node) if n.startswith("hilgait"))
+    for node in ast.walk(tree):
+        if isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef, ast.ClassDef)):
+            for inner in ast.walk(node):
+                nested.update(n for n in names(inner) if n.startswith("hilgait"))
+    return top, nested
+
+
+def _layer(module: str) -> int:
+    for i, group in enumerate(LAYERS):
+        if any(module == g or module.startswith(g + ".") for g in group):
+            return i
+    if module in ("hilgait", "hilgait.trials"):
+        return -1  # package docstrings only
+    raise AssertionError(f"{module} is in no layer of docs/architecture.md: add it there and here")
+
+
+MODULES = {_module_name(p): p for p in sorted(ROOT.rglob("*.py"))}
+GRAPH = {m: _imports(p) for m, p in MODULES.items()}
+
+
+@pytest.mark.parametrize("module", sorted(MODULES))
+def test_a_module_imports_only_its_own_layer_and_below(module: str) -> None:
+    top, nested = GRAPH[module]
+    here = _layer(module)
+    upward = sorted(m for m in top | nested if _layer(m) > here)
+    assert not upward, f"{module} (layer {here}) imports {upward} from a higher layer"
+
+
+@pytest.mark.parametrize("module", sorted(m for m in MODULES if not m.startswith(LAZY_OK)))
+def test_library_modules_import_each_other_at_the_top(module: str) -> None:
+    _, nested = GRAPH[module]
+    assert not nested, f"{module} imports {sorted(nested)} inside a function: import at the top (a cycle? move the shared part down a layer)"
+
+
+def test_no_import_cycles() -> None:
+    def resolve(name: str) -> str | None:
+        while name and name not in MODULES:
+            name = name.rpartition(".")[0]
+        return name or None
+
+    edges = {m: {r for n in GRAPH[m][0] if (r := resolve(n)) and r != m} for m in MODULES}
+    state: dict[str, int] = {}  # 1 = on the stack, 2 = done
+
+    def visit(m: str, path: list[str]) -> None:
+        state[m] = 1
+        for n in sorted(edges[m]):
+            if state.get(n) == 1:
+                raise AssertionError("import cycle: " + " -> ".join([*path[path.index(n):], n]))
+            if n not in state:
+                visit(n, [*path, n])
+        state[m] = 2
+
+    for m in sorted(MODULES):
+        if m not in state:
+            visit(m, [m])
