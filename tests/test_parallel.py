@@ -50,5 +50,5 @@ def test_make_evaluator_choices_and_bad_workers():
     e = make_evaluator("nofoot", config, workers=1)
     assert isinstance(e, SerialEvaluator)
     e.close()
-    with pytest.raises(ValueError, match="--workers must be >= 1"):
+    with pytest.raises(UserError, match="--workers must be >= 1"):
         make_evaluator("nofoot", config, workers=0)

@@ -15,7 +15,7 @@ from hilgait.trials.session.journal import Journal, JournalError
 from hilgait.trials.evaluation.twin import SerialEvaluator
 from hilgait.trials.trial.outcome import Invalid, Outcome
 from hilgait.trials.app.export import export_session
-from hilgait.trials.session.loop import TrialError, run_session
+from hilgait.trials.session.loop import MAX_UNCOUNTED, TrialError, run_session
 from hilgait.trials.session.settings import SessionSettings, SettingsError
 from hilgait.trials.trial.result import TrialResult
 
@@ -58,7 +58,8 @@ def reference(tmp_path_factory):
     for kind in ("ga", "cmaes"):
         folder = tmp_path_factory.mktemp(f"ref-{kind}")
         s = SessionSettings(morphology="active", optimizer=kind, pop=8, gens=4, seed=7)
-        opt = run_session(Journal.create(folder, s), PeakEvaluator())
+        with Journal.create(folder, s) as journal:
+            opt = run_session(journal, PeakEvaluator())
         out[kind] = (opt.state(), journal_rows(folder))
     return out
 
@@ -68,29 +69,29 @@ def reference(tmp_path_factory):
 def test_resume_after_interruptions_anywhere_is_bit_for_bit(tmp_path_factory, reference, kind, cut, second_cut):
     folder = tmp_path_factory.mktemp("cut")
     s = SessionSettings(morphology="active", optimizer=kind, pop=8, gens=4, seed=7)
-    journal = Journal.create(folder, s)
-    with pytest.raises(KeyboardInterrupt):
+    with Journal.create(folder, s) as journal, pytest.raises(KeyboardInterrupt):
         run_session(journal, PeakEvaluator(interrupt_after=cut))
-    journal.close()
-    evaluator = PeakEvaluator(interrupt_after=second_cut)
     try:
-        opt = run_session(Journal.open(folder), evaluator)
+        with Journal.open(folder) as journal:
+            opt = run_session(journal, PeakEvaluator(interrupt_after=second_cut))
     except KeyboardInterrupt:
-        evaluator = PeakEvaluator()
-        opt = run_session(Journal.open(folder), evaluator)
+        with Journal.open(folder) as journal:
+            opt = run_session(journal, PeakEvaluator())
     state, rows = reference[kind]
     assert opt.state() == state
     assert journal_rows(folder) == rows
-    assert Journal.open(folder).count_trials() == (32, 0)  # every trial exactly once
+    with Journal.open(folder) as journal:
+        assert journal.count_trials() == (32, 0)  # every trial exactly once
 
 
 def test_invalid_trials_are_rerun_and_journaled(tmp_path, reference):
     s = SessionSettings(morphology="active", optimizer="ga", pop=8, gens=4, seed=7)
-    journal = Journal.create(tmp_path, s)
-    opt = run_session(journal, PeakEvaluator(invalid_first={2, 12, 13}))
+    with Journal.create(tmp_path, s) as journal:
+        opt = run_session(journal, PeakEvaluator(invalid_first={2, 12, 13}))
+        counts, rows = journal.count_trials(), journal.trial_rows()
     assert opt.state() == reference["ga"][0]
-    assert journal.count_trials() == (32, 3)
-    invalid = [(r["invalid"], r["reason"]) for r in journal.trial_rows() if not r["valid"]]
+    assert counts == (32, 3)
+    invalid = [(r["invalid"], r["reason"]) for r in rows if not r["valid"]]
     assert invalid == [(Invalid.OVERHEAT, "overheat: servo 3 above 70 C")] * 3
 
 
@@ -101,15 +102,17 @@ def test_trial_that_stays_invalid_stops_the_session_with_a_reason(tmp_path):
                 yield Outcome.failed(Invalid.TRACKING_LOST, "hub encoder lost")
 
     s = SessionSettings(morphology="nofoot", optimizer="random", pop=4, gens=2)
-    with pytest.raises(TrialError, match="still invalid after 3 attempts"):
-        run_session(Journal.create(tmp_path, s), Broken())
+    with Journal.create(tmp_path, s) as journal, pytest.raises(TrialError, match="still invalid after 3 attempts"):
+        run_session(journal, Broken())
+    with Journal.open(tmp_path) as journal:
+        assert journal.count_trials() == (0, 3 * 4)  # three counted attempts per slot, each journaled
 
 
 def test_journal_refuses_to_overwrite_or_open_nothing(tmp_path):
     s = SessionSettings(pop=4, gens=1)
     Journal.create(tmp_path, s).close()
     with pytest.raises(JournalError, match="--resume"):
-        Journal.create(tmp_path, s)
+        Journal.create(tmp_path, s).close()
     with pytest.raises(JournalError, match="no session journal"):
         Journal.open(tmp_path / "nothing")
     with pytest.raises(SettingsError, match="optimizer: 'pso' is not one of"):
@@ -131,17 +134,18 @@ def test_twin_session_resumes_exactly_and_exports(tmp_path):
                 self.n += 1
                 yield outcome
 
-    full = run_session(Journal.create(tmp_path / "full", s), twin)
-    with pytest.raises(KeyboardInterrupt):
-        run_session(Journal.create(tmp_path / "cut", s), Interrupting(11))
-    journal = Journal.open(tmp_path / "cut")
+    with Journal.create(tmp_path / "full", s) as journal:
+        full = run_session(journal, twin)
+    with Journal.create(tmp_path / "cut", s) as journal, pytest.raises(KeyboardInterrupt):
+        run_session(journal, Interrupting(11))
     resumed = Interrupting(None)
-    assert run_session(journal, resumed).state() == full.state()
+    with Journal.open(tmp_path / "cut") as journal:
+        assert run_session(journal, resumed).state() == full.state()
+        files = export_session(journal)
     assert resumed.n == 16 - 11
     assert journal_rows(tmp_path / "cut") == journal_rows(tmp_path / "full")
     twin.close()
 
-    files = export_session(journal)
     with open(files["evaluations.csv"]) as fh:
         rows = list(csv.DictReader(fh))
     assert len(rows) == 16 and {"fitness", "distance", "speed", "touch_down_x"} <= set(rows[0])
@@ -163,10 +167,35 @@ def test_evolve_command_writes_a_session_and_resume_keeps_its_settings(tmp_path,
     assert main(argv) == 0
     printed = capsys.readouterr().out
     assert f"session folder: {out}" in printed and "fitness.png" in printed
-    assert Journal.open(out).count_trials() == (8, 0)
+    with Journal.open(out) as journal:
+        assert journal.count_trials() == (8, 0)
     assert main(["evolve", "--resume", str(out), "--pop", "8"]) == 2
     assert "drop --pop" in capsys.readouterr().err
     assert main(["evolve", "--resume", str(out), "--workers", "1"]) == 0  # finished: nothing re-run
-    assert Journal.open(out).count_trials() == (8, 0)
+    with Journal.open(out) as journal:
+        assert journal.count_trials() == (8, 0)
     assert main(argv) == 2  # the folder holds a session already
     assert "--resume" in capsys.readouterr().err
+
+
+def test_operator_actions_never_count_as_attempts_and_host_overruns_are_capped(tmp_path):
+    class Interrupted(PeakEvaluator):
+        """The first slot is paused five times, then skipped twice, then walks; the rest walk at once."""
+
+        def __init__(self, kinds):
+            super().__init__()
+            self.kinds = list(kinds)
+
+        def evaluate(self, genomes):
+            for g in genomes:
+                yield Outcome.failed(self.kinds.pop(0), "by the operator") if self.kinds else Outcome(peak_result(g))
+
+    s = SessionSettings(morphology="nofoot", optimizer="random", pop=4, gens=1, max_attempts=3)
+    with Journal.create(tmp_path / "ops", s) as journal:
+        run_session(journal, Interrupted([Invalid.PAUSED] * 5 + [Invalid.SKIPPED] * 2))
+        assert journal.count_trials() == (4, 7)  # every interruption journaled, none counted against the genome
+
+    with Journal.create(tmp_path / "host", s) as journal, pytest.raises(TrialError, match="still invalid"):
+        run_session(journal, Interrupted([Invalid.OVERRUN] * 1000))
+    with Journal.open(tmp_path / "host") as journal:
+        assert journal.count_trials() == (0, 4 * MAX_UNCOUNTED)  # an overloaded host does not spin forever

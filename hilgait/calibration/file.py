@@ -12,6 +12,8 @@ import tomllib
 from dataclasses import asdict, dataclass, fields, replace
 from pathlib import Path
 
+import numpy as np
+
 from hilgait.errors import UserError
 from hilgait.robot.camera_model import CameraCal, MarkerCal
 
