@@ -163,6 +163,15 @@ def parse_calibration(data: dict, src: str = "calibration") -> Calibration:
     )
 
 
+def calibration_from_text(text: str, src: str) -> Calibration:
+    """A calibration from its TOML text (the copy a session journal keeps), validated like a file."""
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise CalibrationError(f"{src} is not valid TOML: {exc}") from None
+    return parse_calibration(data, src)
+
+
 def load_calibration(path: str | Path) -> Calibration:
     """Read and validate a calibration file; a missing or broken file is a ``CalibrationError``."""
     path = Path(path)

@@ -25,7 +25,7 @@ from hilgait.trials.app.rigs import DRY_RUN_FAULTS, Rig, open_dry_run, open_hard
 from hilgait.trials.evaluation.rig import RigEvaluator, SessionStopped
 from hilgait.trials.evaluation.view import SessionView
 from hilgait.trials.session.config import Config, load_config, parse_config
-from hilgait.trials.session.journal import Journal
+from hilgait.trials.session.journal import JOURNAL, Journal
 from hilgait.trials.session.loop import TrialError, run_session
 from hilgait.trials.session.settings import on_robot_defaults
 from hilgait.trials.session.warmstart import with_seeds
@@ -80,26 +80,13 @@ def run_rig_session(journal: Journal, rig: Rig, cfg: Config, live: bool = True, 
             evaluator.close()  # torque off on every way out
 
 
-def run_folder(journal: Journal, cfg: Config, open_rig: RigOpener, live: bool = True) -> tuple[Optimizer, dict[str, Path]]:
-    """Drive the session in ``journal`` on the rig ``open_rig`` builds; export on every way out."""
-    try:
-        with open_rig(cfg) as rig:
-            opt = run_rig_session(journal, rig, cfg, live=live)
-    except BaseException:
-        _export_quietly(journal)  # the CSVs and best.json as far as the session got; the error goes on
-        raise
-    return opt, export_session(journal)
-
-
-def opener_for(journal: Journal, port: str | None = None) -> RigOpener:
-    """How to open the rig a journal's session runs on: its dry run's virtual rig, the twin, or the hardware."""
-    dry = journal.meta("dry_run")
-    if dry is not None:
-        faults = Faults.from_dict(dry)
-        return lambda c: open_dry_run(c.session.morphology, faults, c.safety)
-    if journal.settings.robot == "twin":
+def opener_for(cfg: Config, port: str | None = None, dry_run: Faults | None = None, calibration_text: str | None = None) -> RigOpener:
+    """How to open the rig a session runs on: a dry run's virtual rig, the twin, or the hardware."""
+    if dry_run is not None:
+        return lambda c: open_dry_run(c.session.morphology, dry_run, c.safety)
+    if cfg.session.robot == "twin":
         return lambda c: open_twin(c.session.morphology)
-    return lambda c: open_hardware(c, port)
+    return lambda c: open_hardware(c, port, calibration_text)
 
 
 def new_session(config: Path | None, given: dict[str, Any], port: str | None, out: Path | None, live: bool) -> int:
@@ -112,15 +99,18 @@ def new_session(config: Path | None, given: dict[str, Any], port: str | None, ou
     cfg = Config(cfg.rig, cfg.safety, with_seeds(cfg.session))
     s = cfg.session
     folder = out or Path("logs") / f"{time.strftime('%Y%m%d-%H%M%S')}-{s.robot}-{s.morphology}-{s.optimizer}-s{s.seed}"
-    journal = start_session(folder, cfg, cal_text)
-    return finish(journal, cfg, opener_for(journal, port), live)
+    _refuse_existing(folder)
+    return run(folder, cfg, opener_for(cfg, port, calibration_text=cal_text), live, create=lambda: start_session(folder, cfg, cal_text))
 
 
 def resume(folder: Path, port: str | None, live: bool) -> int:
-    """``evolve --resume DIR`` of an on-robot session: its stored settings, config and faults (``--port`` may move)."""
-    journal = Journal.open(folder)
-    cfg = config_of(journal)
-    return finish(journal, cfg, opener_for(journal, port), live)
+    """``evolve --resume DIR`` of an on-robot session: its stored settings, config, calibration and faults (``--port`` may move)."""
+    with Journal.open(folder) as journal:
+        cfg = config_of(journal)
+        dry = journal.meta("dry_run")
+        cal_text = journal.meta("calibration") or None
+    opener = opener_for(cfg, port, Faults.from_dict(dry) if dry is not None else None, cal_text)
+    return run(folder, cfg, opener, live, create=None)
 
 
 def dry_run(config: Path | None, given: dict[str, Any], faults_text: str, out: Path | None, live: bool) -> int:
@@ -131,32 +121,45 @@ def dry_run(config: Path | None, given: dict[str, Any], faults_text: str, out: P
     cfg = Config(cfg.rig, cfg.safety, with_seeds(cfg.session))
     s = cfg.session
     folder = out or Path("logs") / f"{time.strftime('%Y%m%d-%H%M%S')}-dryrun-{s.morphology}"
-    journal = start_session(folder, cfg, dry_run=faults.to_dict())
+    _refuse_existing(folder)
     print(f"dry run: {s.describe()}, {s.periods} scored periods a trial, faults: {faults_text or 'none'}")
-    return finish(journal, cfg, opener_for(journal), live)
+    return run(folder, cfg, opener_for(cfg, dry_run=faults), live, create=lambda: start_session(folder, cfg, dry_run=faults.to_dict()))
 
 
-def finish(journal: Journal, cfg: Config, opener: RigOpener, live: bool) -> int:
-    """Run the session to its end (or its stop), then print where everything is."""
-    folder = journal.folder
+def run(folder: Path, cfg: Config, opener: RigOpener, live: bool, create: Callable[[], Journal] | None) -> int:
+    """Open the rig, then (``create``) write the new session folder, run the session to its end or its stop, export, print.
+
+    The rig is opened first: a missing port, sensor or calibration is refused before any folder exists.
+    """
     try:
-        opt, _ = run_folder(journal, cfg, opener, live=live)
+        with opener(cfg) as rig:
+            journal = create() if create is not None else Journal.open(folder)
+            with journal:
+                try:
+                    opt = run_rig_session(journal, rig, cfg, live=live)
+                except BaseException:
+                    _export_quietly(journal)  # the CSVs and best.json as far as the session got; the error goes on
+                    raise
+                export_session(journal)
+                best = journal.best()
+                valid, invalid = journal.count_trials()
     except (SessionStopped, TrialError) as exc:
         raise UserError(str(exc), f"session kept in {folder}: continue with  hilgait evolve --resume {folder}") from None
     except KeyboardInterrupt:
-        print(f"interrupted, torque off; continue with  hilgait evolve --resume {folder}")
+        if (folder / JOURNAL).exists():
+            print(f"interrupted, torque off; continue with  hilgait evolve --resume {folder}")
         raise
-    finally:
-        journal.close()
-    with Journal.open(folder) as journal:
-        best = journal.best()
-        valid, invalid = journal.count_trials()
     print(f"stopped: {'; '.join(opt.stop())}; {valid} valid and {invalid} invalid trials")
     if best is not None:
         print(f"best fitness {best['fitness']:.2f} (distance {best['distance']:.3f} m, speed {best['speed']:.3f} m/s) at generation {best['generation']}")
     print(f"session folder: {folder}")
     print(f"report: hilgait report {folder}")
     return 0
+
+
+def _refuse_existing(folder: Path) -> None:
+    if (folder / JOURNAL).exists():
+        raise UserError(f"{folder} already holds a session", f"continue it with  hilgait evolve --resume {folder}, or choose another --out")
 
 
 def _with_flags(cfg: Config, given: dict[str, Any], port: str | None) -> Config:

@@ -17,11 +17,10 @@ import math
 import time
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass, replace
-from typing import Any
 
 import numpy as np
 
-from hilgait.calibration.file import Calibration, load_calibration
+from hilgait.calibration.file import Calibration, calibration_from_text, load_calibration
 from hilgait.morphology import AX18_TICK_RAD, morphology
 from hilgait.robot.camera import CameraFeed, MarkerTracker, VideoSource
 from hilgait.robot.dynamixel import DynamixelRobot
@@ -29,6 +28,7 @@ from hilgait.robot.encoder import HubEncoder
 from hilgait.robot.fusion import FusedOdometer
 from hilgait.robot.interface import Odometer
 from hilgait.robot.jointmap import JointMap, default_joint_map, load_joint_map
+from hilgait.robot.ports import require_port
 from hilgait.robot.safety import SafetyPolicy
 from hilgait.sim_twin.faults import Faults
 from hilgait.sim_twin.odometry_trial import synthetic_calibration
@@ -79,16 +79,26 @@ def open_twin(morphology_name: str, gui: bool = False) -> Iterator[Rig]:
 
 
 @contextlib.contextmanager
-def open_hardware(cfg: Config, port: str | None = None) -> Iterator[Rig]:
-    """The rig from ``[rig]``: the servo bus and the hub sensors, closed on the way out."""
+def open_hardware(cfg: Config, port: str | None = None, calibration_text: str | None = None) -> Iterator[Rig]:
+    """The rig from ``[rig]``: the servo bus and the hub sensors, closed on the way out.
+
+    ``calibration_text``: the calibration a session journaled (a resumed session uses its
+    own copy, wherever it is run from); None reads ``[rig].calibration``.
+    """
     rig = cfg.rig
     port = port or rig.port
     if not port:
         raise ConfigError("[rig].port: the servo bus's serial port is needed (e.g. port = \"/dev/ttyUSB0\", or --port)")
     if not rig.encoder_port and not rig.camera:
         raise ConfigError("[rig]: no hub sensor: set encoder_port and/or camera, so trials can be measured")
+    require_port(port, "servo bus", "[rig].port")
+    if rig.encoder_port:
+        require_port(rig.encoder_port, "hub encoder", "[rig].encoder_port")
     morph = morphology(cfg.session.morphology)
-    cal = load_calibration(rig.calibration) if rig.calibration else Calibration()
+    if calibration_text:
+        cal = calibration_from_text(calibration_text, f"the session's copy of {rig.calibration or 'the calibration'}")
+    else:
+        cal = load_calibration(rig.calibration) if rig.calibration else Calibration()
     jmap = load_joint_map(rig.joint_map) if rig.joint_map else default_joint_map(morph)
     if cal.joints is not None:
         if cal.joints.names != morph.joint_names:

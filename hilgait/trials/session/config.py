@@ -103,8 +103,7 @@ def _table(cls: type, data: Any, where: str, names: set[str] | None = None) -> d
     names = names if names is not None else {f.name for f in fields(cls)}
     unknown = sorted(set(data) - names)
     if unknown:
-        close = difflib.get_close_matches(unknown[0], names, n=1, cutoff=0.5)
-        guess = f" (did you mean {close[0]!r}?)" if close else ""
+        guess = f" (did you mean {_closest(unknown[0], names)!r}?)" if _closest(unknown[0], names) else ""
         raise ConfigError(f"{where}: unknown key {unknown[0]!r}{guess}; known keys: {', '.join(sorted(names))}")
     values = {}
     for key, value in data.items():
@@ -119,6 +118,15 @@ def _table(cls: type, data: Any, where: str, names: set[str] | None = None) -> d
             raise ConfigError(f"{where}.{key}: must be {kind}, got {value!r}")
         values[key] = value
     return values
+
+
+def _closest(key: str, names: set[str]) -> str | None:
+    """The known key a typo most likely meant: one it abbreviates or extends (population -> pop), else the nearest spelling."""
+    stems = sorted((n for n in names if key.startswith(n) or n.startswith(key)), key=len, reverse=True)
+    if stems:
+        return stems[0]
+    close = difflib.get_close_matches(key, sorted(names), n=1, cutoff=0.6)
+    return close[0] if close else None
 
 
 def _build(make: Any, values: dict[str, Any], where: str) -> Any:
