@@ -11,12 +11,12 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from hilgait.trials.session.journal import Journal, JournalError
-from hilgait.trials.evaluation.twin import SerialEvaluator
-from hilgait.trials.trial.outcome import Invalid, Outcome
 from hilgait.trials.app.export import export_session
+from hilgait.trials.evaluation.twin import SerialEvaluator
+from hilgait.trials.session.journal import Journal, JournalError
 from hilgait.trials.session.loop import MAX_UNCOUNTED, TrialError, run_session
 from hilgait.trials.session.settings import SessionSettings, SettingsError
+from hilgait.trials.trial.outcome import Invalid, Outcome
 from hilgait.trials.trial.result import TrialResult
 
 
@@ -95,17 +95,25 @@ def test_invalid_trials_are_rerun_and_journaled(tmp_path, reference):
     assert invalid == [(Invalid.OVERHEAT, "overheat: servo 3 above 70 C")] * 3
 
 
-def test_trial_that_stays_invalid_stops_the_session_with_a_reason(tmp_path):
-    class Broken(PeakEvaluator):
-        def evaluate(self, genomes):
-            for _ in genomes:
-                yield Outcome.failed(Invalid.TRACKING_LOST, "hub encoder lost")
+def test_a_genome_that_keeps_failing_is_recorded_as_failed_and_the_session_goes_on(tmp_path):
+    class Blocking(PeakEvaluator):
+        """Genomes whose first gene is above 0.5 always block a joint; the others walk."""
 
-    s = SessionSettings(morphology="nofoot", optimizer="random", pop=4, gens=2)
-    with Journal.create(tmp_path, s) as journal, pytest.raises(TrialError, match="still invalid after 3 attempts"):
-        run_session(journal, Broken())
-    with Journal.open(tmp_path) as journal:
-        assert journal.count_trials() == (0, 3 * 4)  # three counted attempts per slot, each journaled
+        def evaluate(self, genomes):
+            for g in genomes:
+                yield Outcome.failed(Invalid.OVERLOAD, "servo 2 blocked") if g[0] > 0.5 else Outcome(peak_result(g))
+
+    s = SessionSettings(morphology="nofoot", optimizer="random", pop=6, gens=2, seed=4, max_attempts=2)
+    with Journal.create(tmp_path, s) as journal:
+        opt = run_session(journal, Blocking())
+        rows = journal.trial_rows()
+        best = journal.best()
+    assert opt.generation == 2
+    failed = [r for r in rows if r["failed"]]
+    assert failed and all(r["valid"] and r["distance"] == 0.0 and r["fitness"] < -0.5 * s.periods for r in failed)
+    blocked = [r for r in rows if r["invalid"] is Invalid.OVERLOAD]
+    assert len(blocked) == 2 * len(failed)  # each failed genome used its two attempts first
+    assert best is not None and not any(r["id"] == best["trial"] for r in failed)
 
 
 def test_journal_refuses_to_overwrite_or_open_nothing(tmp_path):
@@ -195,7 +203,7 @@ def test_operator_actions_never_count_as_attempts_and_host_overruns_are_capped(t
         run_session(journal, Interrupted([Invalid.PAUSED] * 5 + [Invalid.SKIPPED] * 2))
         assert journal.count_trials() == (4, 7)  # every interruption journaled, none counted against the genome
 
-    with Journal.create(tmp_path / "host", s) as journal, pytest.raises(TrialError, match="still invalid"):
+    with Journal.create(tmp_path / "host", s) as journal, pytest.raises(TrialError, match="could not keep the tick"):
         run_session(journal, Interrupted([Invalid.OVERRUN] * 1000))
     with Journal.open(tmp_path / "host") as journal:
         assert journal.count_trials() == (0, 4 * MAX_UNCOUNTED)  # an overloaded host does not spin forever

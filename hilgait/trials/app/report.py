@@ -18,15 +18,25 @@ from hilgait.trials.app.export import export_session
 from hilgait.trials.session.journal import Journal
 
 
-def write_report(journal: Journal) -> tuple[Path, str]:
-    """Draw report.png and return (its path, a short text summary)."""
+def session_kind(journal: Journal) -> str:
+    """What walked the session's trials: the twin, the virtual rig of a dry run, or the robot."""
+    if journal.meta("dry_run") is not None:
+        return "dry run (virtual rig)"
+    return "on the robot" if journal.settings.robot == "dynamixel" else "on the twin"
+
+
+def write_report(journal: Journal) -> tuple[Path | None, str]:
+    """Draw report.png and return (its path, a short text summary); an empty session gets one line and no plot."""
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
+    from matplotlib.ticker import MaxNLocator
 
-    export_session(journal)
     settings = journal.settings
     morph = morphology(settings.morphology)
     rows = journal.trial_rows()
+    if not rows:
+        return None, f"{journal.folder}: no trial yet ({settings.describe()}, {session_kind(journal)}): nothing to report"
+    export_session(journal)
     checks = journal.checks()
     gens = journal.generations()
     best = journal.best()
@@ -34,7 +44,7 @@ def write_report(journal: Journal) -> tuple[Path, str]:
     fig = Figure(figsize=(12, 8), dpi=90)
     FigureCanvasAgg(fig)
     (a, b), (c, d) = fig.subplots(2, 2)
-    fig.suptitle(f"{journal.folder.name}: {settings.morphology}, {settings.optimizer}, pop {settings.pop}, on the {settings.robot}")
+    fig.suptitle(f"{journal.folder.name}: {settings.morphology}, {settings.optimizer}, pop {settings.pop}, {session_kind(journal)}")
 
     if gens:
         g = np.array([r["generation"] for r in gens]) + 1
@@ -44,9 +54,11 @@ def write_report(journal: Journal) -> tuple[Path, str]:
         a.plot(g, [r["best"] for r in gens], "--", label="best")
         a.legend()
     a.set(title="fitness per generation", xlabel="generation", ylabel="fitness (Eq. 2)")
+    a.xaxis.set_major_locator(MaxNLocator(integer=True))
 
-    ok = [r for r in rows if r["valid"]]
+    ok = [r for r in rows if r["valid"] and not r["failed"]]
     bad = [r for r in rows if not r["valid"]]
+    failed = [r for r in rows if r["failed"]]
     b.plot([r["id"] for r in ok], [r["speed"] for r in ok], ".", label="population")
     for kind, marker in (("reference", "s"), ("elite", "^")):
         ks = [k for k in checks if k["kind"] == kind and k["valid"]]
@@ -64,7 +76,7 @@ def write_report(journal: Journal) -> tuple[Path, str]:
         c.axhline(70.0, color="red", lw=0.8, label="stop (70 C)")
         c.legend()
     else:
-        c.text(0.5, 0.5, "no servo temperatures (twin)", ha="center", va="center", transform=c.transAxes)
+        c.text(0.5, 0.5, "no servo temperatures (the twin has none)" if settings.robot == "twin" else "no temperatures journaled", ha="center", va="center", transform=c.transAxes)
     c.set(title="hottest servo per trial", xlabel="trial", ylabel="peak temperature (C)")
 
     names = [x.name for x in genes(morph)]
@@ -77,14 +89,20 @@ def write_report(journal: Journal) -> tuple[Path, str]:
     path = journal.folder / "report.png"
     fig.savefig(path)
 
-    valid, invalid = journal.count_trials()
+    valid, invalid = len(ok), len(bad)
     reasons: dict[str, int] = {}
     for r in bad:
         key = r["invalid"].value if r["invalid"] is not None else "?"
         reasons[key] = reasons.get(key, 0) + 1
-    lines = [f"{journal.folder}: {len(gens)}/{settings.gens} generations, {valid} valid and {invalid} invalid trials"]
+    host = sum(1 for r in bad if r["invalid"] is not None and not r["invalid"].counts_as_attempt)
+    lines = [f"{journal.folder}: {len(gens)}/{settings.gens} generations, {session_kind(journal)}, {valid} valid and {invalid} invalid trials"]
+    if rows:
+        rate = 100.0 * (invalid - host) / len(rows)
+        lines.append(f"invalid-trial rate {rate:.1f} % (not counting {host} operator actions and host overruns)")
     if reasons:
         lines.append("invalid trials: " + ", ".join(f"{n} {k}" for k, n in sorted(reasons.items())))
+    for r in failed:
+        lines.append(f"failed genome: generation {r['generation']} slot {r['slot']}, {r['extra'].get('failed_attempts', '?')} failed attempts, scored as standing ({r['fitness']:.2f})")
     if best is not None:
         p = decode(best["genome"], morph)
         lines.append(f"best: fitness {best['fitness']:.2f}, {best['distance']:.3f} m at {best['speed']:.3f} m/s (generation {best['generation']})")

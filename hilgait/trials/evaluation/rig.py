@@ -27,7 +27,6 @@ import queue
 import time
 from collections.abc import Callable, Iterator, Sequence
 from dataclasses import replace
-
 from typing import Protocol
 
 import numpy as np

@@ -14,7 +14,6 @@ from __future__ import annotations
 import multiprocessing
 import os
 from collections.abc import Iterator, Sequence
-from typing import Any
 
 import numpy as np
 
@@ -23,7 +22,6 @@ from hilgait.sim_twin.evaluate import TwinEvaluator
 from hilgait.trials.trial.outcome import Evaluator, Outcome
 from hilgait.trials.trial.plan import TrialConfig
 from hilgait.trials.trial.result import TrialResult
-
 
 _WORKER_EVALUATORS: dict[tuple[str, TrialConfig], TwinEvaluator] = {}  # per worker process: (morphology, config) -> TwinEvaluator
 

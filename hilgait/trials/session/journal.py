@@ -58,7 +58,8 @@ CREATE TABLE IF NOT EXISTS settings (id INTEGER PRIMARY KEY CHECK (id = 0), json
 CREATE TABLE IF NOT EXISTS trials (
     id INTEGER PRIMARY KEY AUTOINCREMENT, generation INTEGER NOT NULL, slot INTEGER NOT NULL,
     genome TEXT NOT NULL, fitness REAL, distance REAL, speed REAL, joint_travel REAL, clamped INTEGER,
-    period_distance TEXT, valid INTEGER NOT NULL, reason TEXT, wall_time REAL NOT NULL, extra TEXT, invalid TEXT);
+    period_distance TEXT, valid INTEGER NOT NULL, reason TEXT, wall_time REAL NOT NULL, extra TEXT, invalid TEXT,
+    failed INTEGER NOT NULL DEFAULT 0);
 CREATE UNIQUE INDEX IF NOT EXISTS one_valid_trial ON trials (generation, slot) WHERE valid = 1;
 CREATE TABLE IF NOT EXISTS generations (
     generation INTEGER PRIMARY KEY, n INTEGER NOT NULL, best REAL NOT NULL, mean REAL NOT NULL, std REAL NOT NULL,
@@ -168,8 +169,12 @@ class Journal:
         except SettingsError as exc:
             raise JournalError(str(exc)) from None
 
-    def add_trial(self, generation: int, slot: int, genome: np.ndarray, outcome: Outcome) -> None:
-        """Record one attempt (committed before returning: a crash loses at most the trial running)."""
+    def add_trial(self, generation: int, slot: int, genome: np.ndarray, outcome: Outcome, failed: bool = False) -> None:
+        """Record one attempt (committed before returning: a crash loses at most the trial running).
+
+        ``failed``: the slot's final row for a genome that kept failing for reasons of its own,
+        scored as a standing robot (``standing_result``); it counts as the slot's valid trial.
+        """
         result = outcome.result if outcome.valid else None
         values: list[Any] = [None] * len(RESULT_FIELDS)
         if result is not None:
@@ -178,8 +183,11 @@ class Journal:
         with self._db:
             self._db.execute(
                 "INSERT INTO trials (generation, slot, genome, fitness, distance, speed, joint_travel, clamped, period_distance, valid, reason, wall_time,"
-                " extra, invalid) VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
-                (generation, slot, _genome_json(genome), *values, int(outcome.valid), outcome.reason, time.time(), _json_or_none(outcome.extra), _kind(outcome)),
+                " extra, invalid, failed) VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
+                (
+                    generation, slot, _genome_json(genome), *values, int(outcome.valid), outcome.reason, time.time(), _json_or_none(outcome.extra),
+                    _kind(outcome), int(failed),
+                ),
             )
 
     def put_meta(self, key: str, value: Any) -> None:
@@ -226,9 +234,19 @@ class Journal:
 
     def trial_rows(self) -> list[dict[str, Any]]:
         """Every attempt in order, with its extra measurements and its ``Invalid`` kind (None when valid), for reports."""
-        cols = ("id", "generation", "slot", "valid", "reason", "fitness", "distance", "speed", "wall_time", "invalid", "extra")
+        cols = ("id", "generation", "slot", "valid", "failed", "reason", "fitness", "distance", "speed", "wall_time", "invalid", "extra")
         rows = self._db.execute(f"SELECT {', '.join(cols)} FROM trials ORDER BY id").fetchall()
-        return [{**dict(zip(cols, r)), "invalid": Invalid(r[-2]) if r[-2] else None, "extra": json.loads(r[-1]) if r[-1] else {}} for r in rows]
+        return [
+            {**dict(zip(cols, r)), "failed": bool(r[4]), "invalid": Invalid(r[-2]) if r[-2] else None, "extra": json.loads(r[-1]) if r[-1] else {}} for r in rows
+        ]
+
+    def invalid_kinds(self, generation: int) -> dict[int, list[Invalid]]:
+        """slot -> the ``Invalid`` kinds of its invalid attempts in ``generation``, in order (what resume counts again)."""
+        rows = self._db.execute("SELECT slot, invalid FROM trials WHERE generation = ? AND valid = 0 ORDER BY id", (generation,)).fetchall()
+        out: dict[int, list[Invalid]] = {}
+        for slot, kind in rows:
+            out.setdefault(slot, []).append(Invalid(kind) if kind else Invalid.ERROR)
+        return out
 
     def valid_per_slot(self) -> dict[tuple[int, int], int]:
         """(generation, slot) -> how many valid trials it holds (the journal keeps at most one)."""
@@ -280,7 +298,7 @@ class Journal:
     def best(self) -> dict[str, Any] | None:
         row = self._db.execute(
             "SELECT id, generation, slot, genome, fitness, distance, speed, joint_travel, clamped, period_distance FROM trials"
-            " WHERE valid = 1 ORDER BY fitness DESC, id ASC LIMIT 1"
+            " WHERE valid = 1 AND failed = 0 ORDER BY fitness DESC, id ASC LIMIT 1"
         ).fetchone()
         if row is None:
             return None
@@ -333,6 +351,8 @@ def _upgrade_from_1(db: sqlite3.Connection) -> None:
         for table in ("trials", "checks"):
             if "invalid" not in {r[1] for r in db.execute(f"PRAGMA table_info({table})")}:
                 db.execute(f"ALTER TABLE {table} ADD COLUMN invalid TEXT")
+        if "failed" not in {r[1] for r in db.execute("PRAGMA table_info(trials)")}:
+            db.execute("ALTER TABLE trials ADD COLUMN failed INTEGER NOT NULL DEFAULT 0")
             for row_id, reason in db.execute(f"SELECT id, reason FROM {table} WHERE valid = 0").fetchall():
                 db.execute(f"UPDATE {table} SET invalid = ? WHERE id = ?", (Invalid.from_label(reason).value, row_id))
         row = db.execute("SELECT json FROM settings").fetchone()

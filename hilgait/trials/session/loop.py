@@ -15,10 +15,13 @@ from collections.abc import Callable
 import numpy as np
 
 from hilgait.errors import UserError
+from hilgait.morphology import morphology
 from hilgait.optimizer import Optimizer, restore
 from hilgait.trials.session.journal import Journal, JournalError
 from hilgait.trials.trial.outcome import Evaluator, Invalid, Outcome
+from hilgait.trials.trial.result import standing_result
 
+_OPERATOR = (Invalid.PAUSED, Invalid.SKIPPED, Invalid.ABORTED)
 MAX_UNCOUNTED = 10  # re-runs per slot for reasons that are not the genome's (host overruns) before the session gives up
 
 
@@ -55,8 +58,12 @@ def run_session(
     A slot is re-run until it is valid, at most ``max_attempts`` times for
     reasons that count against the genome (``Invalid.counts_as_attempt``);
     operator actions never count, host overruns up to ``MAX_UNCOUNTED`` times.
+    A genome that used up its attempts is recorded as failed, scored as a
+    standing robot (``standing_result``), and the session goes on; only a host
+    that cannot keep the tick stops it (``TrialError``).
     """
-    max_attempts = journal.settings.max_attempts
+    s = journal.settings
+    max_attempts = s.max_attempts
     opt = open_optimizer(journal)
     while not opt.stop():
         g = opt.generation
@@ -68,6 +75,9 @@ def run_session(
         results = {slot: r for slot, (_, r) in done.items()}
         counted = dict.fromkeys(range(len(genomes)), 0)
         uncounted = dict.fromkeys(range(len(genomes)), 0)
+        for slot, kinds in journal.invalid_kinds(g).items():  # attempts before an interruption still count
+            counted[slot] = sum(k.counts_as_attempt for k in kinds)
+            uncounted[slot] = sum(not k.counts_as_attempt and k not in _OPERATOR for k in kinds)
         while True:
             missing = [s for s in range(len(genomes)) if s not in results and counted[s] < max_attempts and uncounted[s] < MAX_UNCOUNTED]
             if not missing:
@@ -78,13 +88,19 @@ def run_session(
                     results[slot] = outcome.result
                 elif _counts(outcome):
                     counted[slot] += 1
-                elif outcome.invalid is not Invalid.PAUSED and outcome.invalid is not Invalid.SKIPPED:
+                elif outcome.invalid not in _OPERATOR:
                     uncounted[slot] += 1
                 if on_trial is not None:
                     on_trial(g, slot, outcome)
-        missing = [s for s in range(len(genomes)) if s not in results]
+        for slot in [k for k in range(len(genomes)) if k not in results and counted[k] >= max_attempts]:
+            results[slot] = standing_result(s.trial_config(), morphology(s.morphology), genomes[slot])
+            journal.add_trial(g, slot, genomes[slot], Outcome(results[slot], extra={"failed_attempts": counted[slot]}), failed=True)
+        missing = [k for k in range(len(genomes)) if k not in results]
         if missing:
-            raise TrialError(f"generation {g}: slots {missing} still invalid after {max_attempts} attempts", "fix the cause and --resume")
+            raise TrialError(
+                f"generation {g}: slots {missing} stayed invalid {MAX_UNCOUNTED} times for reasons that are not the gait's (the host could not keep the tick)",
+                "close other programs and --resume",
+            )
         fitness = np.array([results[s].fitness for s in range(len(genomes))], dtype=float)
         opt.tell(genomes, fitness)
         stats = journal.finish_generation(g, fitness, opt.state())

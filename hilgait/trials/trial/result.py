@@ -6,6 +6,8 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
+from hilgait.gait.controller import joint_trajectory
+from hilgait.morphology import Morphology
 from hilgait.trials.trial.fitness import fitness
 from hilgait.trials.trial.plan import TrialConfig
 
@@ -51,3 +53,18 @@ def result_from_ticks(config: TrialConfig, positions: np.ndarray, arc: np.ndarra
         clamped=clamped,
         period_distance=tuple(float(d) for d in dpos),
     )
+
+
+def standing_result(config: TrialConfig, morph: Morphology, genome: np.ndarray) -> TrialResult:
+    """The score of a genome that never walked: zero distance, the gait's own commanded joint travel.
+
+    For a genome that keeps failing for reasons of its own (it blocks a joint, it overheats a
+    servo): Eq. 2 with dpos = 0 and the travel the gait commands, the worst a standing robot
+    doing this gait would score, so the optimizer learns to avoid it.
+    """
+    n = config.ticks_per_period
+    total = (config.warmup_periods + config.periods) * n
+    q = joint_trajectory(genome, morph, np.arange(total + 1) / config.tick_hz, config.timing).q
+    zeros = np.zeros(total + 1)
+    dpos, travel, angle = score_ticks(config, q, zeros, zeros)
+    return TrialResult(fitness=fitness(dpos, travel, angle), distance=0.0, speed=0.0, joint_travel=float(travel.sum()), clamped=0, period_distance=tuple(0.0 for _ in dpos))

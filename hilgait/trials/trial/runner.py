@@ -44,7 +44,6 @@ from hilgait.trials.trial.outcome import Invalid, Outcome
 from hilgait.trials.trial.plan import TrialConfig
 from hilgait.trials.trial.result import TrialResult, result_from_ticks
 
-
 MAX_OVERRUN = 0.2  # a trial whose scored part runs > 20% longer than planned (late ticks) is invalid
 
 
