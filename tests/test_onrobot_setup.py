@@ -41,7 +41,7 @@ def test_robot_without_a_config_needs_a_port_and_writes_nothing(tmp_path: Path, 
 
 
 @pytest.mark.realtime
-def test_resume_from_elsewhere_uses_the_journaled_calibration(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+def test_resume_from_elsewhere_uses_the_journaled_calibration(tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]) -> None:
     """The calibration file is gone and the user is in another directory: the session's own copy is used."""
     encoder = AttachmentSpec("hilgait.sim_twin.virtual_encoder:VirtualEncoder", {"counts_per_lap": ENCODER_COUNTS_PER_LAP})
     with start_rig("nofoot", attachments=[encoder]) as rig:
@@ -56,6 +56,8 @@ def test_resume_from_elsewhere_uses_the_journaled_calibration(tmp_path: Path, mo
         )
         out = tmp_path / "session"
         assert main(["evolve", "--config", "rig.toml", "--no-live", "--out", str(out)]) == 0
+        printed = capsys.readouterr().out
+        assert "generation 1 trial" in printed and " m/s, fitness " in printed  # --no-live: one plain line per trial
         os.remove(work / "calibration.toml")
         elsewhere = tmp_path / "elsewhere"
         elsewhere.mkdir()

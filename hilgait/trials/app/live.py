@@ -33,15 +33,21 @@ def render(view: SessionView) -> Panel:
     head.add_row("generation", f"{view.generation + 1}/{view.generations}", "trial", f"{view.slot}", "status", view.status)
     head.add_row("phase", view.phase, "distance", f"{view.live_distance:6.2f} m", "speed", f"{view.live_speed:5.3f} m/s")
     eta = view.eta_s()
-    head.add_row("best fitness", f"{view.best_fitness:.1f}", "best speed", f"{view.best_speed:.3f} m/s", "ETA", "-" if eta != eta else _hms(eta))
+    head.add_row("best fitness", _num(view.best_fitness, ".1f"), "best speed", _num(view.best_speed, ".3f", " m/s"), "ETA", "-" if eta != eta else _hms(eta))
+    head.add_row("remaining", f"{view.remaining_trials} trials", "", "", "", "")
     temps = Table(title="servos", show_edge=False)
     for name in view.joint_names:
         temps.add_column(name, justify="right")
     if view.temperature is not None and len(view.joint_names):
-        temps.add_row(*[f"{t:.0f} C" for t in view.temperature])
+        temps.add_row(*[_num(t, ".0f", " C") for t in view.temperature])
     faults = "\n".join(view.faults) if view.faults else "none"
     keys = "keys: " + "  ".join(f"\\[{k}] {v}" for k, v in KEYS.items())  # \[ : a literal bracket, not rich markup
-    return Panel(Group(head, temps, f"last faults:\n{faults}", f"battery {view.voltage:.1f} V", keys), title=view.title)
+    return Panel(Group(head, temps, f"last faults:\n{faults}", f"battery {_num(view.voltage, '.1f', ' V')}", keys), title=view.title)
+
+
+def _num(x: float, spec: str, unit: str = "") -> str:
+    """A number for the panel; a blank "-" where there is none yet (NaN: nothing measured)."""
+    return "-" if x != x else f"{x:{spec}}{unit}"
 
 
 def _hms(seconds: float) -> str:
@@ -52,8 +58,12 @@ def _hms(seconds: float) -> str:
 @contextlib.contextmanager
 def live_view(view: SessionView, commands: queue.Queue[str], enabled: bool = True) -> Iterator[None]:
     """Render ``view`` a few times a second and turn key presses into commands, while inside."""
-    if not enabled:
-        yield
+    if not enabled:  # plain log lines instead: one per trial, rest and pause
+        view.echo = _print_line
+        try:
+            yield
+        finally:
+            view.echo = None
         return
     stop = threading.Event()
     reader = None
@@ -77,6 +87,10 @@ def live_view(view: SessionView, commands: queue.Queue[str], enabled: bool = Tru
             live.update(render(view))
     if reader is not None:
         reader.join(timeout=0.5)
+
+
+def _print_line(line: str) -> None:
+    print(line, flush=True)
 
 
 def _read_keys(commands: queue.Queue[str], stop: threading.Event) -> None:

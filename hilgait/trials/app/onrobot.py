@@ -68,6 +68,9 @@ def run_rig_session(journal: Journal, rig: Rig, cfg: Config, live: bool = True, 
         reevaluate_elite=s.reevaluate_elite, view=view, commands=commands, prepare=rig.prepare,
     )
     evaluator.generation = view.generation
+    best = journal.best()
+    if best is not None:  # a resumed session shows its best so far, not a blank
+        view.best_fitness, view.best_speed = best["fitness"], best["speed"]
 
     def on_generation(g: int, stats: dict[str, float]) -> None:
         view.generation = min(g + 1, s.gens - 1)

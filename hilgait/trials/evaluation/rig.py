@@ -135,7 +135,7 @@ class RigEvaluator:
         if self.prepare is not None:
             self.prepare(joint_trajectory(genome, self.robot.morphology, np.zeros(1), self._timing).q[0])
         view = self.view
-        view.status = "walking"
+        view.status = "moving into the start pose"
         start = time.monotonic()
         try:
             self.torque_on()
@@ -151,12 +151,17 @@ class RigEvaluator:
                 self._torque_off_or_stop()  # the robot stopped the trial: re-verify it before the next one
         view.trial_seconds.append(time.monotonic() - start)
         view.trial += 1
-        view.remaining_trials = max(0, view.remaining_trials - 1)
+        where = f"generation {self.generation + 1} trial {view.slot}"
         if outcome.valid and outcome.result is not None:
-            view.best_speed = np.nanmax([view.best_speed, outcome.result.speed])
-            view.best_fitness = np.nanmax([view.best_fitness, outcome.result.fitness])
+            r = outcome.result
+            view.remaining_trials = max(0, view.remaining_trials - 1) if view.slot[:1].isdigit() else view.remaining_trials
+            view.best_speed = float(np.nanmax([view.best_speed, r.speed]))
+            view.best_fitness = float(np.nanmax([view.best_fitness, r.fitness]))
+            view.event(f"{where}: {r.distance:.3f} m at {r.speed:.3f} m/s, fitness {r.fitness:.2f}")
         else:
             view.faults.append(f"trial {view.trial}: {outcome.reason}")
+            view.event(f"{where}: invalid ({outcome.reason}), re-run later")
+        view.status = "between trials"
         if self.runner.aborted:
             raise SessionStopped("aborted by the operator")
         return replace(outcome, extra=log.summary())
@@ -174,6 +179,10 @@ class RigEvaluator:
         async def mirror() -> None:
             while True:
                 view.phase = runner.log.phase
+                if runner.paused:
+                    view.status = "paused: the trial stops; press r to resume"
+                elif runner.log.phase in ("warmup", "scored"):
+                    view.status = "walking"
                 view.live_distance, view.live_speed = runner.log.live_distance, runner.log.live_speed
                 tel = runner.last_telemetry
                 if tel is not None:
@@ -214,7 +223,8 @@ class RigEvaluator:
             paused = command == "pause" or (paused and command != "resume")
             if paused:
                 self._torque_off_or_stop()
-            self.view.status = "paused: press r to resume" if paused else "walking"
+            self.view.status = "paused: press r to resume" if paused else "resuming"
+            self.view.event("paused by the operator (torque off): press r to resume" if paused else "resumed by the operator")
             self.runner.paused = paused
 
     def _telemetry(self) -> Telemetry | None:
@@ -232,6 +242,8 @@ class RigEvaluator:
                 self._sleep(0.5)
 
     def _rest(self, tel: Telemetry) -> Telemetry:
+        hot = int(np.argmax(tel.temperature_c))
+        self.view.event(f"resting (torque off): servo {tel.ids[hot]} at {tel.temperature_c[hot]:.0f} C, waiting until every servo is at {self.policy.cool_c:.0f} C")
         while not cool_enough(tel, self.policy):
             hot = int(np.argmax(tel.temperature_c))
             self.view.status = f"resting: servo {tel.ids[hot]} at {tel.temperature_c[hot]:.0f} C, waiting for {self.policy.cool_c:.0f} C"
@@ -239,4 +251,5 @@ class RigEvaluator:
             self._sleep(self.rest_poll_s)
             self._obey_operator()
             tel = self._telemetry() or tel
+        self.view.event(f"rested: hottest servo {float(np.max(tel.temperature_c)):.0f} C")
         return tel

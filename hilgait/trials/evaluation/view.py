@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from collections import deque
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -29,6 +30,12 @@ class SessionView:
     trial_seconds: deque[float] = field(default_factory=lambda: deque(maxlen=20))
     remaining_trials: int = 0
     faults: deque[str] = field(default_factory=lambda: deque(maxlen=5))
+    echo: Callable[[str], None] | None = None  # without the live view: where the plain log lines go
+
+    def event(self, line: str) -> None:
+        """One line of the session's log: a trial, a rest, a pause (printed when there is no live view)."""
+        if self.echo is not None:
+            self.echo(line)
 
     def eta_s(self) -> float:
         return float(np.mean(self.trial_seconds)) * self.remaining_trials if self.trial_seconds else float("nan")
