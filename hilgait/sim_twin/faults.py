@@ -54,7 +54,7 @@ class Faults:
     def from_dict(cls, d: dict[str, Any]) -> Faults:
         """The JSON form (lists for tuples) back into ``Faults``."""
         known = {f.name for f in fields(cls)}
-        fix = {k: (tuple(tuple(x) for x in v) if k == "encoder_dropouts" else tuple(v)) if isinstance(v, list) else v for k, v in d.items() if k in known}
+        fix: dict[str, Any] = {k: (tuple(tuple(x) for x in v) if k == "encoder_dropouts" else tuple(v)) if isinstance(v, list) else v for k, v in d.items() if k in known}
         return cls(**fix)
 
 

@@ -38,7 +38,9 @@ class _Tracking:
     """Records commanded and measured joint angles around a robot, for the tracking error."""
 
     def __init__(self, robot) -> None:  # noqa: ANN001
-        self.robot, self.sent, self.seen = robot, [], []
+        self.robot = robot
+        self.sent: list[np.ndarray] = []
+        self.seen: list[np.ndarray] = []
         self.morphology, self.clock = robot.morphology, robot.clock
 
     def read(self) -> JointState:

@@ -32,7 +32,7 @@ def run_study(out: Path | None, morphs: list[str], seeds: list[int], pop: int, g
     runs = [(m, p, s) for m in morphs for p in MUTATIONS for s in seeds]
     for i, (m, p, s) in enumerate(runs, 1):
         folder = run_folder(out, m, p, s)
-        settings = SessionSettings(morphology=m, optimizer="ga", pop=pop, gens=gens, mutation=p, seed=s)
+        settings: SessionSettings | None = SessionSettings(morphology=m, optimizer="ga", pop=pop, gens=gens, mutation=p, seed=s)
         if (folder / JOURNAL).exists():
             with Journal.open(folder) as journal:
                 stored = journal.settings
@@ -63,7 +63,7 @@ def summarize(out: Path, morphs: list[str], seeds: list[int], gens: int) -> tupl
         morph_genes = [g.name for g in genes(morphology(m))]
         stats[m] = {"fitness": (float(fit.mean()), float(fit.std()))}
         stats[m].update({n: (float(genomes[:, i].mean()), float(genomes[:, i].std())) for i, n in enumerate(morph_genes)})
-        best[m] = float(np.mean([j.best()["fitness"] for j in journals]))
+        best[m] = float(np.mean([_best_fitness(j) for j in journals]))
         per_gen = [np.concatenate([j.generation_fitness(g) for j in journals]) for g in range(gens)]
         curves[m] = (np.array([f.mean() for f in per_gen]), np.array([f.std() for f in per_gen]))
         for j in journals:
@@ -85,6 +85,13 @@ def summarize(out: Path, morphs: list[str], seeds: list[int], gens: int) -> tupl
             w.writerow([m, "best_of_run_mean", best[m], ""])
     study_plot(curves, out / "study.png", f"twin study: mean +/- std of {len(MUTATIONS) * len(seeds)} runs per morphology")
     return table, curves
+
+
+def _best_fitness(journal: Journal) -> float:
+    best = journal.best()
+    if best is None:
+        raise UserError(f"{journal.folder} has no valid trial yet", "run the study again to finish it")
+    return float(best["fitness"])
 
 
 def _generation_rows(journal: Journal, generation: int) -> tuple[np.ndarray, np.ndarray]:

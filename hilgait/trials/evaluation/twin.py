@@ -14,6 +14,7 @@ from __future__ import annotations
 import multiprocessing
 import os
 from collections.abc import Iterator, Sequence
+from typing import Any
 
 import numpy as np
 
@@ -96,8 +97,8 @@ class RayEvaluator:
             else:
                 ray.init(address=address, include_dashboard=False, log_to_driver=False, configure_logging=False)
         self.workers = workers or max(int(ray.cluster_resources().get("CPU", 1)), 1)
-        actor = ray.remote(num_cpus=1)(_RayWorker)
-        self._actors = [actor.remote(morphology_name, config) for _ in range(self.workers)]
+        actor: Any = ray.remote(num_cpus=1)(_RayWorker)  # an actor class (ray's stubs do not type the decorator's result)
+        self._actors: list[Any] = [actor.remote(morphology_name, config) for _ in range(self.workers)]
 
     def evaluate(self, genomes: Sequence[np.ndarray]) -> Iterator[Outcome]:
         import ray

@@ -122,7 +122,7 @@ class SessionSettings:
 
 def on_robot_defaults() -> SessionSettings:
     """The defaults of a session set up for the rig: the paper's, with the hardware budget."""
-    return SessionSettings(robot="dynamixel", **ON_ROBOT_BUDGET)
+    return SessionSettings(robot="dynamixel", pop=ON_ROBOT_BUDGET["pop"], gens=ON_ROBOT_BUDGET["gens"])
 
 
 def setting_names() -> tuple[str, ...]:
