@@ -82,13 +82,14 @@ POWER = 0.8
 DELTA_SPEED = 0.02  # m/s: the difference the operator's guide asks to detect
 INTERRUPTION_S = 1800.0  # a gap between two journaled trials longer than this is an interruption, not rig time
 DURATION_KEY = "duration_s"  # a trial's own length, where the runner journals it in extra
+Values = Sequence[float] | np.ndarray  # a 1-D sample
 PAPER_TABLE4 = {"active": (3.46, 40.86, 0.08), "static": (6.91, 28.04, 0.24), "nofoot": (3.46, 117.63, 0.03)}  # m, s, m/s
 
 
 # -- the statistics: pure functions on 1-D arrays -------------------------------------------------
 
 
-def bootstrap_ci(sample: Sequence[float], seed: int = BOOTSTRAP_SEED, n_resamples: int = N_RESAMPLES, level: float = 0.95) -> tuple[float, float] | None:
+def bootstrap_ci(sample: Values, seed: int = BOOTSTRAP_SEED, n_resamples: int = N_RESAMPLES, level: float = 0.95) -> tuple[float, float] | None:
     """Percentile bootstrap interval of the mean of ``sample``; None below 2 values.
 
     Resample i: x[rng.integers(0, n, n)] with rng = default_rng(seed); the
@@ -101,7 +102,9 @@ def bootstrap_ci(sample: Sequence[float], seed: int = BOOTSTRAP_SEED, n_resample
     return float(r.confidence_interval.low), float(r.confidence_interval.high)
 
 
-def bootstrap_difference_ci(a: Sequence[float], b: Sequence[float], seed: int = BOOTSTRAP_SEED, n_resamples: int = N_RESAMPLES, level: float = 0.95) -> tuple[float, float] | None:
+def bootstrap_difference_ci(
+    a: Values, b: Values, seed: int = BOOTSTRAP_SEED, n_resamples: int = N_RESAMPLES, level: float = 0.95
+) -> tuple[float, float] | None:
     """Percentile bootstrap interval of mean(a) - mean(b), a and b resampled independently; None if either has < 2 values."""
     x, y = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
     if len(x) < 2 or len(y) < 2:
@@ -156,7 +159,7 @@ class RankTest:
         )
 
 
-def rank_test(a: Sequence[float], b: Sequence[float], alpha: float = ALPHA) -> RankTest:
+def rank_test(a: Values, b: Values, alpha: float = ALPHA) -> RankTest:
     """Mann-Whitney U (scipy, two-sided) of a against b, refusing a p-value when 2 / C(n1 + n2, n1) > alpha."""
     x, y = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
     n1, n2 = len(x), len(y)
@@ -177,7 +180,7 @@ def rewalks_for_difference(sigma: float, delta: float = DELTA_SPEED, alpha: floa
     return max(1, math.ceil(2.0 * z * z * sigma * sigma / (delta * delta)))
 
 
-def pooled_std(samples: Sequence[Sequence[float]]) -> tuple[float, int] | None:
+def pooled_std(samples: Sequence[Values]) -> tuple[float, int] | None:
     """Pooled within-sample std, sqrt(sum (n_i - 1) s_i^2 / sum (n_i - 1)), and its degrees of freedom; None without a sample of 2."""
     parts = [np.asarray(s, dtype=float) for s in samples if len(s) >= 2]
     dof = sum(len(s) - 1 for s in parts)
@@ -254,7 +257,10 @@ def expand(paths: Sequence[Path]) -> list[Path]:
         else:
             found = sorted({j.parent for j in (*p.glob(f"*/{JOURNAL}"), *p.glob(f"*/*/{JOURNAL}"))}) if p.is_dir() else []
         if not found:
-            raise UserError(f"{p} is not a session: no {JOURNAL} in it or in a study's <morphology>/<run>/ folders", "give session folders (logs/...) or a study folder (hilgait study --out DIR)")
+            raise UserError(
+                f"{p} is not a session: no {JOURNAL} in it or in a study's <morphology>/<run>/ folders",
+                "give session folders (logs/...) or a study folder (hilgait study --out DIR)",
+            )
         out.extend(f for f in found if f.resolve() not in {o.resolve() for o in out})
     return out
 
@@ -274,7 +280,7 @@ def read_session(folder: Path) -> Session:
         best_trial = j.best()
         valid, invalid = j.count_trials()
         if best_trial is None:
-            raise UserError(f"{folder} has no valid trial: nothing to compare", "drop it, or resume it first (hilgait evolve --resume)")
+            raise UserError(f"{folder} has no valid trial: its group would be empty", "drop it, or resume it first (hilgait evolve --resume)")
         walks = _best_walks(s, rows, checks, best_trial)
         label, pop_fit, pop_genes = _population(j, s, rows, gens)
     durations = _durations(s, kind, rows, checks)
@@ -285,9 +291,22 @@ def read_session(folder: Path) -> Session:
     best_so_far = np.fmax.accumulate(speeds) if len(speeds) else speeds
     pred = np.array([(r["extra"]["predicted_speed"], r["speed"]) for r in rows if r["valid"] and r["extra"].get("predicted_speed") is not None], dtype=float)
     return Session(
-        folder=folder, settings=s, kind=kind, generations_done=len(gens), valid=valid, invalid=invalid, checks=len(checks),
-        trial_time_s=float(ends[-1]) if len(ends) else 0.0, best=walks, population_label=label, population_fitness=pop_fit, population_genes=pop_genes,
-        curve_trials=np.arange(1, len(rows) + 1), curve_time_s=trial_end, curve_speed=best_so_far, predictions=pred.reshape(-1, 2),
+        folder=folder,
+        settings=s,
+        kind=kind,
+        generations_done=len(gens),
+        valid=valid,
+        invalid=invalid,
+        checks=len(checks),
+        trial_time_s=float(ends[-1]) if len(ends) else 0.0,
+        best=walks,
+        population_label=label,
+        population_fitness=pop_fit,
+        population_genes=pop_genes,
+        curve_trials=np.arange(1, len(rows) + 1),
+        curve_time_s=trial_end,
+        curve_speed=best_so_far,
+        predictions=pred.reshape(-1, 2),
     )
 
 
@@ -302,12 +321,26 @@ def _best_walks(s: SessionSettings, rows: list[dict[str, Any]], checks: list[dic
         note = f"the best (by mean fitness) of {len(by_genome)} re-walked candidates" if len(by_genome) > 1 else ""
         return _walks("re-walk phase", genome, walked, walk_time, note, _prediction(rows, checks, genome))
     genome = tuple(best_trial["genome"])
-    same = [r for r in rows if r["valid"] and r["genome"] == genome]
+    same = [r for r in rows if r["valid"] and not r.get("failed") and r["genome"] == genome]
     same += [c for c in checks if c["kind"] == "elite" and c["valid"] and tuple(c["genome"]) == genome]
     same.sort(key=lambda w: w["wall_time"])
     if len(same) > 1:
-        return _walks("elite re-walks", genome, same[1:], walk_time, "no re-walk phase: the best genome's later walks (elite checks, the GA's elite slot)", _prediction(rows, checks, genome))
-    return _walks("best trial", genome, [best_trial], walk_time, "not re-walked: the best trial alone (the luckiest walk, biased upward)", _prediction(rows, checks, genome))
+        return _walks(
+            "elite re-walks",
+            genome,
+            same[1:],
+            walk_time,
+            "no re-walk phase: the best genome's later walks (elite checks, the GA's elite slot)",
+            _prediction(rows, checks, genome),
+        )
+    return _walks(
+        "best trial",
+        genome,
+        [best_trial],
+        walk_time,
+        "not re-walked: the best trial alone (the luckiest walk, biased upward)",
+        _prediction(rows, checks, genome),
+    )
 
 
 def _walks(source: str, genome: tuple[float, ...], walked: list[dict[str, Any]], walk_time: float, note: str, predicted: float | None) -> Walks:
@@ -348,7 +381,9 @@ def _population(j: Journal, s: SessionSettings, rows: list[dict[str, Any]], gens
 def _durations(s: SessionSettings, kind: str, rows: list[dict[str, Any]], checks: list[dict[str, Any]]) -> list[tuple[int, float, bool]]:
     """(id, seconds, is a population trial) for every trial and check, in the order they were walked."""
     planned = (s.warmup_periods + s.periods) * s.gait_period
-    events = sorted([(r["wall_time"], r["id"], True, r["extra"]) for r in rows] + [(c["wall_time"], c["id"], False, c["extra"]) for c in checks], key=lambda e: e[0])
+    events = sorted(
+        [(r["wall_time"], r["id"], True, r["extra"]) for r in rows] + [(c["wall_time"], c["id"], False, c["extra"]) for c in checks], key=lambda e: e[0]
+    )
     if kind == "twin":
         return [(i, planned, t) for _, i, t, _ in events]
     out, last = [], None
@@ -410,9 +445,6 @@ def compare(paths: Sequence[Path], by: str = "morphology", allow_mixed: bool = F
         grouped.setdefault(s.key(by), []).append(s)
     order = sorted(grouped, key=lambda k: (MORPHOLOGY_ORDER.index(k) if by == "morphology" and k in MORPHOLOGY_ORDER else 99, k))
     groups = [Group(k, grouped[k]) for k in order]
-    for g in groups:
-        if not any(s.valid for s in g.sessions):
-            raise UserError(f"group {g.name!r} has no valid trial", "drop its sessions or walk them first")
     mixed = _mixed_settings(sessions)
     if mixed and not allow_mixed:
         detail = "; ".join(f"{name} " + " vs ".join(f"{v} ({', '.join(n)})" for v, n in values.items()) for name, values in mixed.items())
@@ -458,7 +490,7 @@ def _mean_std(x: np.ndarray, ddof: int = 1) -> tuple[float, float]:
     x = np.asarray(x, dtype=float)
     if not len(x):
         return math.nan, math.nan
-    return float(x.mean()), float(x.std(ddof=ddof)) if len(x) > ddof else math.nan
+    return float(x.mean()), float(x.std(ddof=ddof)) if len(x) >= 2 else math.nan
 
 
 def _pm(x: np.ndarray, digits: int, ddof: int = 1) -> str:
@@ -466,6 +498,16 @@ def _pm(x: np.ndarray, digits: int, ddof: int = 1) -> str:
     if math.isnan(m):
         return "-"
     return f"{m:.{digits}f}" if math.isnan(s) else f"{m:.{digits}f} +/- {s:.{digits}f}"
+
+
+def _n(n: int, unit: str) -> str:
+    """'1 walk', '3 walks', '1 session'."""
+    return f"{n} {unit[:-1] if n == 1 and unit.endswith('s') else unit}"
+
+
+def _csv(x: Any) -> Any:
+    """A CSV cell: an empty cell for a missing number."""
+    return "" if isinstance(x, float) and math.isnan(x) else x
 
 
 def _duration(seconds: float) -> str:
@@ -497,14 +539,25 @@ def table4_rows(c: Comparison) -> list[dict[str, Any]]:
         else:
             b = g.sessions[0].best
             dist, speed, tm, n = b.distance, b.speed, np.full(len(b.speed), b.time), len(b.speed)
-        out.append({
-            "group": g.name, "sessions": len(g.sessions), "over": "sessions" if several else "walks", "n": n,
-            "walks": sum(len(s.best.speed) for s in g.sessions), "source": ", ".join(sorted({s.best.source for s in g.sessions})),
-            "distance": dist, "time": tm, "speed": speed,
-            "valid": sum(s.valid for s in g.sessions), "invalid": sum(s.invalid for s in g.sessions), "checks": sum(s.checks for s in g.sessions),
-            "rig_time_s": sum(s.trial_time_s for s in g.sessions if s.kind != "twin"), "simulated_time_s": sum(s.trial_time_s for s in g.sessions if s.kind == "twin"),
-            "unfinished": [f"{s.name} ({s.generations_done}/{s.settings.gens} generations)" for s in g.sessions if not s.finished],
-        })
+        out.append(
+            {
+                "group": g.name,
+                "sessions": len(g.sessions),
+                "over": "sessions" if several else "walks",
+                "n": n,
+                "walks": sum(len(s.best.speed) for s in g.sessions),
+                "source": ", ".join(sorted({s.best.source for s in g.sessions})),
+                "distance": dist,
+                "time": tm,
+                "speed": speed,
+                "valid": sum(s.valid for s in g.sessions),
+                "invalid": sum(s.invalid for s in g.sessions),
+                "checks": sum(s.checks for s in g.sessions),
+                "rig_time_s": sum(s.trial_time_s for s in g.sessions if s.kind != "twin"),
+                "simulated_time_s": sum(s.trial_time_s for s in g.sessions if s.kind == "twin"),
+                "unfinished": [f"{s.name} ({s.generations_done}/{s.settings.gens} generations)" for s in g.sessions if not s.finished],
+            }
+        )
     return out
 
 
@@ -547,13 +600,18 @@ def power_text(c: Comparison) -> tuple[str, int | None]:
     z = stats.norm.ppf(1 - ALPHA / 2) + stats.norm.ppf(POWER)
     if noise is None:
         why = "the twin is deterministic" if all(s.deterministic for g in c.groups for s in g.sessions) else "no session walked its best gait twice"
-        return (f"Trial noise: not measured ({why}). With a noise sigma (m/s), the re-walks per group for a difference of {DELTA_SPEED} m/s "
-                f"(alpha {ALPHA}, power {POWER}) are n = 2 x {z:.3f}^2 x sigma^2 / {DELTA_SPEED}^2 = {2 * z * z / DELTA_SPEED**2:.0f} sigma^2."), None
+        examples = ", ".join(f"{rewalks_for_difference(s)} at sigma {s} m/s" for s in (0.01, 0.02, 0.05))
+        return (
+            f"Trial noise: not measured ({why}). Re-walks per group for a difference of {DELTA_SPEED} m/s (alpha {ALPHA}, power {POWER}): "
+            f"n = 2 x {z:.3f}^2 x sigma^2 / {DELTA_SPEED}^2, e.g. {examples}."
+        ), None
     sigma, dof, k = noise
     n = rewalks_for_difference(sigma)
-    return (f"Trial noise: sigma = {sigma:.4f} m/s (pooled std of re-walks of one gait, {dof} degrees of freedom from {k} sessions). "
-            f"To detect a difference of {DELTA_SPEED} m/s at alpha {ALPHA} and power {POWER}: n = 2 x {z:.3f}^2 x {sigma:.4f}^2 / {DELTA_SPEED}^2 "
-            f"= {n} re-walks per group (normal approximation; the rank test also needs at least {walks_needed()} per group)."), n
+    return (
+        f"Trial noise: sigma = {sigma:.4f} m/s (pooled std of re-walks of one gait, {dof} degrees of freedom from {k} sessions). "
+        f"To detect a difference of {DELTA_SPEED} m/s at alpha {ALPHA} and power {POWER}: n = 2 x {z:.3f}^2 x {sigma:.4f}^2 / {DELTA_SPEED}^2 "
+        f"= {n} re-walks per group (normal approximation; the rank test also needs at least {walks_needed()} per group)."
+    ), n
 
 
 def markdown(c: Comparison, files: dict[str, Path]) -> str:
@@ -564,59 +622,105 @@ def markdown(c: Comparison, files: dict[str, Path]) -> str:
     lines = [f"# Comparison by {c.by}: {', '.join(g.name for g in c.groups)}", ""]
     if c.mixed:
         lines += [f"**Mixed trial settings** ({', '.join(c.mixed)} differ; compared with --allow-mixed): the speeds measure different trials.", ""]
-    lines += ["## Sessions", "", "| group | session | walked on | optimizer | seed | generations | best gait's walks | speed (m/s) |", "|---|---|---|---|---|---|---|---|"]
+    lines += [
+        "## Sessions",
+        "",
+        "| group | session | walked on | optimizer | seed | generations | best gait's walks | speed (m/s) |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
     for g in c.groups:
         for s in g.sessions:
             done = f"{s.generations_done}/{s.settings.gens}" + ("" if s.finished else " (unfinished)")
-            lines.append(f"| {g.name} | {s.name} | {s.kind} | {s.settings.optimizer} | {s.settings.seed} | {done} | {len(s.best.speed)} ({s.best.source}) | {_pm(s.best.speed, 3)} |")
+            walked = f"{_n(len(s.best.speed), 'walks')} ({s.best.source})"
+            lines.append(f"| {g.name} | {s.name} | {s.kind} | {s.settings.optimizer} | {s.settings.seed} | {done} | {walked} | {_pm(s.best.speed, 3)} |")
     notes = sorted({f"{s.best.source}: {s.best.note}" for g in c.groups for s in g.sessions if s.best.note})
     lines += [""] + [f"- {n}" for n in notes] + ([""] if notes else [])
     trials = {_trial_text(s.settings): None for g in c.groups for s in g.sessions}
     if c.mixed:
-        lines += ["Trials (they differ): " + "; ".join(f"{g.name}: " + ", ".join(sorted({_trial_text(s.settings) for s in g.sessions})) for g in c.groups) + ".", ""]
+        lines += [
+            "Trials (they differ): " + "; ".join(f"{g.name}: " + ", ".join(sorted({_trial_text(s.settings) for s in g.sessions})) for g in c.groups) + ".",
+            "",
+        ]
     else:
         lines += [f"Trials: {next(iter(trials))}.", ""]
 
-    lines += ["## Table 4: the re-walked best gait", "",
-              "| group | sessions | over | distance (m) | time (s) | speed (m/s) | trials (valid / invalid / checks) | time spent |", "|---|---|---|---|---|---|---|---|"]
+    lines += [
+        "## Table 4: the re-walked best gait",
+        "",
+        "| group | sessions | over | distance (m) | time (s) | speed (m/s) | trials (valid / invalid / checks) | time spent |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
     for r, g in zip(t4, c.groups):
-        lines.append(f"| {r['group']} | {r['sessions']} | {r['n']} {r['over']} | {_pm(r['distance'], 3)} | {_pm(r['time'], 1)} | {_pm(r['speed'], 3)} | "
-                     f"{r['valid']} / {r['invalid']} / {r['checks']} | {_time_spent(g)} |")
+        lines.append(
+            f"| {r['group']} | {r['sessions']} | {_n(r['n'], r['over'])} | {_pm(r['distance'], 3)} | {_pm(r['time'], 1)} | {_pm(r['speed'], 3)} | "
+            f"{r['valid']} / {r['invalid']} / {r['checks']} | {_time_spent(g)} |"
+        )
     if c.by == "morphology" and any(g.name in PAPER_TABLE4 for g in c.groups):
         for g in c.groups:
             if g.name in PAPER_TABLE4:
                 d, t, v = PAPER_TABLE4[g.name]
                 lines.append(f"| paper: {g.name} | | 1 walk | {d:.2f} | {t:.2f} | {v:.2f} | | |")
-    lines += ["", "Mean +/- sample std (ddof 1). A walk's time is its scored part (scored periods x gait period; the paper timed a fixed distance). "
-              "Over sessions: each session by the mean of its best gait's walks."]
+    lines += [
+        "",
+        "Mean +/- sample std (ddof 1). A walk's time is its scored part (scored periods x gait period; the paper timed a fixed distance). "
+        "Over sessions: each session by the mean of its best gait's walks.",
+    ]
     unfinished = [u for r in t4 for u in r["unfinished"]]
     if unfinished:
         lines += ["", "Unfinished sessions, compared on what they have: " + ", ".join(unfinished) + "."]
 
-    lines += ["", "## Table 3: final population and re-walked bests", "", "Mean and std (ddof 0) over the pooled final populations of each group's sessions "
-              f"({', '.join(sorted({s.population_label for g in c.groups for s in g.sessions}))}), and over the re-walked bests ({unit}).", "",
-              "| | " + " | ".join(f"{g.name} population | {g.name} re-walked best" for g in c.groups) + " |", "|---" * (2 * len(c.groups) + 1) + "|"]
+    lines += [
+        "",
+        "## Table 3: final population and re-walked bests",
+        "",
+        "Mean and std (ddof 0) over the pooled final populations of each group's sessions "
+        f"({', '.join(sorted({s.population_label for g in c.groups for s in g.sessions}))}), and over the re-walked bests ({unit}).",
+        "",
+        "| | " + " | ".join(f"{g.name} population | {g.name} re-walked best" for g in c.groups) + " |",
+        "|---" * (2 * len(c.groups) + 1) + "|",
+    ]
     for n in names:
         cells = []
         for g in c.groups:
-            v = t3[g.name].get(n)
-            cells.append("- | -" if v is None else f"{v[0]:.2f} +/- {v[1]:.2f} | {v[3]:.2f} +/- {v[4]:.2f}")
+            q = t3[g.name].get(n)
+            cells.append(
+                "- | -" if q is None else " | ".join(f"{m:.2f}" if k < 2 else f"{m:.2f} +/- {s:.2f}" for m, s, k in ((q[0], q[1], q[2]), (q[3], q[4], q[5])))
+            )
         if any(t3[g.name].get(n) for g in c.groups):
             lines.append(f"| {n} | " + " | ".join(cells) + " |")
 
-    lines += ["", "## Statistics of the best speed", "", f"Unit compared: {c.unit_text}.", "",
-              "| group | n | mean best speed (m/s) | bootstrap 95 % CI |", "|---|---|---|---|"]
-    lines += [f"| {r['group']} | {r['n']} {unit} | {r['mean']:.3f} | {_ci_text(r['ci'])} |" for r in per_group]
+    lines += [
+        "",
+        "## Statistics of the best speed",
+        "",
+        f"Unit compared: {c.unit_text}.",
+        "",
+        "| group | n | mean best speed (m/s) | bootstrap 95 % CI |",
+        "|---|---|---|---|",
+    ]
+    lines += [f"| {r['group']} | {_n(r['n'], unit)} | {r['mean']:.3f} | {_ci_text(r['ci'])} |" for r in per_group]
     if pairs:
         lines += ["", "| difference | n | mean difference (m/s) | bootstrap 95 % CI | Mann-Whitney U (two-sided) |", "|---|---|---|---|---|"]
-        lines += [f"| {p['a']} - {p['b']} | {p['test'].n1} vs {p['test'].n2} {unit} | {p['difference']:+.3f} | {_ci_text(p['ci'])} | {p['test'].describe(unit)} |" for p in pairs]
-    lines += ["", f"Bootstrap: scipy's percentile bootstrap of the mean, {N_RESAMPLES} resamples, seed {BOOTSTRAP_SEED}; with few values its interval is too narrow, "
-              f"read it beside the rank test. A rank test of n1 against n2 values cannot give p below 2 / C(n1 + n2, n1).", "", power_text(c)[0]]
+        lines += [
+            f"| {p['a']} - {p['b']} | {p['test'].n1} vs {p['test'].n2} {unit} | {p['difference']:+.3f} | {_ci_text(p['ci'])} | {p['test'].describe(unit)} |"
+            for p in pairs
+        ]
+    lines += [
+        "",
+        f"Bootstrap: scipy's percentile bootstrap of the mean, {N_RESAMPLES} resamples, seed {BOOTSTRAP_SEED}; with few values its interval is too narrow, "
+        f"read it beside the rank test. A rank test of n1 against n2 values cannot give p below 2 / C(n1 + n2, n1).",
+        "",
+        power_text(c)[0],
+    ]
 
     pred = [(g, np.vstack([s.predictions for s in g.sessions])) for g in c.groups]
     lines += ["", "## Twin predictions against measurements", ""]
     if any(len(p) for _, p in pred):
-        lines += ["| group | trials with a prediction | predicted speed (m/s) | measured speed (m/s) | measured - predicted (m/s) | best gait: predicted / re-walked (m/s) |", "|---|---|---|---|---|---|"]
+        lines += [
+            "| group | trials with a prediction | predicted speed (m/s) | measured speed (m/s) | measured - predicted (m/s) "
+            "| best gait: predicted / re-walked (m/s) |",
+            "|---|---|---|---|---|---|",
+        ]
         for g, p in pred:
             bests = [(s.best.predicted_speed, float(np.mean(s.best.speed))) for s in g.sessions if s.best.predicted_speed is not None]
             best_txt = ", ".join(f"{a:.3f} / {b:.3f}" for a, b in bests) or "-"
@@ -637,20 +741,104 @@ def write_csvs(c: Comparison, out: Path) -> dict[str, Path]:
     files = {k: out / k for k in ("table4.csv", "sessions.csv", "walks.csv", "table3.csv", "stats.csv")}
     with open(files["table4.csv"], "w", newline="") as fh:
         w = csv.writer(fh)
-        w.writerow(["group", "sessions", "over", "n", "walks", "source", "distance_mean_m", "distance_std_m", "time_mean_s", "time_std_s", "speed_mean_m_s", "speed_std_m_s",
-                    "trials_valid", "trials_invalid", "checks", "rig_time_s", "simulated_time_s", "unfinished"])
+        w.writerow(
+            [
+                "group",
+                "sessions",
+                "over",
+                "n",
+                "walks",
+                "source",
+                "distance_mean_m",
+                "distance_std_m",
+                "time_mean_s",
+                "time_std_s",
+                "speed_mean_m_s",
+                "speed_std_m_s",
+                "trials_valid",
+                "trials_invalid",
+                "checks",
+                "rig_time_s",
+                "simulated_time_s",
+                "unfinished",
+            ]
+        )
         for r in table4_rows(c):
-            w.writerow([r["group"], r["sessions"], r["over"], r["n"], r["walks"], r["source"], *_mean_std(r["distance"]), *_mean_std(r["time"]), *_mean_std(r["speed"]),
-                        r["valid"], r["invalid"], r["checks"], r["rig_time_s"], r["simulated_time_s"], "; ".join(r["unfinished"])])
+            w.writerow(
+                [
+                    _csv(x)
+                    for x in (
+                        r["group"],
+                        r["sessions"],
+                        r["over"],
+                        r["n"],
+                        r["walks"],
+                        r["source"],
+                        *_mean_std(r["distance"]),
+                        *_mean_std(r["time"]),
+                        *_mean_std(r["speed"]),
+                        r["valid"],
+                        r["invalid"],
+                        r["checks"],
+                        r["rig_time_s"],
+                        r["simulated_time_s"],
+                        "; ".join(r["unfinished"]),
+                    )
+                ]
+            )
     with open(files["sessions.csv"], "w", newline="") as fh:
         w = csv.writer(fh)
-        w.writerow(["group", "session", "kind", "morphology", "optimizer", "seed", "generations_done", "generations", "best_source", "walks",
-                    "fitness_mean", "fitness_std", "distance_mean_m", "distance_std_m", "speed_mean_m_s", "speed_std_m_s", "trials_valid", "trials_invalid", "checks", "trial_time_s"])
+        w.writerow(
+            [
+                "group",
+                "session",
+                "kind",
+                "morphology",
+                "optimizer",
+                "seed",
+                "generations_done",
+                "generations",
+                "best_source",
+                "walks",
+                "fitness_mean",
+                "fitness_std",
+                "distance_mean_m",
+                "distance_std_m",
+                "speed_mean_m_s",
+                "speed_std_m_s",
+                "trials_valid",
+                "trials_invalid",
+                "checks",
+                "trial_time_s",
+            ]
+        )
         for g in c.groups:
             for s in g.sessions:
                 b = s.best
-                w.writerow([g.name, str(s.folder), s.kind, s.settings.morphology, s.settings.optimizer, s.settings.seed, s.generations_done, s.settings.gens, b.source, len(b.speed),
-                            *_mean_std(b.fitness), *_mean_std(b.distance), *_mean_std(b.speed), s.valid, s.invalid, s.checks, s.trial_time_s])
+                w.writerow(
+                    [
+                        _csv(x)
+                        for x in (
+                            g.name,
+                            str(s.folder),
+                            s.kind,
+                            s.settings.morphology,
+                            s.settings.optimizer,
+                            s.settings.seed,
+                            s.generations_done,
+                            s.settings.gens,
+                            b.source,
+                            len(b.speed),
+                            *_mean_std(b.fitness),
+                            *_mean_std(b.distance),
+                            *_mean_std(b.speed),
+                            s.valid,
+                            s.invalid,
+                            s.checks,
+                            s.trial_time_s,
+                        )
+                    ]
+                )
     with open(files["walks.csv"], "w", newline="") as fh:
         w = csv.writer(fh)
         w.writerow(["group", "session", "source", "walk", "fitness", "distance_m", "time_s", "speed_m_s"])
@@ -663,18 +851,35 @@ def write_csvs(c: Comparison, out: Path) -> dict[str, Path]:
         w = csv.writer(fh)
         w.writerow(["group", "quantity", "population_mean", "population_std", "population_n", "best_mean", "best_std", "best_n"])
         for g in c.groups:
-            w.writerows([g.name, n, *t3[g.name][n]] for n in names if n in t3[g.name])
+            w.writerows([g.name, n, *map(_csv, t3[g.name][n])] for n in names if n in t3[g.name])
     per_group, pairs = statistics(c)
     with open(files["stats.csv"], "w", newline="") as fh:
         w = csv.writer(fh)
-        w.writerow(["what", "group_a", "group_b", "unit", "n_a", "n_b", "estimate_m_s", "ci_low_m_s", "ci_high_m_s", "mann_whitney_u", "p_two_sided", "verdict"])
+        w.writerow(
+            ["what", "group_a", "group_b", "unit", "n_a", "n_b", "estimate_m_s", "ci_low_m_s", "ci_high_m_s", "mann_whitney_u", "p_two_sided", "verdict"]
+        )
         for r in per_group:
             lo, hi = r["ci"] or ("", "")
             w.writerow(["mean best speed", r["group"], "", c.unit, r["n"], "", r["mean"], lo, hi, "", "", ""])
         for p in pairs:
             lo, hi = p["ci"] or ("", "")
             t = p["test"]
-            w.writerow(["difference of mean best speed", p["a"], p["b"], c.unit, t.n1, t.n2, p["difference"], lo, hi, t.u, "" if t.p is None else t.p, t.describe(c.unit)])
+            w.writerow(
+                [
+                    "difference of mean best speed",
+                    p["a"],
+                    p["b"],
+                    c.unit,
+                    t.n1,
+                    t.n2,
+                    p["difference"],
+                    lo,
+                    hi,
+                    t.u,
+                    "" if t.p is None else t.p,
+                    t.describe(c.unit),
+                ]
+            )
     pred = [(g, s) for g in c.groups for s in g.sessions if len(s.predictions)]
     if pred:
         files["predictions.csv"] = out / "predictions.csv"
