@@ -152,6 +152,7 @@ class Journal:
                 _upgrade_from_1(db)
             else:
                 db.executescript(_SCHEMA)
+                _add_missing_columns(db)  # a journal of an early build of schema 2
                 db.execute(f"PRAGMA user_version = {SCHEMA_VERSION}")
         except sqlite3.DatabaseError as exc:
             raise JournalError(f"{path} is not a usable SQLite journal: {exc}") from None
@@ -343,16 +344,23 @@ def _schema_version(db: sqlite3.Connection) -> int:
     return version
 
 
+_COLUMNS = (("trials", "invalid", "TEXT"), ("checks", "invalid", "TEXT"), ("trials", "failed", "INTEGER NOT NULL DEFAULT 0"))
+
+
+def _add_missing_columns(db: sqlite3.Connection) -> None:
+    """The columns schema 2 added to schema 1's tables, where a journal lacks them."""
+    for table, column, kind in _COLUMNS:
+        if column not in {r[1] for r in db.execute(f"PRAGMA table_info({table})")}:
+            db.execute(f"ALTER TABLE {table} ADD COLUMN {column} {kind}")
+
+
 def _upgrade_from_1(db: sqlite3.Connection) -> None:
     """Schema 1 -> 2 in one transaction: the ``invalid`` kind column, and the rig-only settings moved into the settings."""
     db.executescript(_SCHEMA)  # tables an early journal lacks (created with the new columns)
     db.execute("BEGIN IMMEDIATE")  # explicit: sqlite3 would run the ALTERs outside a transaction
     try:
-        for table in ("trials", "checks"):
-            if "invalid" not in {r[1] for r in db.execute(f"PRAGMA table_info({table})")}:
-                db.execute(f"ALTER TABLE {table} ADD COLUMN invalid TEXT")
-        if "failed" not in {r[1] for r in db.execute("PRAGMA table_info(trials)")}:
-            db.execute("ALTER TABLE trials ADD COLUMN failed INTEGER NOT NULL DEFAULT 0")
+        _add_missing_columns(db)
+        for table in ("trials", "checks"):  # the kind of each invalid trial, from its text
             for row_id, reason in db.execute(f"SELECT id, reason FROM {table} WHERE valid = 0").fetchall():
                 db.execute(f"UPDATE {table} SET invalid = ? WHERE id = ?", (Invalid.from_label(reason).value, row_id))
         row = db.execute("SELECT json FROM settings").fetchone()
