@@ -30,7 +30,7 @@ from hilgait.sim_twin.faults import Faults
 from hilgait.trials.app.rigs import ENCODER_COUNTS_PER_LAP, open_dry_run
 from hilgait.trials.trial.outcome import Invalid
 
-SHORT = {"periods": 2, "warmup_periods": 1, "move_s": 0.5}
+SHORT = {"periods": 2, "warmup_periods": 1, "move_s": 0.5, "rewalk": 0}
 
 
 def _config(pop: int, gens: int, **session: object):
@@ -114,7 +114,7 @@ def test_a_signalled_rig_session_turns_torque_off_and_resumes(tmp_path: Path, si
         config = tmp_path / "rig.toml"
         config.write_text(
             f'[rig]\nrobot = "dynamixel"\nmorphology = "nofoot"\nport = "{rig.port}"\nencoder_port = "{rig.attachments[0]["port"]}"\n'
-            f'calibration = "{cal}"\nreply_margin_ms = 20.0\n[session]\noptimizer = "random"\npop = 3\ngens = 2\nperiods = 2\nwarmup_periods = 1\nmove_s = 0.5\nreference_every = 0\n'
+            f'calibration = "{cal}"\nreply_margin_ms = 20.0\n[session]\noptimizer = "random"\npop = 3\ngens = 2\nperiods = 2\nwarmup_periods = 1\nmove_s = 0.5\nreference_every = 0\nrewalk = 0\n'
         )
         out = tmp_path / "session"
         env = {**os.environ, "PYTHONUNBUFFERED": "1"}

@@ -207,3 +207,25 @@ def test_operator_actions_never_count_as_attempts_and_host_overruns_are_capped(t
         run_session(journal, Interrupted([Invalid.OVERRUN] * 1000))
     with Journal.open(tmp_path / "host") as journal:
         assert journal.count_trials() == (0, 4 * MAX_UNCOUNTED)  # an overloaded host does not spin forever
+
+
+def test_an_on_robot_session_ends_by_rewalking_its_top_candidates(tmp_path, capsys):
+    """On the twin through the rig path (simulated time): 2 candidates x 2 walks, journaled as checks, reported as mean +/- std."""
+    from hilgait.cli import main
+    from hilgait.trials.session.rewalk import REWALK, rewalk_summary
+
+    config = tmp_path / "twin.toml"
+    config.write_text('[rig]\nrobot = "twin"\nmorphology = "nofoot"\n[session]\noptimizer = "random"\npop = 4\ngens = 2\nperiods = 1\nwarmup_periods = 0\n'
+                      'move_s = 0.2\nreference_every = 0\nrewalk = 2\nrewalk_top = 2\n')
+    out = tmp_path / "s"
+    assert main(["evolve", "--config", str(config), "--no-live", "--out", str(out)]) == 0
+    printed = capsys.readouterr().out
+    assert "best gait (re-walked): speed" in printed and "over 2 walks" in printed
+    with Journal.open(out) as journal:
+        rewalks = journal.checks(REWALK)
+        summary = rewalk_summary(journal)
+        top = sorted(journal.trial_rows(), key=lambda r: -r["fitness"])[0]
+    assert len(rewalks) == 4 and all(c["valid"] for c in rewalks)
+    assert [c["walks"] for c in summary] == [2, 2]
+    assert summary[0]["fitness_mean"] >= summary[1]["fitness_mean"]
+    assert summary[0]["speed_mean"] == pytest.approx(top["speed"], rel=0.05)  # the twin walks a gait (almost) the same way twice

@@ -8,10 +8,12 @@ from __future__ import annotations
 import argparse
 from typing import Any
 
+from hilgait.errors import UserError
+
 # flag -> SessionSettings field, for the commands that start a session
 SETTING_FLAGS = {
     "morphology": "morphology", "optimizer": "optimizer", "pop": "pop", "gens": "gens", "mutation": "mutation", "seed": "seed",
-    "sigma0": "sigma0", "periods": "periods", "warmup": "warmup_periods", "seed_from": "seed_from",
+    "sigma0": "sigma0", "periods": "periods", "warmup": "warmup_periods", "seed_from": "seed_from", "rewalk": "rewalk",
 }
 
 
@@ -20,9 +22,27 @@ def add_backend_flags(p: argparse.ArgumentParser) -> None:
     p.add_argument("--ray", nargs="?", const="local", default=None, metavar="ADDRESS", help="evaluate on Ray: a cluster ADDRESS, or a local Ray when no address is given")
 
 
+def add_rewalk_flag(p: argparse.ArgumentParser, default: str) -> None:
+    p.add_argument("--rewalk", type=int, default=None, metavar="K", help=f"at the end, walk the top 3 candidates K more times each (0 = none; default {default})")
+
+
 def given_settings(args: argparse.Namespace) -> dict[str, Any]:
     """The session settings given as flags (a flag not given is absent: it never overwrites a config or a default)."""
     given = {field: getattr(args, flag) for flag, field in SETTING_FLAGS.items() if getattr(args, flag, None) is not None}
     if "seed_from" in given:
         given["seed_from"] = str(given["seed_from"])
     return given
+
+
+def check_workers(workers: int | None) -> None:
+    """Refuse ``--workers`` < 1 before anything is written (a session folder made for nothing would block the next run's --out)."""
+    if workers is not None and workers < 1:
+        raise UserError(f"--workers must be >= 1, got {workers}", "give 1 for serial, or leave it out for all cores")
+
+
+def check_baud(baud: int) -> None:
+    """Refuse a ``--baud`` the AX-18 cannot run at, listing the ones it can, before any port is opened."""
+    from hilgait.robot import ax18
+
+    if baud not in ax18.BAUD_REGISTER:
+        raise UserError(f"baud {baud} is not an AX-18 rate: choose one of {', '.join(map(str, ax18.BAUD_REGISTER))}")

@@ -23,11 +23,21 @@ def evolve(folder: Path, settings: SessionSettings | None, workers: int | None =
 
     The journal comes back open: the caller closes it.
     """
-    journal = Journal.create(folder, with_seeds(settings)) if settings is not None else Journal.open(folder)
-    s = journal.settings
+    journal: Journal | None = None
+    if settings is None:
+        journal = Journal.open(folder)
+        s = journal.settings
+    else:
+        s = with_seeds(settings)
+    evaluator = make_evaluator(s.morphology, s.trial_config(), workers, ray)  # a bad --workers: refused before a new session's folder exists
+    if journal is None:
+        try:
+            journal = Journal.create(folder, s)
+        except BaseException:
+            evaluator.close()
+            raise
     done_before = journal.count_trials()[0]
     gens = journal.generations()
-    evaluator = make_evaluator(s.morphology, s.trial_config(), workers, ray)
     columns = (TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(), TextColumn("ETA"), TimeRemainingColumn())
     try:
         with Progress(*columns, disable=not show, transient=False) as progress:

@@ -27,6 +27,7 @@ from hilgait.trials.evaluation.view import SessionView
 from hilgait.trials.session.config import Config, load_config, parse_config
 from hilgait.trials.session.journal import JOURNAL, Journal
 from hilgait.trials.session.loop import TrialError, run_session
+from hilgait.trials.session.rewalk import rewalk_summary
 from hilgait.trials.session.settings import on_robot_defaults
 from hilgait.trials.session.warmstart import with_seeds
 
@@ -146,6 +147,7 @@ def run(folder: Path, cfg: Config, opener: RigOpener, live: bool, create: Callab
                 export_session(journal)
                 best = journal.best()
                 valid, invalid = journal.count_trials()
+                rewalked = rewalk_summary(journal)
     except (SessionStopped, TrialError) as exc:
         raise UserError(str(exc), f"session kept in {folder}: continue with  hilgait evolve --resume {folder}") from None
     except KeyboardInterrupt:
@@ -154,7 +156,10 @@ def run(folder: Path, cfg: Config, opener: RigOpener, live: bool, create: Callab
         raise
     print(f"stopped: {'; '.join(opt.stop())}; {valid} valid and {invalid} invalid trials")
     if best is not None:
-        print(f"best fitness {best['fitness']:.2f} (distance {best['distance']:.3f} m, speed {best['speed']:.3f} m/s) at generation {best['generation']}")
+        print(f"best single trial: fitness {best['fitness']:.2f} (distance {best['distance']:.3f} m, speed {best['speed']:.3f} m/s) at generation {best['generation']}")
+    for k, c in enumerate(rewalked):
+        label = "best gait (re-walked)" if k == 0 else "candidate"
+        print(f"{label}: speed {c['speed_mean']:.3f} +/- {c['speed_std']:.3f} m/s, fitness {c['fitness_mean']:.2f} +/- {c['fitness_std']:.2f} over {c['walks']} walks")
     print(f"session folder: {folder}")
     print(f"report: hilgait report {folder}")
     return 0

@@ -16,6 +16,7 @@ from hilgait.gait.genome import decode, genes
 from hilgait.morphology import morphology
 from hilgait.trials.app.export import export_session
 from hilgait.trials.session.journal import Journal
+from hilgait.trials.session.rewalk import rewalk_summary
 
 
 def session_kind(journal: Journal) -> str:
@@ -60,7 +61,7 @@ def write_report(journal: Journal) -> tuple[Path | None, str]:
     bad = [r for r in rows if not r["valid"]]
     failed = [r for r in rows if r["failed"]]
     b.plot([r["id"] for r in ok], [r["speed"] for r in ok], ".", label="population")
-    for kind, marker in (("reference", "s"), ("elite", "^")):
+    for kind, marker in (("reference", "s"), ("elite", "^"), ("rewalk", "*")):
         ks = [k for k in checks if k["kind"] == kind and k["valid"]]
         if ks:
             b.plot([k["after_trial"] for k in ks], [k["speed"] for k in ks], marker, label=f"{kind} gait")
@@ -105,8 +106,11 @@ def write_report(journal: Journal) -> tuple[Path | None, str]:
         lines.append(f"failed genome: generation {r['generation']} slot {r['slot']}, {r['extra'].get('failed_attempts', '?')} failed attempts, scored as standing ({r['fitness']:.2f})")
     if best is not None:
         p = decode(best["genome"], morph)
-        lines.append(f"best: fitness {best['fitness']:.2f}, {best['distance']:.3f} m at {best['speed']:.3f} m/s (generation {best['generation']})")
+        lines.append(f"best single trial: fitness {best['fitness']:.2f}, {best['distance']:.3f} m at {best['speed']:.3f} m/s (generation {best['generation']})")
         lines.append("      " + ", ".join(f"{g.name} {getattr(p, g.name) * (1000 if g.unit == 'mm' else (180 / math.pi if 'deg' in g.unit else 100)):.0f} {g.unit}" for g in genes(morph)))
+    for k, c in enumerate(rewalk_summary(journal)):
+        label = "best gait, re-walked" if k == 0 else "candidate, re-walked"
+        lines.append(f"{label}: {c['speed_mean']:.3f} +/- {c['speed_std']:.3f} m/s, fitness {c['fitness_mean']:.2f} +/- {c['fitness_std']:.2f} ({c['walks']} walks)")
     refs = [k for k in checks if k["kind"] == "reference" and k["valid"]]
     if len(refs) >= 2:
         lines.append(f"reference gait: {refs[0]['speed']:.3f} m/s first, {refs[-1]['speed']:.3f} m/s last ({len(refs)} walks): drift {refs[-1]['speed'] - refs[0]['speed']:+.3f} m/s")

@@ -254,12 +254,14 @@ class Journal:
         rows = self._db.execute("SELECT generation, slot, count(*) FROM trials WHERE valid = 1 GROUP BY generation, slot").fetchall()
         return {(g, s): n for g, s, n in rows}
 
-    def trial_results(self) -> list[tuple[int, int, list[float], TrialResult | None]]:
-        """Every attempt in order: (generation, slot, genome, result or None)."""
+    def trial_results(self, with_failed: bool = False) -> list[Any]:
+        """Every attempt in order: (generation, slot, genome, result or None) [+ failed, with ``with_failed``]."""
         rows = self._db.execute(
-            "SELECT generation, slot, genome, valid, fitness, distance, speed, joint_travel, clamped, period_distance FROM trials ORDER BY id"
+            "SELECT generation, slot, genome, valid, failed, fitness, distance, speed, joint_travel, clamped, period_distance FROM trials ORDER BY id"
         ).fetchall()
-        return [(g, s, json.loads(genome), _result(r) if valid else None) for g, s, genome, valid, *r in rows]
+        if with_failed:
+            return [(g, s, json.loads(genome), _result(r) if valid else None, bool(failed)) for g, s, genome, valid, failed, *r in rows]
+        return [(g, s, json.loads(genome), _result(r) if valid else None) for g, s, genome, valid, _, *r in rows]
 
     def valid_trials(self, generation: int) -> dict[int, tuple[np.ndarray, TrialResult]]:
         """slot -> (genome, result) of the valid trials journaled for ``generation``."""

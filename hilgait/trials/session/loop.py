@@ -18,6 +18,7 @@ from hilgait.errors import UserError
 from hilgait.morphology import morphology
 from hilgait.optimizer import Optimizer, restore
 from hilgait.trials.session.journal import Journal, JournalError
+from hilgait.trials.session.rewalk import rewalk_phase
 from hilgait.trials.trial.outcome import Evaluator, Invalid, Outcome
 from hilgait.trials.trial.result import standing_result
 
@@ -60,7 +61,8 @@ def run_session(
     operator actions never count, host overruns up to ``MAX_UNCOUNTED`` times.
     A genome that used up its attempts is recorded as failed, scored as a
     standing robot (``standing_result``), and the session goes on; only a host
-    that cannot keep the tick stops it (``TrialError``).
+    that cannot keep the tick stops it (``TrialError``). When the optimizer
+    stops, the final re-walk phase runs (``rewalk``; none by default on the twin).
     """
     s = journal.settings
     max_attempts = s.max_attempts
@@ -106,6 +108,7 @@ def run_session(
         stats = journal.finish_generation(g, fitness, opt.state())
         if on_generation is not None:
             on_generation(g, stats)
+    rewalk_phase(journal, evaluator)  # the top candidates walked again (rig sessions; twin sessions do not, by default)
     return opt
 
 

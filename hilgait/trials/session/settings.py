@@ -9,7 +9,8 @@ is and how to keep it safe, not what the session does.
 Defaults are the paper's (pop 256 x 50 generations), for the twin. An
 on-robot session cannot spend 12,800 trials: where a session is set up for
 the rig (a config file, ``--robot dynamixel``, a dry run) the budget the user
-did not give is ``ON_ROBOT_BUDGET`` instead, and that is the only other default.
+did not give is ``ON_ROBOT_BUDGET`` instead, and it ends by re-walking its best
+candidates (``ON_ROBOT_REWALK``): those are the only other defaults.
 """
 
 from __future__ import annotations
@@ -26,6 +27,7 @@ from hilgait.trials.trial.plan import TrialConfig
 
 ROBOTS = ("twin", "dynamixel")
 ON_ROBOT_BUDGET = {"pop": 24, "gens": 20}  # 24 trials of ~17.5 s is ~7 min a generation; 480 trials an evening
+ON_ROBOT_REWALK = 3  # a real robot walks a gait differently each time: re-walk the top 3 candidates 3 times
 
 
 class SettingsError(UserError):
@@ -53,6 +55,8 @@ class SessionSettings:
     reevaluate_elite: bool = True  # on the rig: re-walk the best genome so far once per generation
     reference_every: int = 10  # on the rig: walk the reference gait every N trials (0 = never), to see drift
     max_attempts: int = 3  # attempts per genome; operator actions and host overruns do not count
+    rewalk: int = 0  # final phase: walk each of the top ``rewalk_top`` candidates this many times (0 = none; the twin is deterministic)
+    rewalk_top: int = 3
     seed_from: str = ""  # warm start: the session folder the seed genomes came from (provenance only)
     # Warm start: genomes the optimizer is given before its first ask (a twin session's best). Stored
     # here, so a resumed session never depends on the folder they came from.
@@ -70,7 +74,7 @@ class SessionSettings:
         for name in ("pop", "gens", "periods", "max_attempts", "tick_hz", "gait_period", "move_s"):
             if not getattr(self, name) > 0:
                 raise SettingsError(f"{name}: must be > 0, got {getattr(self, name)}")
-        for name in ("warmup_periods", "reference_every"):
+        for name in ("warmup_periods", "reference_every", "rewalk", "rewalk_top"):
             if getattr(self, name) < 0:
                 raise SettingsError(f"{name}: must be >= 0, got {getattr(self, name)}")
         if not 0.0 < self.mutation <= 1.0:
@@ -122,7 +126,7 @@ class SessionSettings:
 
 def on_robot_defaults() -> SessionSettings:
     """The defaults of a session set up for the rig: the paper's, with the hardware budget."""
-    return SessionSettings(robot="dynamixel", pop=ON_ROBOT_BUDGET["pop"], gens=ON_ROBOT_BUDGET["gens"])
+    return SessionSettings(robot="dynamixel", pop=ON_ROBOT_BUDGET["pop"], gens=ON_ROBOT_BUDGET["gens"], rewalk=ON_ROBOT_REWALK)
 
 
 def setting_names() -> tuple[str, ...]:

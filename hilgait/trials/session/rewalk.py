@@ -1,0 +1,83 @@
+"""The final re-walk phase: the session's top candidates walked again, so the reported best is the best mean, not the luckiest walk.
+
+A real robot walks the same gait differently each time (QuadraTot's champion,
+re-walked 11 times: 26 +/- 13 body lengths a minute), so the single best trial
+of a session is biased upward. After the optimizer stops, the ``rewalk_top``
+genomes with the best mean fitness over all their walks so far are each
+walked ``rewalk`` more times, journaled as checks of kind ``rewalk`` (the
+optimizer never sees them). The candidates are fixed when the phase starts
+(stored in the journal's meta), so a resumed phase walks the same genomes.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from typing import Any
+
+import numpy as np
+
+from hilgait.trials.session.journal import Journal
+from hilgait.trials.trial.outcome import Evaluator, Outcome
+
+REWALK = "rewalk"
+CANDIDATES = "rewalk_candidates"  # journal meta key
+
+
+def walks_by_genome(journal: Journal) -> dict[tuple[float, ...], list[dict[str, float]]]:
+    """Every valid walk of each genome: its population trials (not the failed ones), elite re-walks and final re-walks."""
+    walks: dict[tuple[float, ...], list[dict[str, float]]] = {}
+    for _, _, genome, result, failed in journal.trial_results(with_failed=True):
+        if result is not None and not failed:
+            walks.setdefault(tuple(genome), []).append({"fitness": result.fitness, "speed": result.speed, "distance": result.distance})
+    for check in journal.checks():
+        if check["valid"] and check["kind"] in ("elite", REWALK):
+            walks.setdefault(tuple(check["genome"]), []).append({k: check[k] for k in ("fitness", "speed", "distance")})
+    return walks
+
+
+def candidates(journal: Journal, top: int) -> list[tuple[float, ...]]:
+    """The ``top`` genomes by mean fitness over their walks (ties: the first walked)."""
+    walks = walks_by_genome(journal)
+    order = sorted(walks, key=lambda g: -float(np.mean([w["fitness"] for w in walks[g]])))
+    return order[:top]
+
+
+def rewalk_phase(journal: Journal, evaluator: Evaluator, on_walk: Callable[[int, Outcome], None] | None = None) -> list[dict[str, Any]]:
+    """Walk each candidate until it has ``rewalk`` valid re-walks (each invalid walk re-run up to ``max_attempts`` times); return the summary."""
+    s = journal.settings
+    if s.rewalk == 0:
+        return []
+    chosen = journal.meta(CANDIDATES)
+    if chosen is None:  # fixed once, before the first re-walk: a resumed phase walks the same genomes
+        chosen = [list(g) for g in candidates(journal, s.rewalk_top)]
+        journal.put_meta(CANDIDATES, chosen)
+    for k, genome in enumerate(chosen):
+        failures = 0
+        while len(_rewalks(journal, genome)) < s.rewalk and failures < s.max_attempts:
+            outcome = next(iter(evaluator.evaluate([np.array(genome, dtype=float)])))
+            journal.add_check(s.gens, REWALK, np.array(genome, dtype=float), outcome)
+            failures += 0 if outcome.valid else int(outcome.invalid is not None and outcome.invalid.counts_as_attempt)
+            if on_walk is not None:
+                on_walk(k, outcome)
+    return rewalk_summary(journal)
+
+
+def rewalk_summary(journal: Journal) -> list[dict[str, Any]]:
+    """Per candidate, best mean first: its re-walks' fitness and speed, mean and sample std."""
+    chosen = journal.meta(CANDIDATES) or []
+    out = []
+    for genome in chosen:
+        walks = _rewalks(journal, genome)
+        f = np.array([w["fitness"] for w in walks], dtype=float)
+        v = np.array([w["speed"] for w in walks], dtype=float)
+        out.append({
+            "genome": genome, "walks": len(walks),
+            "fitness_mean": float(f.mean()) if len(f) else float("nan"), "fitness_std": float(f.std(ddof=1)) if len(f) > 1 else float("nan"),
+            "speed_mean": float(v.mean()) if len(v) else float("nan"), "speed_std": float(v.std(ddof=1)) if len(v) > 1 else float("nan"),
+        })
+    return sorted(out, key=lambda c: -c["fitness_mean"] if c["walks"] else float("inf"))
+
+
+def _rewalks(journal: Journal, genome: list[float]) -> list[dict[str, float]]:
+    g = [float(x) for x in genome]
+    return [{k: c[k] for k in ("fitness", "speed", "distance")} for c in journal.checks(REWALK) if c["valid"] and [float(x) for x in c["genome"]] == g]
