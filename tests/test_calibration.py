@@ -3,15 +3,20 @@
 from __future__ import annotations
 
 import math
+import tomllib
 
 import numpy as np
 import pytest
+import tomli_w
 
-from hilgait.calibration.file import Calibration, CalibrationError, CameraCal, HubCal, MarkerCal, load_calibration, save_calibration, update_calibration
+from hilgait.calibration.file import (
+    Calibration, CalibrationError, CameraCal, HubCal, JointsCal, MarkerCal, load_calibration, save_calibration, update_calibration,
+)
 from hilgait.calibration.hub import counts_per_lap, fit_circle, marker_observations
 from hilgait.calibration.intrinsics import calibrate_camera
 from hilgait.calibration.joints import joint_offsets
 from hilgait.cli import main
+from hilgait.errors import UserError
 from hilgait.morphology import morphology
 from hilgait.sim_twin.synthetic_camera import Pinhole, SyntheticCamera, checkerboard_images, lap_track, track_truth
 
@@ -28,7 +33,7 @@ def test_intrinsics_recovered_from_synthetic_checkerboards() -> None:
 
 
 def test_too_few_board_views_is_a_clear_error() -> None:
-    with pytest.raises(ValueError, match="checkerboard; need 8"):
+    with pytest.raises(UserError, match="checkerboard; need 8"):
         calibrate_camera([np.full((480, 640), 90, np.uint8)] * 3)
 
 
@@ -54,7 +59,7 @@ def test_hub_circle_recovered_from_synthetic_video() -> None:
 def test_counts_per_lap_handles_wrap_and_sign() -> None:
     assert counts_per_lap(2**32 - 1000, 3800, 2) == 2400.0
     assert counts_per_lap(5000, 200, 2) == -2400.0
-    with pytest.raises(ValueError, match="did not change"):
+    with pytest.raises(UserError, match="did not change"):
         counts_per_lap(7, 7, 3)
 
 
@@ -63,7 +68,7 @@ def test_joint_offsets_and_implausible_ones() -> None:
     measured = np.radians([1.0, -2.0, 0.5, 0.0, 3.0, -1.0])
     cal = joint_offsets(m, measured)
     assert cal.names == m.joint_names and np.allclose(cal.offsets, measured)
-    with pytest.raises(ValueError, match="right_knee"):
+    with pytest.raises(UserError, match="right_knee"):
         joint_offsets(m, np.radians([0, 0, 0, 0, 40, 0]))
 
 
@@ -85,8 +90,17 @@ def test_calibration_file_round_trip_and_field_errors(tmp_path) -> None:
         return str(exc.value)
 
     assert "[hub].path_radius" in broken("path_radius = 0.55", "path_radius = -1.0")
-    assert "[camera].matrix" in broken("matrix = [[450.0", "matrix = [[-450.0")
-    assert "[marker].normal" in broken("normal = [0.0, 0.0, -1.0]", "normal = [0.0, 0.0, -2.0]")
+    def broken_value(section: str, key: str, value: object) -> str:
+        doc = tomllib.loads(path.read_text())
+        doc[section][key] = value
+        path.write_text(tomli_w.dumps(doc))
+        with pytest.raises(CalibrationError) as exc:
+            load_calibration(path)
+        save_calibration(again, path)
+        return str(exc.value)
+
+    assert "[camera].matrix" in broken_value("camera", "matrix", [[-450.0, 0.0, 320.0], [0.0, 450.0, 240.0], [0.0, 0.0, 1.0]])
+    assert "[marker].normal" in broken_value("marker", "normal", [0.0, 0.0, -2.0])
     assert "[marker].dictionary" in broken('dictionary = "DICT_4X4_50"', 'dictionary = "DICT_NOPE"')
     assert "version must be 1" in broken("version = 1", "version = 7")
     assert "[camera].colour" in broken("[camera]", "[camera]\ncolour = 3")
@@ -114,3 +128,15 @@ def test_cli_synth_then_calibrate_camera_and_hub(tmp_path, capsys) -> None:
     walked = 0.55 * (truth[-1, 1] - truth[0, 1])
     assert rows[-1, 1] == pytest.approx(walked, rel=0.02)  # the trace starts at the first tracked frame
     assert main(["calibrate", "hub", "--video", str(tmp_path / "missing.avi"), "--out", str(tmp_path / "other.toml")]) == 2
+
+
+def test_calibration_is_written_atomically_with_a_backup_and_any_string(tmp_path):
+    path = tmp_path / "calibration.toml"
+    save_calibration(Calibration(hub=HubCal(counts_per_lap=1000.0)), path)
+    save_calibration(Calibration(hub=HubCal(counts_per_lap=2000.0)), path)
+    assert load_calibration(path).hub.counts_per_lap == 2000.0
+    assert load_calibration(tmp_path / "calibration.toml.bak").hub.counts_per_lap == 1000.0  # the previous file, kept
+    assert not list(tmp_path.glob(".*.tmp"))  # no temporary file left behind
+    joints = JointsCal(morphology="static", names=("a\nb", 'c"d'), offsets=(0.0, 0.1))  # a string the old writer could not write
+    save_calibration(Calibration(joints=joints), path)
+    assert load_calibration(path).joints == joints

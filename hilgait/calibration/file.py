@@ -1,7 +1,8 @@
 """The calibration file: one versioned TOML file, every section optional, validated on load.
 
-Read with ``tomllib``, written by the tiny writer below (numbers, strings and
-lists only). Errors name the file, the field and the fix. See
+Read with ``tomllib``, written with ``tomli-w``, atomically (temp file, fsync,
+rename; the previous file kept as ``.bak``): a crash or a full disk never
+destroys an hour of calibration. Errors name the file, the field and the fix. See
 docs/calibration.md for the format field by field.
 """
 
@@ -13,7 +14,9 @@ from dataclasses import asdict, dataclass, fields, replace
 from pathlib import Path
 
 import numpy as np
+import tomli_w
 
+from hilgait.atomic import write_atomic
 from hilgait.errors import UserError
 from hilgait.robot.camera_model import CameraCal, MarkerCal
 
@@ -179,42 +182,46 @@ def load_calibration(path: str | Path) -> Calibration:
         data = tomllib.loads(path.read_text())
     except FileNotFoundError:
         raise CalibrationError(f"calibration file {path} does not exist: create it with `hilgait calibrate ... --out {path}`") from None
+    except OSError as exc:  # a directory, no permission, ...
+        raise CalibrationError(f"calibration file {path}: cannot read it ({exc.strerror})", "give the path of a calibration TOML file") from None
     except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
         raise CalibrationError(f"calibration file {path} is not valid TOML: {exc}") from None
     return parse_calibration(data, str(path))
 
 
 # -- writing --------------------------------------------------------------------------
-def _toml(v: object) -> str:
-    if isinstance(v, bool):
-        return "true" if v else "false"
-    if isinstance(v, (int, np.integer)):
-        return str(int(v))
-    if isinstance(v, (float, np.floating)):
-        return repr(float(v))
-    if isinstance(v, str):
-        return '"' + v.replace("\\", "\\\\").replace('"', '\\"') + '"'
+def _plain(v: object) -> object:
+    """numpy scalars and tuples as the plain numbers and lists TOML writes."""
     if isinstance(v, (list, tuple)):
-        return "[" + ", ".join(_toml(x) for x in v) + "]"
-    raise TypeError(f"cannot write {v!r} to TOML")
+        return [_plain(x) for x in v]
+    if isinstance(v, np.integer):
+        return int(v)
+    if isinstance(v, np.floating):
+        return float(v)
+    return v
 
 
 def dumps(cal: Calibration) -> str:
-    lines = ["# hilgait calibration (see docs/calibration.md)", f"version = {cal.version}"]
+    """The calibration as TOML text (tomli-w), sections in a fixed order, unset values left out."""
+    doc: dict[str, object] = {"version": cal.version}
     for name in ("hub", "camera", "marker", "joints"):
         section = getattr(cal, name)
-        if section is None:
-            continue
-        lines += ["", f"[{name}]"]
-        lines += [f"{k} = {_toml(v)}" for k, v in asdict(section).items() if v is not None]
-    return "\n".join(lines) + "\n"
+        if section is not None:
+            doc[name] = {k: _plain(v) for k, v in asdict(section).items() if v is not None}
+    return "# hilgait calibration (see docs/calibration.md)\n" + tomli_w.dumps(doc)
 
 
 def save_calibration(cal: Calibration, path: str | Path) -> None:
-    """Write ``cal`` to ``path`` (validated by re-parsing first, so a bad value never reaches disk)."""
+    """Write ``cal`` to ``path`` atomically, the previous file kept as ``<path>.bak`` (validated by re-parsing first)."""
     text = dumps(cal)
     parse_calibration(tomllib.loads(text), str(path))
-    Path(path).write_text(text)
+    try:
+        write_atomic(path, text)
+    except OSError as exc:
+        raise CalibrationError(
+            f"cannot write the calibration file {path} ({exc.strerror})",
+            "give an --out in a directory that exists and you may write to",
+        ) from None
 
 
 def update_calibration(path: str | Path, **sections: object) -> Calibration:
