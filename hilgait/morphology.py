@@ -26,6 +26,8 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 
+from hilgait.errors import UserError
+
 MORPHOLOGIES: tuple[str, ...] = ("nofoot", "static", "active")
 
 #: AX-18A: 1024 ticks over 300 degrees, 512 = centre.
@@ -118,4 +120,4 @@ def morphology(name: str) -> Morphology:
     try:
         return _BY_NAME[name]
     except KeyError:
-        raise ValueError(f"unknown morphology {name!r}: choose one of {', '.join(MORPHOLOGIES)}") from None
+        raise UserError(f"unknown morphology {name!r}: choose one of {', '.join(MORPHOLOGIES)}") from None

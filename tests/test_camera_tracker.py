@@ -9,6 +9,7 @@ import pytest
 
 from hilgait.calibration.file import CameraCal, MarkerCal
 from hilgait.calibration.hub import fit_circle, marker_observations
+from hilgait.errors import UserError
 from hilgait.robot.camera import CameraFeed, Frame, MarkerTracker, VideoSource, marker_centre
 from hilgait.sim_twin.synthetic_camera import Pinhole, SyntheticCamera, lap_track, track_truth, write_video
 
@@ -83,5 +84,5 @@ def test_video_file_round_trip_through_feed(tmp_path, circle: MarkerCal) -> None
 
 
 def test_unopenable_video_is_a_clear_error(tmp_path) -> None:
-    with pytest.raises(ValueError, match="cannot open video file"):
+    with pytest.raises(UserError, match="cannot open video file"):
         VideoSource(str(tmp_path / "missing.avi"))

@@ -9,6 +9,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from hilgait.errors import UserError
 from hilgait.gait.ankle import kick, lift_kick
 from hilgait.gait.controller import GaitTiming, joint_trajectory, leg_angles, static_ankle
 from hilgait.gait.genome import ANKLE_GENES, SPLINE_GENES, decode, genes, genome_length, parse_genome, zero_stride_genome
@@ -73,7 +74,7 @@ def test_wrong_length_or_non_finite_genome_is_a_clear_value_error(bad) -> None:
 
 
 def test_parse_genome_names_the_problem() -> None:
-    with pytest.raises(ValueError, match="comma-separated"):
+    with pytest.raises(UserError, match="comma-separated"):
         parse_genome("0.1,zero", NOFOOT)
     assert parse_genome("0,0,0,1,1,1", NOFOOT).tolist() == [0, 0, 0, 1, 1, 1]
 

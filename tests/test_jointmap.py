@@ -7,6 +7,7 @@ import json
 import numpy as np
 import pytest
 
+from hilgait.errors import UserError
 from hilgait.morphology import MORPHOLOGIES, morphology
 from hilgait.robot.jointmap import JointMap, JointSpec, default_joint_map, joint_map_from_dict, load_joint_map, save_joint_map
 
@@ -36,22 +37,22 @@ def test_validation_names_the_field(tmp_path) -> None:
     good = default_joint_map(morphology("static")).to_dict()
     bad = json.loads(json.dumps(good))
     bad["joints"][2]["direction"] = 0
-    with pytest.raises(ValueError, match="direction"):
+    with pytest.raises(UserError, match="direction"):
         joint_map_from_dict(bad)
     bad = json.loads(json.dumps(good))
     del bad["joints"][1]["id"]
-    with pytest.raises(ValueError, match=r"joints\[1\] is missing 'id'"):
+    with pytest.raises(UserError, match=r"joints\[1\] is missing 'id'"):
         joint_map_from_dict(bad)
     bad = json.loads(json.dumps(good))
     bad["joints"][1]["id"] = 1
-    with pytest.raises(ValueError, match="unique"):
+    with pytest.raises(UserError, match="unique"):
         joint_map_from_dict(bad)
     bad = json.loads(json.dumps(good))
     bad["joints"][0]["zero_offset_ticks"] = 400
-    with pytest.raises(ValueError, match="offset"):
+    with pytest.raises(UserError, match="offset"):
         joint_map_from_dict(bad)
     (tmp_path / "m.json").write_text("{nope")
-    with pytest.raises(ValueError, match="not valid JSON"):
+    with pytest.raises(UserError, match="not valid JSON"):
         load_joint_map(tmp_path / "m.json")
-    with pytest.raises(ValueError, match="needs"):
+    with pytest.raises(UserError, match="needs"):
         joint_map_from_dict(good).check_for(morphology("nofoot"))

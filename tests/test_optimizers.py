@@ -7,6 +7,7 @@ import json
 import numpy as np
 import pytest
 
+from hilgait.errors import UserError
 from hilgait.optimizer import OPTIMIZERS, CMAES, make_optimizer, restore
 
 
@@ -62,7 +63,7 @@ def test_cmaes_ignores_global_numpy_random_and_improves():
 
 
 def test_restore_rejects_foreign_state():
-    with pytest.raises(ValueError, match="unknown kind"):
+    with pytest.raises(UserError, match="unknown kind"):
         restore({"kind": "pso"})
     with pytest.raises(ValueError, match="unknown optimizer"):
         make_optimizer("pso", 9, 1, 8, 2)

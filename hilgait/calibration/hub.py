@@ -23,6 +23,7 @@ import cv2
 import numpy as np
 
 from hilgait.calibration.file import CameraCal, MarkerCal
+from hilgait.errors import UserError
 from hilgait.robot.aruco import aruco_detector, detect_marker, marker_centre
 from hilgait.robot.encoder import wrap_delta
 
@@ -50,11 +51,14 @@ def marker_observations(frames: Iterable[np.ndarray], camera: CameraCal, marker:
 def fit_circle(centres: np.ndarray, rays: np.ndarray, marker: MarkerCal = MarkerCal(), min_points: int = 30) -> MarkerCal:
     """The marker circle from observations in time order (see the module docstring)."""
     if len(centres) < min_points:
-        raise ValueError(f"the marker was found in only {len(centres)} frames; need {min_points}: is the marker id/dictionary right and in view?")
+        raise UserError(
+            f"the marker was found in only {len(centres)} frames; need {min_points}",
+            "is the marker id/dictionary right (--marker-id) and in view?",
+        )
     mean = centres.mean(axis=0)
     _, s, vt = np.linalg.svd(centres - mean)
     if s[1] < 0.2 * s[0]:
-        raise ValueError("the marker barely moved in the video: walk or push the robot at least half a lap")
+        raise UserError("the marker barely moved in the video", "walk or push the robot at least half a lap")
     d = np.column_stack([rays, np.ones(len(rays))])
 
     def circle_in_plane(normal: np.ndarray) -> tuple:
@@ -86,8 +90,8 @@ def fit_circle(centres: np.ndarray, rays: np.ndarray, marker: MarkerCal = Marker
 def counts_per_lap(count_start: int, count_end: int, laps: float) -> float:
     """Encoder counts per forward lap from raw uint32 counts at two marks ``laps`` laps apart (signed)."""
     if not laps > 0:
-        raise ValueError(f"laps must be > 0, got {laps}")
+        raise UserError(f"laps must be > 0, got {laps}")  # --laps
     cpl = wrap_delta(count_end, count_start) / laps
     if abs(cpl) < 1:
-        raise ValueError("the encoder count did not change over the laps: is the encoder coupled to the hub?")
+        raise UserError("the encoder count did not change over the laps", "is the encoder coupled to the hub?")
     return cpl

@@ -9,6 +9,7 @@ import cv2
 import numpy as np
 
 from hilgait.calibration.file import CameraCal
+from hilgait.errors import UserError
 
 IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff")
 
@@ -41,13 +42,19 @@ def calibrate_camera(images: Iterable[np.ndarray], pattern: tuple[int, int] = (9
         if size is None:
             size = grey.shape[::-1]
         elif grey.shape[::-1] != size:
-            raise ValueError(f"all calibration images must have the same size; got {grey.shape[::-1]} after {size}")
+            raise UserError(
+                f"all calibration images must have the same size; got {grey.shape[::-1]} after {size}",
+                "take them all with one camera at one resolution",
+            )
         corners = find_corners(grey, pattern)
         if corners is not None:
             obj.append(board_points(pattern, square))
             img.append(corners)
     if len(obj) < min_views:
-        raise ValueError(f"only {len(obj)} images show the whole {pattern[0]}x{pattern[1]} checkerboard; need {min_views}: check --pattern and take more views")
+        raise UserError(
+            f"only {len(obj)} images show the whole {pattern[0]}x{pattern[1]} checkerboard; need {min_views}",
+            "check --pattern and take more views",
+        )
     # k3 fixed at 0: a k3 fitted to views that do not reach the corners of the image overfits wildly.
     rms, K, dist, _, _ = cv2.calibrateCamera(obj, img, size, None, None, flags=cv2.CALIB_FIX_K3)
     return CameraCal(size[0], size[1], tuple(tuple(float(v) for v in row) for row in K), tuple(float(v) for v in dist.ravel()[:5]), float(rms)), len(obj)
@@ -57,8 +64,16 @@ def read_images(directory: str | Path) -> list[np.ndarray]:
     """Every image in ``directory`` (sorted by name), grey."""
     directory = Path(directory)
     if not directory.is_dir():
-        raise FileNotFoundError(f"image directory {directory} does not exist")
+        what = "is not a directory" if directory.exists() else "does not exist"
+        raise UserError(f"image directory {directory} {what}", "give --images DIR, a folder of checkerboard photos")
     paths = sorted(p for p in directory.iterdir() if p.suffix.lower() in IMAGE_SUFFIXES)
     if not paths:
-        raise ValueError(f"no images ({', '.join(IMAGE_SUFFIXES)}) in {directory}")
-    return [cv2.imread(str(p), cv2.IMREAD_GRAYSCALE) for p in paths]
+        raise UserError(
+            f"no images ({', '.join(IMAGE_SUFFIXES)}) in {directory}",
+            "put the checkerboard photos there, or try `hilgait synth checkerboards --out DIR`",
+        )
+    images = [cv2.imread(str(p), cv2.IMREAD_GRAYSCALE) for p in paths]
+    unreadable = [p.name for p, img in zip(paths, images) if img is None]
+    if unreadable:
+        raise UserError(f"cannot read {len(unreadable)} image(s) in {directory}: {', '.join(unreadable[:5])}", "remove or re-save them")
+    return images

@@ -15,8 +15,11 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    from hilgait.errors import UserError
     from hilgait.sim_twin.bench import measure
 
+    if args.repeats < 1:
+        raise UserError(f"--repeats must be >= 1, got {args.repeats}")
     print("twin speed, one core, 14 s simulated per evaluation (2 warm-up + 12 scored periods)")
     print(f"{'morphology':10s} {'evals/s':>8s} {'x real time':>12s} {'physics share':>14s} {'loop steps/s':>13s} {'raw steps/s':>12s}")
     for name in MORPHOLOGIES:

@@ -13,6 +13,8 @@ def _pattern(text: str) -> tuple[int, int]:
         cols, rows = (int(v) for v in text.lower().split("x"))
     except ValueError:
         raise argparse.ArgumentTypeError(f"pattern must look like 9x6 (inner corners), got {text!r}") from None
+    if cols < 2 or rows < 2:
+        raise argparse.ArgumentTypeError(f"pattern needs at least 2x2 inner corners, got {text!r}")
     return cols, rows
 
 
@@ -53,6 +55,8 @@ def _camera(args: argparse.Namespace) -> int:
 
     if not args.images:
         raise UserError("calibrate camera needs --images DIR (checkerboard photos; try `hilgait synth checkerboards --out DIR`)")
+    if not args.square > 0:
+        raise UserError(f"--square must be > 0 m, got {args.square}")
     cam, views = calibrate_camera(read_images(args.images), args.pattern, args.square)
     update_calibration(args.out, camera=cam)
     K = cam.K
@@ -68,6 +72,8 @@ def _hub(args: argparse.Namespace) -> int:
 
     if not args.video and not args.encoder and args.radius is None:
         raise UserError("calibrate hub needs --video FILE, --encoder PORT and/or --radius M")
+    if args.encoder and not args.laps > 0:  # before the user pushes the robot round
+        raise UserError(f"--laps must be > 0, got {args.laps}")
     cal = _load(args.out)
     hub, marker = cal.hub, cal.marker
     if args.radius is not None:
@@ -128,19 +134,29 @@ def _joints(args: argparse.Namespace) -> int:
     if not args.port:
         raise UserError("calibrate joints needs --port PORT (the servo bus)")
     morph = morphology(args.morphology)
-    pose = None if args.pose is None else np.array([float(v) for v in args.pose.split(",")])
+    try:
+        pose = None if args.pose is None else np.array([float(v) for v in args.pose.split(",")])
+    except ValueError:
+        raise UserError(f"--pose {args.pose!r}: comma-separated angles in rad, one per joint ({', '.join(morph.joint_names)})") from None
+    if pose is not None and (pose.shape != (len(morph.joint_names),) or not np.isfinite(pose).all()):
+        raise UserError(f"--pose {args.pose!r}: need {len(morph.joint_names)} finite angles in rad, one per joint ({', '.join(morph.joint_names)})")
     try:
         from hilgait.robot.dynamixel import DynamixelRobot
     except ImportError as exc:
         raise UserError(f"the AX-18 driver is not available ({exc})") from None
-    robot = DynamixelRobot(args.port, morph)
-    robot.bus.open()  # torque stays off: the robot is held in the known pose by hand or a jig
+    from hilgait.robot.faults import RobotError
+
     try:
-        robot.verify()
-        measured = np.mean([robot.read().position for _ in range(10)], axis=0)
-    finally:
-        robot.bus.close()
-    joints = joint_offsets(morph, measured, pose)
+        robot = DynamixelRobot(args.port, morph)
+        robot.bus.open()  # torque stays off: the robot is held in the known pose by hand or a jig
+        try:
+            robot.verify()
+            measured = np.mean([robot.read().position for _ in range(10)], axis=0)
+        finally:
+            robot.bus.close()
+    except RobotError as exc:
+        raise UserError(str(exc)) from None
+    joints = joint_offsets(morph, measured, pose)  # implausible offsets are a UserError
     update_calibration(args.out, joints=joints)
     for name, off in zip(joints.names, joints.offsets):
         print(f"{name:12s} offset {math.degrees(off):+6.2f} deg")

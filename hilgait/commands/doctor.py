@@ -61,9 +61,11 @@ def diagnose(port: str, baud: int, morph_name: str, joint_map: str | None) -> li
 
 
 def run(args: argparse.Namespace) -> int:
+    from hilgait.commands import check_baud
     from hilgait.errors import UserError
     from hilgait.robot.faults import RobotError
 
+    check_baud(args.baud)
     try:
         problems = diagnose(args.port, args.baud, args.morphology, args.joint_map)
     except RobotError as exc:

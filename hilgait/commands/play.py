@@ -28,6 +28,9 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    from hilgait.commands import check_baud
     from hilgait.trials.app.play import play
 
+    if args.robot == "dynamixel":
+        check_baud(args.baud)
     return play(args.morphology, args.genome, args.periods, args.warmup, args.robot, args.port, args.baud, args.joint_map, args.gui)

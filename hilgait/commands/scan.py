@@ -14,22 +14,26 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def parse_ids(text: str) -> range:
+    from hilgait.errors import UserError
+
     lo, _, hi = text.partition("-")
     try:
         a, b = int(lo), int(hi or lo)
     except ValueError:
-        raise ValueError(f"--ids {text!r}: use FIRST-LAST, e.g. 1-6") from None
+        raise UserError(f"--ids {text!r}: use FIRST-LAST, e.g. 1-6") from None
     if not 0 <= a <= b <= 253:
-        raise ValueError(f"--ids {text!r}: IDs are 0..253")
+        raise UserError(f"--ids {text!r}: IDs are 0..253")
     return range(a, b + 1)
 
 
 def run(args: argparse.Namespace) -> int:
+    from hilgait.commands import check_baud
     from hilgait.errors import UserError
     from hilgait.robot.dynamixel import Bus, scan
     from hilgait.robot.faults import RobotError
 
     ids = parse_ids(args.ids)
+    check_baud(args.baud)
     bus = Bus(args.port, args.baud, latency_ms=16.0)  # until doctor says otherwise, assume a slow adapter
     try:
         bus.open()

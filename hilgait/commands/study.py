@@ -12,7 +12,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from hilgait.commands import add_backend_flags
+from hilgait.commands import add_backend_flags, check_workers
 
 STUDY_MORPHOLOGIES = ("active", "static", "nofoot")  # Table 3's column order
 
@@ -31,4 +31,5 @@ def register(sub: argparse._SubParsersAction) -> None:
 def run(args: argparse.Namespace) -> int:
     from hilgait.trials.app.study import run_study
 
+    check_workers(args.workers)
     return run_study(args.out, args.morphologies, args.seeds, args.pop, args.gens, args.workers, args.ray)

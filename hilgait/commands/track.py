@@ -31,6 +31,8 @@ def run(args: argparse.Namespace) -> int:
 
     if args.video is None and args.camera is None and args.encoder is None:
         raise UserError("track needs --video FILE, --camera N and/or --encoder PORT")
+    if not args.rate > 0:
+        raise UserError(f"--rate must be > 0 estimates per second, got {args.rate}")
     cal = load_calibration(args.calibration)
     radius = cal.hub.path_radius
     clock = WallClock()

@@ -12,6 +12,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from hilgait.errors import UserError
 from hilgait.gait.ankle import lift_kick
 from hilgait.gait.genome import GaitParams, decode
 from hilgait.gait.ik import leg_ik
@@ -26,9 +27,9 @@ class GaitTiming:
 
     def __post_init__(self) -> None:
         if not self.period > 0.0:
-            raise ValueError(f"gait period must be > 0 s, got {self.period}")
+            raise UserError(f"gait period must be > 0 s, got {self.period}")  # a setting ([session].gait_period)
         if not 0.5 <= self.duty < 1.0:
-            raise ValueError(f"duty must be in [0.5, 1) so one foot is always down, got {self.duty}")
+            raise UserError(f"duty must be in [0.5, 1) so one foot is always down, got {self.duty}")  # [session].duty
 
 
 @dataclass(frozen=True)

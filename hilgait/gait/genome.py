@@ -13,7 +13,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from hilgait.errors import UserError
 from hilgait.morphology import Morphology
+
+
+class GenomeError(UserError):
+    """A genome the user typed (``--genome``) that is not numbers, has the wrong length or holds NaN/inf."""
 
 
 @dataclass(frozen=True)
@@ -94,12 +99,16 @@ def decode(genome: object, morph: Morphology) -> GaitParams:
 
 
 def parse_genome(text: str, morph: Morphology) -> np.ndarray:
-    """Parse ``"0.5,0.3,..."`` from the command line into a checked genome."""
+    """Parse ``"0.5,0.3,..."`` from the command line into a checked genome; a ``GenomeError`` says what is wrong."""
+    hint = "copy a genome from a session's best.json, or leave --genome out for the default gait"
     try:
         values = [float(v) for v in text.replace(" ", "").split(",") if v]
     except ValueError:
-        raise ValueError(f"genome {text!r} is not a comma-separated list of numbers") from None
-    return check_genome(values, morph)
+        raise GenomeError(f"genome {text!r} is not a comma-separated list of numbers", hint) from None
+    try:
+        return check_genome(values, morph)
+    except ValueError as exc:  # wrong length or NaN/inf: the user's typing, not a bug
+        raise GenomeError(str(exc), hint) from None
 
 
 def default_genome(morph: Morphology) -> np.ndarray:

@@ -10,6 +10,7 @@ from typing import Any
 
 import numpy as np
 
+from hilgait.errors import UserError
 from hilgait.optimizer.base import Optimizer
 from hilgait.optimizer.cmaes import CMAES
 from hilgait.optimizer.ga import PaperGA
@@ -22,20 +23,26 @@ _CLASSES = {"ga": PaperGA, "cmaes": CMAES, "random": RandomSearch}
 def make_optimizer(kind: str, dim: int, seed: int, pop: int, generations: int, mutation: float = 0.5, sigma0: float = 0.25) -> Optimizer:
     """A fresh optimizer seeded with ``numpy.random.default_rng(seed)``."""
     rng = np.random.default_rng(seed)
-    if kind == "ga":
-        return PaperGA(dim, rng, pop=pop, generations=generations, mutation=mutation)
-    if kind == "cmaes":
-        return CMAES(dim, rng, pop=pop, generations=generations, sigma0=sigma0)
-    if kind == "random":
-        return RandomSearch(dim, rng, pop=pop, generations=generations)
-    raise ValueError(f"unknown optimizer {kind!r}: choose one of {', '.join(OPTIMIZERS)}")
+    try:  # the budget is the user's (flags, a config): an impossible one is a UserError, not a bug
+        if kind == "ga":
+            return PaperGA(dim, rng, pop=pop, generations=generations, mutation=mutation)
+        if kind == "cmaes":
+            return CMAES(dim, rng, pop=pop, generations=generations, sigma0=sigma0)
+        if kind == "random":
+            return RandomSearch(dim, rng, pop=pop, generations=generations)
+    except ValueError as exc:
+        raise UserError(str(exc), "choose a larger --pop (pop in a config's [session])") from None
+    raise ValueError(f"unknown optimizer {kind!r}: choose one of {', '.join(OPTIMIZERS)}")  # settings check the kind first: a caller's bug
 
 
 def restore(state: dict[str, Any]) -> Optimizer:
     """The optimizer a ``state()`` dict came from, exactly (same next ``ask``)."""
     kind = state.get("kind") if isinstance(state, dict) else None
     if kind not in _CLASSES:
-        raise ValueError(f"optimizer state has unknown kind {kind!r}: expected one of {', '.join(OPTIMIZERS)}")
+        raise UserError(
+            f"optimizer state has unknown kind {kind!r}: expected one of {', '.join(OPTIMIZERS)}",
+            "the journal was written by another hilgait: open it with that version",
+        )
     return _CLASSES[kind].from_state(state)
 
 

@@ -28,6 +28,7 @@ import cv2
 import numpy as np
 
 from hilgait.clock import Clock, WallClock
+from hilgait.errors import UserError
 from hilgait.robot.aruco import aruco_detector, detect_marker, marker_centre
 from hilgait.robot.camera_model import CameraCal, MarkerCal
 from hilgait.robot.encoder import StaleOdometry
@@ -59,7 +60,7 @@ class VideoSource:
         self._cap = cv2.VideoCapture(source if self.is_file else int(source))
         if not self._cap.isOpened():
             kind = "video file" if self.is_file else "camera"
-            raise ValueError(f"cannot open {kind} {source!r}: check the path or device index")
+            raise UserError(f"cannot open {kind} {source!r}", "check the path or device index")  # --video, --camera or [rig].camera
         self._t0, self._latency, self._clock = t0, latency, clock or WallClock()
         self.fps = self._cap.get(cv2.CAP_PROP_FPS) or 30.0
 
@@ -101,7 +102,11 @@ class MarkerTracker:
 
     def __init__(self, camera: CameraCal, marker: MarkerCal, sigma_px: float = 0.3, min_confidence: float = 0.2, roi_scale: float = 3.0) -> None:
         if marker.centre is None:
-            raise ValueError("the marker circle is not calibrated: run `hilgait calibrate hub --video FILE` first")
+            # the calibration file has no [marker].centre
+            raise UserError(
+                "the marker circle is not calibrated",
+                "run `hilgait calibrate hub --video FILE` first",
+            )
         self.camera, self.marker = camera, marker
         self.K, self.dist = camera.K, camera.dist
         self.centre, self.normal, self.zero = (np.array(v, dtype=float) for v in (marker.centre, marker.normal, marker.zero))

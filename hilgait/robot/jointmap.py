@@ -20,10 +20,15 @@ from pathlib import Path
 
 import numpy as np
 
+from hilgait.errors import UserError
 from hilgait.morphology import AX18_TICK_RAD, Morphology
 from hilgait.robot.ax18 import CENTRE_TICK, MAX_TICK
 
 FORMAT_VERSION = 1
+
+
+class JointMapError(UserError):
+    """A joint map (the user's JSON file, or one built from it) that cannot drive the robot; the message names the field."""
 
 
 @dataclass(frozen=True)
@@ -46,19 +51,19 @@ class JointMap:
     def __post_init__(self) -> None:
         ids = [j.id for j in self.joints]
         if len(set(ids)) != len(ids):
-            raise ValueError(f"joint map: servo IDs must be unique, got {ids}")
+            raise JointMapError(f"joint map: servo IDs must be unique, got {ids}", "give each joint its own servo ID (`hilgait scan --port PORT` lists them)")
         for j in self.joints:
             where = f"joint map: joint {j.name!r}"
             if not 0 <= j.id <= 253:
-                raise ValueError(f"{where}: id {j.id} must be 0..253")
+                raise JointMapError(f"{where}: id {j.id} must be 0..253")
             if j.direction not in (1, -1):
-                raise ValueError(f"{where}: direction {j.direction} must be 1 or -1")
+                raise JointMapError(f"{where}: direction {j.direction} must be 1 or -1")
             if not j.lower < j.upper:
-                raise ValueError(f"{where}: lower {j.lower} rad must be below upper {j.upper} rad")
+                raise JointMapError(f"{where}: lower {j.lower} rad must be below upper {j.upper} rad")
         lo, hi = self.tick_limits
         for j, a, b in zip(self.joints, lo, hi):
             if a < 0 or b > MAX_TICK:
-                raise ValueError(
+                raise JointMapError(
                     f"joint map: joint {j.name!r}: limits [{j.lower:.3f}, {j.upper:.3f}] rad with offset "
                     f"{j.zero_offset_ticks} ticks fall outside the servo's 0..1023 ticks; narrow the limits or fix the offset"
                 )
@@ -121,7 +126,10 @@ class JointMap:
     def check_for(self, morph: Morphology) -> None:
         """The map must name exactly the morphology's joints, in its order."""
         if self.names != morph.joint_names:
-            raise ValueError(f"joint map for {self.morphology!r} names {list(self.names)}; morphology {morph.name!r} needs {list(morph.joint_names)}")
+            raise JointMapError(
+                f"joint map for {self.morphology!r} names {list(self.names)}; morphology {morph.name!r} needs {list(morph.joint_names)}",
+                f"use a joint map made for {morph.name}, or the morphology the map is for",
+            )
 
 
 def default_joint_map(morph: Morphology) -> JointMap:
@@ -140,35 +148,38 @@ _FIELDS = {"name": str, "id": int, "direction": int, "zero_offset_ticks": int, "
 def joint_map_from_dict(data: object) -> JointMap:
     """Validate a parsed JSON joint map; every error names the field and the fix."""
     if not isinstance(data, dict):
-        raise ValueError("joint map: expected a JSON object with 'format', 'morphology' and 'joints'")
+        raise JointMapError("joint map: expected a JSON object with 'format', 'morphology' and 'joints'")
     if data.get("format") != FORMAT_VERSION:
-        raise ValueError(f"joint map: 'format' must be {FORMAT_VERSION}, got {data.get('format')!r}")
+        raise JointMapError(f"joint map: 'format' must be {FORMAT_VERSION}, got {data.get('format')!r}")
     if not isinstance(data.get("morphology"), str):
-        raise ValueError("joint map: 'morphology' must be a string (nofoot, static or active)")
+        raise JointMapError("joint map: 'morphology' must be a string (nofoot, static or active)")
     joints = data.get("joints")
     if not isinstance(joints, list) or not joints:
-        raise ValueError("joint map: 'joints' must be a non-empty list")
+        raise JointMapError("joint map: 'joints' must be a non-empty list")
     specs = []
     for i, j in enumerate(joints):
         if not isinstance(j, dict):
-            raise ValueError(f"joint map: joints[{i}] must be an object")
+            raise JointMapError(f"joint map: joints[{i}] must be an object")
         for key, kind in _FIELDS.items():
             if key not in j:
-                raise ValueError(f"joint map: joints[{i}] is missing {key!r}")
+                raise JointMapError(f"joint map: joints[{i}] is missing {key!r}")
             if isinstance(j[key], bool) or not isinstance(j[key], kind):
-                raise ValueError(f"joint map: joints[{i}].{key} = {j[key]!r} has the wrong type")
+                raise JointMapError(f"joint map: joints[{i}].{key} = {j[key]!r} has the wrong type")
         extra = set(j) - set(_FIELDS)
         if extra:
-            raise ValueError(f"joint map: joints[{i}] has unknown fields {sorted(extra)}")
+            raise JointMapError(f"joint map: joints[{i}] has unknown fields {sorted(extra)}")
         specs.append(JointSpec(j["name"], j["id"], j["direction"], j["zero_offset_ticks"], float(j["lower_rad"]), float(j["upper_rad"])))
     return JointMap(data["morphology"], tuple(specs))
 
 
 def load_joint_map(path: str | Path) -> JointMap:
+    """Read and validate a JSON joint map; a missing, unreadable or wrong file is a ``JointMapError``."""
     try:
         data = json.loads(Path(path).read_text())
-    except json.JSONDecodeError as exc:
-        raise ValueError(f"joint map {path}: not valid JSON ({exc})") from None
+    except OSError as exc:
+        raise JointMapError(f"joint map {path}: cannot read it ({exc.strerror})", "fix the path given to --joint-map (or [rig].joint_map)") from None
+    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
+        raise JointMapError(f"joint map {path}: not valid JSON ({exc})") from None
     return joint_map_from_dict(data)
 
 
