@@ -40,9 +40,13 @@ GARBAGE_CAL = "version = 1\n[hub\npath_radius = 0.5\n"
 CASES = [
     # --genome
     ("genome-not-numbers", ["play", "--genome", "abc"], {}, ["genome 'abc' is not a comma-separated list of numbers", "best.json"]),
-    ("genome-wrong-length", ["play", "--genome", "0.5,0.5"], {}, ["genome for morphology 'active' must be 9 numbers in [0, 1]", "got shape (2,)"]),
+    ("genome-wrong-length", ["play", "--genome", "0.5,0.5"], {}, ["genome for morphology 'active' must be 9 numbers in [0, 1]", "got 2 numbers"]),
+    ("genome-outside-the-cube", ["play", "--morphology", "nofoot", "--genome", "1.5,0.5,0.5,0.5,-0.1,0.5"], {},
+     ["genes must be in [0, 1]", "touch_down_x = 1.5", "lift_off_control_x = -0.1"]),
     ("genome-nan", ["play", "--morphology", "nofoot", "--genome", "0.5,0.5,0.5,0.5,0.5,nan"], {},
      ["non-finite values (NaN/inf) in: lift_off_control_y"]),
+    ("rig-baud", ["evolve", "--config", "rig.toml", "--port", "/dev/null", "--out", "s"], {"rig.toml": "[rig]\nbaud = 12345\n"},
+     ["[rig].baud: 12345 is not an AX-18 rate", "1000000"]),
     # morphologies
     ("morphology-in-config", ["evolve", "--config", "rig.toml", "--out", "s"], {"rig.toml": '[rig]\nmorphology = "biped"\n'},
      ["rig.toml: [rig].morphology: 'biped' is not one of nofoot, static, active"]),

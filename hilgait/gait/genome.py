@@ -82,7 +82,7 @@ def check_genome(genome: object, morph: Morphology) -> np.ndarray:
     if g.ndim != 1 or g.shape[0] != n:
         raise ValueError(
             f"genome for morphology {morph.name!r} must be {n} numbers in [0, 1] "
-            f"({', '.join(x.name for x in genes(morph))}); got shape {g.shape}"
+            f"({', '.join(x.name for x in genes(morph))}); got {g.size} number{'s' if g.size != 1 else ''}"
         )
     bad = ~np.isfinite(g)
     if bad.any():
@@ -106,9 +106,13 @@ def parse_genome(text: str, morph: Morphology) -> np.ndarray:
     except ValueError:
         raise GenomeError(f"genome {text!r} is not a comma-separated list of numbers", hint) from None
     try:
-        return check_genome(values, morph)
+        g = check_genome(values, morph)
     except ValueError as exc:  # wrong length or NaN/inf: the user's typing, not a bug
         raise GenomeError(str(exc), hint) from None
+    outside = [f"{gene.name} = {v:g}" for gene, v in zip(genes(morph), values) if not 0.0 <= v <= 1.0]
+    if outside:  # the optimizers clamp; a typed genome outside the cube is a mistake, not a gait
+        raise GenomeError(f"genes must be in [0, 1] (0 = Table 1's low bound, 1 = its high bound): {', '.join(outside)}", hint)
+    return g
 
 
 def default_genome(morph: Morphology) -> np.ndarray:

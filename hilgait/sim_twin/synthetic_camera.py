@@ -23,6 +23,7 @@ from typing import Callable
 import cv2
 import numpy as np
 
+from hilgait.errors import UserError
 from hilgait.robot.camera import Frame
 
 Truth = Callable[[], "tuple[float, float, float] | None"]
@@ -207,7 +208,7 @@ def write_video(path: str | Path, t: np.ndarray, yaw: np.ndarray, pitch: np.ndar
     w, h = cam.camera.size
     writer = cv2.VideoWriter(str(path), cv2.VideoWriter_fourcc(*"MJPG"), fps, (w, h), isColor=False)
     if not writer.isOpened():
-        raise ValueError(f"cannot write video {path}: is the directory writable?")
+        raise UserError(f"cannot write video {path}", "give an --out in a directory that exists and you may write to")
     n = 0
     try:
         while (frame := cam.read()) is not None:

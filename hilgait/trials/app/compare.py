@@ -939,6 +939,8 @@ def write_plots(c: Comparison, out: Path) -> dict[str, Path]:
 
 def write_comparison(c: Comparison, out: Path) -> dict[str, Path]:
     """Every file of the comparison into ``out`` (created); compare.md last, listing the others."""
+    if out.exists() and not out.is_dir():
+        raise UserError(f"--out {out} is a file", "give a folder for the comparison's tables and plots")
     out.mkdir(parents=True, exist_ok=True)
     files = write_csvs(c, out)
     files.update(write_plots(c, out))

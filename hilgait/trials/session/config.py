@@ -23,6 +23,7 @@ from pathlib import Path
 from typing import Any, get_type_hints
 
 from hilgait.errors import UserError
+from hilgait.robot import ax18
 from hilgait.robot.safety import SafetyPolicy
 from hilgait.trials.session.settings import SessionSettings, on_robot_defaults
 
@@ -47,7 +48,8 @@ class RigConfig:
     camera: str = ""  # camera device index or video file; empty = no camera
 
     def check(self) -> None:
-        _positive("baud", self.baud)
+        if self.baud not in ax18.BAUD_REGISTER:
+            raise UserError(f"baud: {self.baud} is not an AX-18 rate; choose one of {', '.join(str(b) for b in sorted(ax18.BAUD_REGISTER, reverse=True))}")
         _positive("reply_margin_ms", self.reply_margin_ms)
 
 
