@@ -3,7 +3,7 @@ PYTHON ?= python3
 VENV ?= .venv
 BIN := $(VENV)/bin
 
-.PHONY: demo test bench clean
+.PHONY: demo test test-fast bench clean
 
 $(BIN)/.installed: pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -15,6 +15,10 @@ demo: $(BIN)/.installed
 
 test: $(BIN)/.installed
 	$(BIN)/python -m pytest -q
+
+# Everything that does not walk in real time (no virtual rig, dry run, subprocess session, SIGKILL, Ray or pty): < 2 min on 2 cores.
+test-fast: $(BIN)/.installed
+	$(BIN)/python -m pytest -q -m "not realtime"
 
 bench: $(BIN)/.installed
 	$(BIN)/hilgait bench twin

@@ -56,3 +56,5 @@ def dynamixel_virtual(morph: Morphology) -> RobotUnderTest:
 FACTORIES: dict[str, Callable[[Morphology], RobotUnderTest]] = {"twin": twin, "dynamixel-virtual": dynamixel_virtual}
 #: The factories that promise bit-identical results for identical commands (simulators only).
 DETERMINISTIC: tuple[str, ...] = ("twin",)
+#: The factories that run in real time (their tests are marked ``realtime``: ``make test-fast`` skips them).
+REAL_TIME: tuple[str, ...] = ("dynamixel-virtual",)

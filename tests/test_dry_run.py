@@ -30,6 +30,8 @@ from hilgait.sim_twin.faults import Faults
 from hilgait.trials.app.rigs import ENCODER_COUNTS_PER_LAP, open_dry_run
 from hilgait.trials.trial.outcome import Invalid
 
+pytestmark = pytest.mark.realtime  # whole sessions on the virtual rig, in real time
+
 SHORT = {"periods": 2, "warmup_periods": 1, "move_s": 0.5, "rewalk": 0}
 
 

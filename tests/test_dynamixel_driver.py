@@ -35,6 +35,7 @@ def robot(rig):
     return DynamixelRobot(rig.port, ACTIVE, read_speed_load=True)
 
 
+@pytest.mark.realtime
 def test_scan_lists_six_ax18s(rig) -> None:
     rig.reset()
     bus = Bus(rig.port)
@@ -47,6 +48,7 @@ def test_scan_lists_six_ax18s(rig) -> None:
     assert all(s.model == 18 and s.baud == 1_000_000 and s.voltage_v == 12.0 for s in found)
 
 
+@pytest.mark.realtime
 def test_configure_writes_eeprom_that_reads_back(robot, rig) -> None:
     with robot:
         assert all(rig.truth().torque)
@@ -63,6 +65,7 @@ def test_configure_writes_eeprom_that_reads_back(robot, rig) -> None:
         port.closePort()
 
 
+@pytest.mark.realtime
 def test_sync_write_moves_the_twin_and_reads_return_physics(robot, rig) -> None:
     pose = joint_trajectory(default_genome(ACTIVE), ACTIVE, np.zeros(1)).q[0]
     rig.reset(pose)
@@ -77,6 +80,7 @@ def test_sync_write_moves_the_twin_and_reads_return_physics(robot, rig) -> None:
     assert state.velocity.shape == state.effort.shape == (6,) and np.isfinite(state.effort).all()
 
 
+@pytest.mark.realtime
 def test_missing_servo_is_named(rig) -> None:
     from hilgait.robot.jointmap import JointMap, JointSpec
 
@@ -87,6 +91,7 @@ def test_missing_servo_is_named(rig) -> None:
             pass
 
 
+@pytest.mark.realtime
 def test_dropped_and_corrupt_replies_are_retried(rig) -> None:
     rig.reset()
     robot = DynamixelRobot(rig.port, ACTIVE, read_speed_load=True, retries=6)
@@ -99,6 +104,7 @@ def test_dropped_and_corrupt_replies_are_retried(rig) -> None:
     assert stats["dropped"] > 0 and stats["corrupted"] > 0  # the faults happened and every read still succeeded
 
 
+@pytest.mark.realtime
 def test_silent_bus_is_a_bus_error_and_torque_still_goes_off(robot, rig) -> None:
     with pytest.raises(BusError, match="no status packet|after"):
         with robot:
@@ -108,6 +114,7 @@ def test_silent_bus_is_a_bus_error_and_torque_still_goes_off(robot, rig) -> None
     assert not any(rig.truth().torque)
 
 
+@pytest.mark.realtime
 def test_overheating_servo_stops_the_trial_typed(robot, rig) -> None:
     with pytest.raises((ThermalStop, ServoFault)):
         with robot:
@@ -155,6 +162,7 @@ def test_no_goal_ever_leaves_the_limits(name, data) -> None:
         assert (robot.joint_map.to_rad(ticks) <= np.asarray(morph.upper) + 1e-9).all()
 
 
+@pytest.mark.realtime
 def test_a_whole_trial_never_trips_the_servos_angle_limit(rig) -> None:
     """The virtual servos log every goal they receive: all inside the EEPROM limits they were given."""
     from hilgait.trials.trial import TrialConfig, run_trial
@@ -169,6 +177,7 @@ def test_a_whole_trial_never_trips_the_servos_angle_limit(rig) -> None:
     assert (goals >= cw).all() and (goals <= ccw).all()
 
 
+@pytest.mark.realtime
 def test_telemetry_reads_a_servo_past_its_temperature_limit(rig) -> None:
     """Between trials a resting session must watch a hot servo cool; its overheating bit is the reading, not a fault."""
     rig.reset()

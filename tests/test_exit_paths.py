@@ -20,6 +20,8 @@ from hilgait.robot.dynamixel import DynamixelRobot
 from hilgait.robot.faults import BusError
 from hilgait.sim_twin.virtual_rig import start_rig
 
+pytestmark = pytest.mark.realtime  # a virtual rig in real time, signals to subprocesses
+
 STATIC = morphology("static")
 
 WORKER = """

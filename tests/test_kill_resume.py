@@ -59,6 +59,7 @@ def _timed(cmd: list[str]) -> float:
     return time.monotonic() - start
 
 
+@pytest.mark.realtime
 def test_sigkill_anywhere_then_resume_gives_the_uninterrupted_state_twin_batch(tmp_path: Path) -> None:
     whole = tmp_path / "whole"
     took = _timed(_hilgait("evolve", *TWIN_FLAGS, "--workers", "1", "--out", str(whole)))
@@ -72,6 +73,7 @@ def test_sigkill_anywhere_then_resume_gives_the_uninterrupted_state_twin_batch(t
     _check_journal(cut, 8, 4)
 
 
+@pytest.mark.realtime
 def test_sigkill_an_on_robot_session_on_the_twin_then_resume(tmp_path: Path) -> None:
     """The asyncio runner's path (rig sessions): each trial starts from the gait's pose, so resume is exact too."""
     config = tmp_path / "twin.toml"

@@ -2,7 +2,11 @@
 
 from __future__ import annotations
 
+import pytest
+
 from hilgait.sim_twin.odometry_trial import odometry_trial
+
+pytestmark = pytest.mark.realtime  # the virtual encoder streams in real time
 
 TOLERANCE = 0.005  # the stated target: fused distance within 0.5 % of the ground truth
 

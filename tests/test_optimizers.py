@@ -11,6 +11,10 @@ from hilgait.errors import UserError
 from hilgait.optimizer import OPTIMIZERS, CMAES, make_optimizer, restore
 
 
+# Bayesian optimization fits a Gaussian process per generation: minutes for these runs, so `make test-fast` skips it.
+KINDS = [pytest.param(k, marks=[pytest.mark.realtime] if k == "bo" else []) for k in OPTIMIZERS]
+
+
 def sphere(x: np.ndarray) -> np.ndarray:
     return -((x - 0.3) ** 2).sum(axis=1)
 
@@ -25,7 +29,7 @@ def run(opt, gens: int) -> list[np.ndarray]:
     return asked
 
 
-@pytest.mark.parametrize("kind", OPTIMIZERS)
+@pytest.mark.parametrize("kind", KINDS)
 def test_resume_from_json_at_every_generation_is_bit_for_bit(kind):
     reference = make_optimizer(kind, 9, seed=11, pop=12, generations=8)
     asked = run(reference, 8)
@@ -39,7 +43,7 @@ def test_resume_from_json_at_every_generation_is_bit_for_bit(kind):
         assert opt.stop() and reference.stop()
 
 
-@pytest.mark.parametrize("kind", OPTIMIZERS)
+@pytest.mark.parametrize("kind", KINDS)
 def test_same_seed_same_run_and_genes_in_unit_cube(kind):
     a = run(make_optimizer(kind, 6, seed=3, pop=10, generations=5), 5)
     b = run(make_optimizer(kind, 6, seed=3, pop=10, generations=5), 5)

@@ -25,6 +25,7 @@ def session(tmp_path, name, evaluator):
     return state, trials
 
 
+@pytest.mark.realtime  # starts a local Ray: ~20 s
 def test_serial_pool_and_ray_give_identical_results(tmp_path):
     config = SETTINGS.trial_config()
     serial = session(tmp_path, "serial", SerialEvaluator("active", config))

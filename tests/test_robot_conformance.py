@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from robots import DETERMINISTIC, FACTORIES, RobotUnderTest
+from robots import DETERMINISTIC, FACTORIES, REAL_TIME, RobotUnderTest
 
 from hilgait.gait.controller import joint_trajectory
 from hilgait.gait.genome import default_genome, zero_stride_genome
@@ -26,12 +26,16 @@ def _open(request):
     return under_test
 
 
-@pytest.fixture(params=[(f, m) for f in FACTORIES for m in MORPHOLOGIES], ids=lambda p: f"{p[0]}-{p[1]}")
+def _params(factories) -> list:
+    return [pytest.param((f, m), marks=[pytest.mark.realtime] if f in REAL_TIME else []) for f in factories for m in MORPHOLOGIES]
+
+
+@pytest.fixture(params=_params(FACTORIES), ids=lambda p: f"{p[0]}-{p[1]}")
 def rut(request) -> RobotUnderTest:
     return _open(request)
 
 
-@pytest.fixture(params=[(f, m) for f in DETERMINISTIC for m in MORPHOLOGIES], ids=lambda p: f"{p[0]}-{p[1]}")
+@pytest.fixture(params=_params(DETERMINISTIC), ids=lambda p: f"{p[0]}-{p[1]}")
 def deterministic_rut(request) -> RobotUnderTest:
     return _open(request)
 

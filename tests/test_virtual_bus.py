@@ -31,6 +31,7 @@ def sdk(rig):
     port.closePort()
 
 
+@pytest.mark.realtime
 def test_ping_finds_six_ax18s_and_nothing_else(sdk) -> None:
     port, ph = sdk
     for i in range(1, 7):
@@ -38,6 +39,7 @@ def test_ping_finds_six_ax18s_and_nothing_else(sdk) -> None:
     assert ph.ping(port, 7)[1] == COMM_RX_TIMEOUT
 
 
+@pytest.mark.realtime
 def test_eeprom_defaults_and_write_read_back(sdk) -> None:
     port, ph = sdk
     assert ph.read1ByteTxRx(port, 3, 5) == (250, COMM_SUCCESS, 0)  # return delay 500 us
@@ -48,6 +50,7 @@ def test_eeprom_defaults_and_write_read_back(sdk) -> None:
     assert ph.read1ByteTxRx(port, 3, 5)[0] == 0 and ph.read2ByteTxRx(port, 3, 6)[0] == 200
 
 
+@pytest.mark.realtime
 def test_error_bits_angle_limit_range_instruction_checksum(sdk) -> None:
     port, ph = sdk
     ph.write2ByteTxRx(port, 2, 6, 400)
@@ -74,6 +77,7 @@ def test_error_bits_angle_limit_range_instruction_checksum(sdk) -> None:
     assert raw[4] == ErrorBits.INSTRUCTION
 
 
+@pytest.mark.realtime
 def test_reg_write_waits_for_action_and_status_return_level(sdk) -> None:
     port, ph = sdk
     assert ph.regWriteTxRx(port, 4, 30, 2, [0x58, 0x02]) == (COMM_SUCCESS, 0)
@@ -88,6 +92,7 @@ def test_reg_write_waits_for_action_and_status_return_level(sdk) -> None:
     assert ph.read1ByteTxRx(port, 4, 25) == (1, COMM_SUCCESS, 0)
 
 
+@pytest.mark.realtime
 def test_sync_write_moves_the_twins_joints_and_reads_return_physics(sdk, rig) -> None:
     port, ph = sdk
     start = np.array(rig.truth().q)
@@ -111,6 +116,7 @@ def test_sync_write_moves_the_twins_joints_and_reads_return_physics(sdk, rig) ->
     assert all(r[1] == COMM_SUCCESS for r in load) and any(r[0] & 0x3FF for r in load)  # holding the body up takes torque
 
 
+@pytest.mark.realtime
 def test_overheating_sets_the_bit_and_shuts_the_servo_down(sdk, rig) -> None:
     port, ph = sdk
     ph.write1ByteTxRx(port, 5, 24, 1)
@@ -121,6 +127,7 @@ def test_overheating_sets_the_bit_and_shuts_the_servo_down(sdk, rig) -> None:
     rig.inject(heat=(4, 30.0))
 
 
+@pytest.mark.realtime
 def test_dropped_corrupt_and_silent_replies(sdk, rig) -> None:
     port, ph = sdk
     rig.inject(drop=1.0)
