@@ -11,7 +11,7 @@ ROOT = Path(__file__).resolve().parents[1] / "hilgait"
 
 # Lowest first. A module may import its own layer and the layers below it, never one above.
 LAYERS = (
-    ("hilgait.errors", "hilgait.clock", "hilgait.morphology"),
+    ("hilgait.errors", "hilgait.clock", "hilgait.morphology", "hilgait.atomic"),
     ("hilgait.gait", "hilgait.optimizer"),
     ("hilgait.robot",),
     ("hilgait.calibration",),

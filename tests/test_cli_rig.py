@@ -36,23 +36,26 @@ ANSI = re.compile(r"\x1b\[[0-9;?]*[A-Za-z]")
 
 
 def _problems(out: str) -> list[str]:
-    return [line[2:] for line in out.splitlines() if line.startswith("- ")]
+    return [line[len("- fix: "):] for line in out.splitlines() if line.startswith("- fix: ")]
 
 
-def test_doctor_names_each_fix_and_passes_once_the_driver_has_set_the_servos_up(capsys) -> None:
-    """Factory-fresh servos: return delay 500 us and full angle limits; the driver writes both on start."""
+def test_doctor_passes_a_factory_fresh_bus_and_notes_what_the_driver_sets_itself(capsys) -> None:
+    """Factory-fresh servos: return delay 500 us and full angle limits; the driver writes both on start, so nothing to fix."""
     with start_rig("active") as rig:
-        assert main(["doctor", "--port", rig.port]) == 1
-        problems = _problems(capsys.readouterr().out)
+        assert main(["doctor", "--port", rig.port]) == 0
+        out = capsys.readouterr().out
+        notes = [line for line in out.splitlines() if line.startswith("- note")]
         names = ("left_hip", "left_knee", "left_ankle", "right_hip", "right_knee", "right_ankle")
         for i, name in enumerate(names, 1):
-            assert any(p.startswith(f"servo {i} ({name}): return delay 500 us") for p in problems), problems
-            assert any(p.startswith(f"servo {i} ({name}): angle limits 0..1023 ticks") for p in problems), problems
+            assert any(f"servo {i} ({name}): return delay 500 us" in n for n in notes), out
+            assert any(f"servo {i} ({name}): angle limits 0..1023 ticks" in n for n in notes), out
+        assert "bus: a read takes" in out and "ready (nothing to fix)" in out
         assert main(["play", "--robot", "dynamixel", "--port", rig.port, "--periods", "1", "--warmup", "0"]) == 0
         assert "joint tracking RMS" in capsys.readouterr().out
         assert not any(rig.truth().torque)  # torque off after the gait
         assert main(["doctor", "--port", rig.port]) == 0
-        assert capsys.readouterr().out.strip() == f"{rig.port}: all checks passed"
+        out = capsys.readouterr().out
+        assert "- note" not in out and f"{rig.port}: ready (nothing to fix)" in out
 
 
 def test_doctor_and_play_refuse_a_hot_servo_and_a_flat_battery(capsys) -> None:

@@ -1,0 +1,110 @@
+"""``hilgait doctor``: check a servo bus for a fast, safe session, and say for each finding whether the user must fix it.
+
+What the driver sets itself on start (return delay 0, the joint map's angle
+limits) is reported as a note, not a problem: a factory-fresh bus passes.
+What only the user can fix (the adapter's latency timer, a missing or wrong
+servo, heat, the battery, a bus too slow for the gait's tick) is a problem.
+The bus is measured too: the round trip of one READ and of one SYNC_WRITE,
+and the read plan a 100 Hz gait would get (``hilgait.robot.readplan``).
+"""
+
+from __future__ import annotations
+
+import statistics
+import time
+from dataclasses import dataclass
+
+from hilgait.morphology import morphology
+from hilgait.robot.ax18 import REG
+from hilgait.robot.dynamixel import Bus, scan
+from hilgait.robot.jointmap import JointMap, default_joint_map, load_joint_map
+from hilgait.robot.latency import latency_advice
+from hilgait.robot.readplan import BusTiming, BusTooSlow, plan_reads
+from hilgait.robot.safety import SafetyPolicy
+
+TICK_S = 0.01  # the gait's control tick
+
+
+@dataclass(frozen=True)
+class Finding:
+    text: str
+    must_fix: bool  # False: the driver takes care of it on start
+
+
+def measure_bus(bus: Bus, servo_ids: list[int], reads: int = 20) -> BusTiming:
+    """Median wall time of one position READ and of one SYNC_WRITE on this bus (adapter, latency timer, return delay).
+
+    The write is of the LED register, off: the same packet shape as the goals, with no effect on the servo.
+    """
+    read_s, write_s = [], []
+    for k in range(reads):
+        i = servo_ids[k % len(servo_ids)]
+        t0 = time.perf_counter()
+        bus.read(i, REG["present_position"].address, 2)
+        read_s.append(time.perf_counter() - t0)
+        t0 = time.perf_counter()
+        bus.sync_write(REG["led"].address, 1, dict.fromkeys(servo_ids, 0))
+        write_s.append(time.perf_counter() - t0)
+    return BusTiming(write_s=statistics.median(write_s), read_s=statistics.median(read_s))
+
+
+def diagnose(port: str, baud: int, morph_name: str, joint_map: str | None) -> tuple[list[Finding], str]:
+    """Every finding (problem or note) and the measured read plan's description."""
+    morph = morphology(morph_name)
+    jmap: JointMap = load_joint_map(joint_map) if joint_map else default_joint_map(morph)
+    jmap.check_for(morph)
+    policy = SafetyPolicy()
+    findings: list[Finding] = []
+    advice = latency_advice(port)
+    if advice:
+        findings.append(Finding(advice, must_fix=True))
+    bus = Bus(port, baud, latency_ms=16.0)  # patient enough for an adapter at the FTDI default
+    bus.open()
+    plan = ""
+    try:
+        found = {s.id: s for s in scan(bus, range(0, 254 if len(jmap.ids) == 0 else max(jmap.ids) + 8))}
+        present = [i for i in jmap.ids if i in found]
+        if present:
+            timing = measure_bus(bus, present)
+            try:
+                plan = plan_reads(timing, len(jmap.ids), TICK_S).describe()
+            except BusTooSlow as exc:
+                findings.append(Finding(str(exc), must_fix=True))
+            plan = f"bus: a read takes {timing.read_s * 1e3:.2f} ms, a goal write {timing.write_s * 1e3:.2f} ms" + (f"; plan: {plan}" if plan else "")
+    finally:
+        bus.close()
+    cw, ccw = jmap.tick_limits
+    for k, (name, i) in enumerate(zip(jmap.names, jmap.ids)):
+        s = found.get(i)
+        if s is None:
+            findings.append(Finding(f"servo {i} ({name}): no answer; check its cable and ID (hilgait scan --port {port})", True))
+            continue
+        if s.model != 18:
+            findings.append(Finding(f"servo {i} ({name}): model {s.model}, expected an AX-18A (18)", True))
+        if s.return_delay_us:
+            findings.append(Finding(f"servo {i} ({name}): return delay {s.return_delay_us} us; the driver sets it to 0 on start (4.2 -> 1.2 ms per bus cycle)", False))
+        if (s.cw_limit, s.ccw_limit) != (cw[k], ccw[k]):
+            findings.append(Finding(f"servo {i} ({name}): angle limits {s.cw_limit}..{s.ccw_limit} ticks, joint map says {cw[k]}..{ccw[k]}; the driver writes them on start", False))
+        if s.temperature_c > policy.start_max_c:
+            findings.append(Finding(f"servo {i} ({name}): {s.temperature_c:.0f} C, above {policy.start_max_c:.0f} C: let it cool to {policy.cool_c:.0f} C", True))
+        lo, hi = policy.start_volts
+        if not lo <= s.voltage_v <= hi:
+            findings.append(Finding(f"servo {i} ({name}): supply {s.voltage_v:.1f} V outside {lo}-{hi} V: charge or replace the battery", True))
+    for i in sorted(set(found) - set(jmap.ids)):
+        findings.append(Finding(f"servo {i}: on the bus but not in the joint map; remove it or add it to the map", True))
+    return findings, plan
+
+
+def doctor(port: str, baud: int, morph_name: str, joint_map: str | None) -> int:
+    """Print the findings (problems first, then notes) and the bus plan; exit status 1 only when the user must fix something."""
+    findings, plan = diagnose(port, baud, morph_name, joint_map)
+    problems = [f for f in findings if f.must_fix]
+    for f in problems:
+        print(f"- fix: {f.text}")
+    for f in findings:
+        if not f.must_fix:
+            print(f"- note (set on start, nothing to do): {f.text}")
+    if plan:
+        print(plan)
+    print(f"{port}: {len(problems)} problem(s) to fix" if problems else f"{port}: ready (nothing to fix)")
+    return 1 if problems else 0
