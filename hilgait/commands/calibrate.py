@@ -3,9 +3,6 @@
 from __future__ import annotations
 
 import argparse
-import math
-
-from hilgait.errors import UserError
 
 
 def _pattern(text: str) -> tuple[int, int]:
@@ -38,127 +35,10 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    return {"camera": _camera, "hub": _hub, "joints": _joints}[args.what](args)
+    from hilgait.calibration import workflow
 
-
-def _load(path: str):
-    from pathlib import Path
-
-    from hilgait.calibration.file import Calibration, load_calibration
-
-    return load_calibration(path) if Path(path).exists() else Calibration()
-
-
-def _camera(args: argparse.Namespace) -> int:
-    from hilgait.calibration.file import update_calibration
-    from hilgait.calibration.intrinsics import calibrate_camera, read_images
-
-    if not args.images:
-        raise UserError("calibrate camera needs --images DIR (checkerboard photos; try `hilgait synth checkerboards --out DIR`)")
-    if not args.square > 0:
-        raise UserError(f"--square must be > 0 m, got {args.square}")
-    cam, views = calibrate_camera(read_images(args.images), args.pattern, args.square)
-    update_calibration(args.out, camera=cam)
-    K = cam.K
-    print(f"camera: {views} views, fx {K[0, 0]:.2f} fy {K[1, 1]:.2f} cx {K[0, 2]:.2f} cy {K[1, 2]:.2f} px, "
-          f"reprojection error {cam.rms_px:.3f} px -> {args.out}")
-    return 0
-
-
-def _hub(args: argparse.Namespace) -> int:
-    from dataclasses import replace
-
-    from hilgait.calibration.file import save_calibration
-
-    if not args.video and not args.encoder and args.radius is None:
-        raise UserError("calibrate hub needs --video FILE, --encoder PORT and/or --radius M")
-    if args.encoder and not args.laps > 0:  # before the user pushes the robot round
-        raise UserError(f"--laps must be > 0, got {args.laps}")
-    cal = _load(args.out)
-    hub, marker = cal.hub, cal.marker
-    if args.radius is not None:
-        if not args.radius > 0:
-            raise UserError(f"--radius must be > 0 m, got {args.radius}")
-        hub = replace(hub, path_radius=args.radius)
-    marker = replace(marker, **{k: v for k, v in (("id", args.marker_id), ("size", args.marker_size)) if v is not None})
-    if args.video:
-        from hilgait.calibration.hub import fit_circle, marker_observations
-        from hilgait.robot.camera import VideoSource
-
-        src = VideoSource(args.video)
-        try:
-            images = []
-            while (frame := src.read()) is not None:
-                if frame.image is not None:
-                    images.append(frame.image)
-        finally:
-            src.close()
-        marker = fit_circle(*marker_observations(images, cal.require_camera(), marker), marker)
-        print(f"marker circle: radius {marker.radius:.4f} m (camera units), fit residual {1000 * marker.rms:.2f} mm, "
-              f"centre ({', '.join(f'{v:.3f}' for v in marker.centre)}) m from {len(images)} frames")
-    if args.encoder:
-        from hilgait.calibration.hub import counts_per_lap
-        from hilgait.robot.encoder import HubEncoder
-
-        with HubEncoder(args.encoder, counts_per_lap=1.0) as enc:
-            start = _raw_count(enc, "Put the robot on the start mark and press Enter")
-            end = _raw_count(enc, f"Push the robot forward {args.laps:g} laps back to the mark and press Enter")
-        hub = replace(hub, counts_per_lap=counts_per_lap(start, end, args.laps))
-        print(f"encoder: {hub.counts_per_lap:.1f} counts per lap")
-    save_calibration(replace(cal, hub=hub, marker=marker), args.out)
-    print(f"path radius {hub.path_radius} m -> {args.out}")
-    return 0
-
-
-def _raw_count(enc, prompt: str) -> int:
-    """The encoder's raw uint32 count when the user presses Enter."""
-    import time
-
-    input(prompt + " ")
-    end = time.monotonic() + 1.0
-    while time.monotonic() < end:
-        enc.poll()
-        if enc._last_raw is not None:
-            return enc._last_raw[1]
-        time.sleep(0.01)
-    raise UserError(f"no data from the hub encoder on {enc.port}: check the cable and the board")
-
-
-def _joints(args: argparse.Namespace) -> int:
-    import numpy as np
-
-    from hilgait.calibration.file import update_calibration
-    from hilgait.calibration.joints import joint_offsets
-    from hilgait.morphology import morphology
-
-    if not args.port:
-        raise UserError("calibrate joints needs --port PORT (the servo bus)")
-    morph = morphology(args.morphology)
-    try:
-        pose = None if args.pose is None else np.array([float(v) for v in args.pose.split(",")])
-    except ValueError:
-        raise UserError(f"--pose {args.pose!r}: comma-separated angles in rad, one per joint ({', '.join(morph.joint_names)})") from None
-    if pose is not None and (pose.shape != (len(morph.joint_names),) or not np.isfinite(pose).all()):
-        raise UserError(f"--pose {args.pose!r}: need {len(morph.joint_names)} finite angles in rad, one per joint ({', '.join(morph.joint_names)})")
-    try:
-        from hilgait.robot.dynamixel import DynamixelRobot
-    except ImportError as exc:
-        raise UserError(f"the AX-18 driver is not available ({exc})") from None
-    from hilgait.robot.faults import RobotError
-
-    try:
-        robot = DynamixelRobot(args.port, morph)
-        robot.bus.open()  # torque stays off: the robot is held in the known pose by hand or a jig
-        try:
-            robot.verify()
-            measured = np.mean([robot.read().position for _ in range(10)], axis=0)
-        finally:
-            robot.bus.close()
-    except RobotError as exc:
-        raise UserError(str(exc)) from None
-    joints = joint_offsets(morph, measured, pose)  # implausible offsets are a UserError
-    update_calibration(args.out, joints=joints)
-    for name, off in zip(joints.names, joints.offsets):
-        print(f"{name:12s} offset {math.degrees(off):+6.2f} deg")
-    print(f"-> {args.out}")
-    return 0
+    if args.what == "camera":
+        return workflow.camera(args.out, args.images, args.pattern, args.square)
+    if args.what == "hub":
+        return workflow.hub(args.out, args.video, args.encoder, args.laps, args.radius, args.marker_id, args.marker_size)
+    return workflow.joints(args.out, args.port, args.morphology, args.pose)

@@ -184,6 +184,11 @@ class HubEncoder:
         self.close()
 
     # -- samples ------------------------------------------------------------
+    @property
+    def last_raw_count(self) -> int | None:
+        """The last raw uint32 count the board sent (None before its first line): what counts-per-lap calibration reads."""
+        return None if self._last_raw is None else self._last_raw[1]
+
     def poll(self) -> list[EncoderSample]:
         """Every new sample since the last call, oldest first (never blocks)."""
         now = self._clock.now()
