@@ -28,23 +28,8 @@ def parse_ids(text: str) -> range:
 
 def run(args: argparse.Namespace) -> int:
     from hilgait.commands import check_baud
-    from hilgait.errors import UserError
-    from hilgait.robot.dynamixel import Bus, scan
-    from hilgait.robot.faults import RobotError
+    from hilgait.robot.doctor import scan_bus
 
     ids = parse_ids(args.ids)
     check_baud(args.baud)
-    bus = Bus(args.port, args.baud, latency_ms=16.0)  # until doctor says otherwise, assume a slow adapter
-    try:
-        bus.open()
-        found = scan(bus, ids)
-    except RobotError as exc:
-        raise UserError(str(exc)) from None
-    finally:
-        bus.close()
-    if not found:
-        raise UserError(f"no servo answered on {args.port} at {args.baud} baud (IDs {args.ids}): check power, cabling and baud")
-    print(f"{'id':>3} {'model':>5} {'fw':>3} {'baud':>8} {'delay':>6} {'cw':>5} {'ccw':>5} {'temp':>5} {'volt':>5} torque")
-    for s in found:
-        print(f"{s.id:3d} {s.model:5d} {s.firmware:3d} {s.baud:8.0f} {s.return_delay_us:4d}us {s.cw_limit:5d} {s.ccw_limit:5d} {s.temperature_c:4.0f}C {s.voltage_v:4.1f}V {'on' if s.torque_enabled else 'off'}")
-    return 0
+    return scan_bus(args.port, args.baud, ids)

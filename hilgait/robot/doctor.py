@@ -1,4 +1,6 @@
-"""``hilgait doctor``: check a servo bus for a fast, safe session, and say for each finding whether the user must fix it.
+"""``hilgait doctor`` and ``hilgait scan``: check a servo bus for a fast, safe session, and list what is on it.
+
+Doctor says for each finding whether the user must fix it.
 
 What the driver sets itself on start (return delay 0, the joint map's angle
 limits) is reported as a note, not a problem: a factory-fresh bus passes.
@@ -14,9 +16,11 @@ import statistics
 import time
 from dataclasses import dataclass
 
+from hilgait.errors import UserError
 from hilgait.morphology import morphology
 from hilgait.robot.ax18 import REG
 from hilgait.robot.dynamixel import Bus, scan
+from hilgait.robot.faults import RobotError
 from hilgait.robot.jointmap import JointMap, default_joint_map, load_joint_map
 from hilgait.robot.latency import latency_advice
 from hilgait.robot.readplan import BusTiming, BusTooSlow, plan_reads
@@ -108,3 +112,24 @@ def doctor(port: str, baud: int, morph_name: str, joint_map: str | None) -> int:
         print(plan)
     print(f"{port}: {len(problems)} problem(s) to fix" if problems else f"{port}: ready (nothing to fix)")
     return 1 if problems else 0
+
+
+def scan_bus(port: str, baud: int, ids: range) -> int:
+    """``hilgait scan``: ping ``ids`` and print each servo's model, firmware, baud, return delay, limits, heat and voltage."""
+    bus = Bus(port, baud, latency_ms=16.0)  # until doctor says otherwise, assume a slow adapter
+    try:
+        bus.open()
+        found = scan(bus, ids)
+    except RobotError as exc:
+        raise UserError(str(exc)) from None
+    finally:
+        bus.close()
+    if not found:
+        raise UserError(f"no servo answered on {port} at {baud} baud (IDs {ids.start}-{ids.stop - 1})", "check power, cabling and baud")
+    print(f"{'id':>3} {'model':>5} {'fw':>3} {'baud':>8} {'delay':>6} {'cw':>5} {'ccw':>5} {'temp':>5} {'volt':>5} torque")
+    for s in found:
+        print(
+            f"{s.id:3d} {s.model:5d} {s.firmware:3d} {s.baud:8.0f} {s.return_delay_us:4d}us {s.cw_limit:5d} {s.ccw_limit:5d}"
+            f" {s.temperature_c:4.0f}C {s.voltage_v:4.1f}V {'on' if s.torque_enabled else 'off'}"
+        )
+    return 0
