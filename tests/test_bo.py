@@ -1,0 +1,226 @@
+"""BayesOpt: exact resume, beats random search on a noisy peak, uses a prior, keeps failures out of the GP."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from hilgait.errors import UserError
+from hilgait.optimizer import BayesOpt, Prior, RandomSearch, make_optimizer, restore
+
+CENTRE = np.array([0.3, 0.7, 0.45, 0.6, 0.25, 0.55])
+
+
+def peak(x: np.ndarray) -> np.ndarray:
+    """A 6-d peak of height 1: f(x) = exp(-||x - c||^2 / (2 * 0.35^2))."""
+    return np.exp(-((np.atleast_2d(x) - CENTRE) ** 2).sum(axis=1) / (2 * 0.35**2))
+
+
+def round_trip(opt: BayesOpt, **kw) -> BayesOpt:
+    restored = restore(json.loads(json.dumps(opt.state(**kw))), **({"prior": opt.prior} if kw else {}))
+    assert isinstance(restored, BayesOpt)
+    return restored
+
+
+def small_prior(dim: int = 6, m: int = 300, seed: int = 5) -> Prior:
+    g = np.random.default_rng(seed).random((m, dim))
+    return Prior(g, peak(g) - 3.0, source="test")
+
+
+@pytest.mark.parametrize("with_prior", [False, True])
+def test_resume_through_json_at_every_batch_is_bit_for_bit(with_prior):
+    noise = np.random.default_rng(9)
+    opt = BayesOpt(6, np.random.default_rng(4), pop=3, generations=6, initial=5, prior=small_prior() if with_prior else None)
+    opt.inject([[0.5] * 6])
+    for batch in range(5):
+        restored = round_trip(opt)
+        assert np.array_equal(restored.ask(), opt.ask())
+        assert restored.state() == opt.state()
+        x = opt.ask()
+        f = peak(x) + 0.05 * noise.standard_normal(len(x))
+        if batch == 2:
+            f[1] = np.nan  # an infeasible genome is part of the state too
+        opt.tell(x, f)
+    restored = round_trip(opt)
+    assert np.array_equal(restored.ask(), opt.ask()) and restored.best()[1] == opt.best()[1]
+    if with_prior:  # the state may carry the prior's digest only; then the prior must be given back
+        bare = round_trip(opt, prior_arrays=False)
+        assert np.array_equal(bare.ask(), opt.ask())
+        with pytest.raises(ValueError, match="needs its prior"):
+            restore(json.loads(json.dumps(opt.state(prior_arrays=False))))
+        with pytest.raises(ValueError, match="needs its prior"):
+            restore(opt.state(prior_arrays=False), prior=small_prior(seed=6))
+
+
+def test_ask_is_repeatable_and_genes_stay_in_the_cube():
+    opt = make_optimizer("bo", 4, seed=2, pop=4, generations=4)
+    for _ in range(4):
+        x = opt.ask()
+        assert np.array_equal(x, opt.ask()) and x.shape == (4, 4) and x.min() >= 0.0 and x.max() <= 1.0
+        opt.tell(x, peak(np.hstack([x, x[:, :2]])))
+    assert opt.stop()
+
+
+def test_beats_random_search_on_a_noisy_6d_peak_in_40_evaluations():
+    """The true value of BO's claimed best vs random search's best observation, 3 seeds, noise sd 0.05."""
+    bo_true, rs_true = [], []
+    for seed in range(3):
+        noise = np.random.default_rng(100 + seed)
+        bo = BayesOpt(6, np.random.default_rng(seed), pop=4, generations=10)
+        while not bo.stop():
+            x = bo.ask()
+            bo.tell(x, peak(x) + 0.05 * noise.standard_normal(len(x)))
+        assert bo.trials == 40
+        bo_true.append(peak(bo.best()[0])[0])
+        rs = RandomSearch(6, np.random.default_rng(1000 + seed), pop=4, generations=10)
+        seen, fit = [], []
+        while not rs.stop():
+            x = rs.ask()
+            f = peak(x) + 0.05 * noise.standard_normal(len(x))
+            rs.tell(x, f)
+            seen.append(x)
+            fit.append(f)
+        rs_true.append(peak(np.vstack(seen)[np.argmax(np.concatenate(fit))])[0])
+    assert np.mean(bo_true) > np.mean(rs_true) + 0.1, (bo_true, rs_true)
+    assert min(bo_true) > 0.7
+
+
+def test_a_prior_equal_to_the_truth_minus_a_constant_finds_the_optimum_in_12_evaluations():
+    for seed in range(3):
+        genomes = np.random.default_rng(50 + seed).random((2000, 6))
+        prior = Prior(genomes, peak(genomes) - 3.0)
+        best_candidate = peak(genomes).max()
+        noise = np.random.default_rng(100 + seed)
+        bo = BayesOpt(6, np.random.default_rng(seed), pop=4, budget=12, prior=prior)
+        plain = BayesOpt(6, np.random.default_rng(seed), pop=4, budget=12)
+        for opt in (bo, plain):
+            while not opt.stop():
+                x = opt.ask()
+                opt.tell(x, peak(x) + 0.05 * noise.standard_normal(len(x)))
+        assert bo.trials == 12 and bo.initial == 4
+        assert peak(bo.best()[0])[0] >= 0.85 * best_candidate
+        assert peak(bo.best()[0])[0] > peak(plain.best()[0])[0]
+        assert all(any(np.array_equal(g, c) for c in genomes) for g in bo.X)  # acquisition searches the prior's set
+
+
+def test_infeasible_genomes_never_reach_the_gp_and_are_not_asked_again():
+    genomes = np.random.default_rng(1).random((500, 6))
+    prior = Prior(genomes, peak(genomes))
+    opt = BayesOpt(6, np.random.default_rng(0), pop=4, generations=6, prior=prior, infeasible_radius=0.0)
+    top = genomes[np.argmax(prior.mean)]
+    failed, feasible = [], []
+    while not opt.stop():
+        x = opt.ask()
+        assert not any(np.array_equal(g, b) for g in x for b in failed)  # a failed genome is never asked again
+        bad = np.array([np.array_equal(g, top) for g in x])
+        bad[-1] = True  # and one more failure per batch
+        failed.extend(x[bad])
+        feasible.extend(x[~bad])
+        opt.tell(x, np.where(bad, np.nan, peak(x)))
+        assert np.array_equal(opt._model.gp.X_train_, np.array(feasible))  # the GP sees exactly the feasible trials
+        assert np.isfinite(opt._model.gp.y_train_).all()
+    assert any(np.array_equal(top, b) for b in failed)
+    assert len(opt.X_infeasible) == len(failed) and opt.trials == len(opt.X) + len(failed)
+    assert not any(np.array_equal(opt.best()[0], b) for b in failed)
+    state = json.loads(json.dumps(opt.state()))
+    assert len(state["X_infeasible"]) == len(failed) and all(np.isfinite(state["y"]))
+
+
+def test_infeasible_radius_keeps_candidates_away_and_other_optimizers_still_refuse_nan():
+    opt = BayesOpt(2, np.random.default_rng(0), pop=4, generations=5, initial=4, infeasible_radius=0.2)
+    x = opt.ask()
+    opt.tell(x, np.array([np.nan, 0.1, 0.2, 0.3]))
+    nxt = opt.ask()
+    assert np.sqrt(((nxt - x[0]) ** 2).sum(axis=1)).min() > 0.2
+    with pytest.raises(ValueError, match="infinite"):
+        opt.tell(nxt, np.array([np.inf, 0, 0, 0]))
+    ga = make_optimizer("ga", 2, seed=0, pop=4, generations=2)
+    with pytest.raises(ValueError, match="NaN"):
+        ga.tell(ga.ask(), np.array([np.nan, 0, 0, 0]))
+
+
+def test_inject_takes_the_first_slots_of_the_next_ask():
+    opt = BayesOpt(3, np.random.default_rng(0), pop=4, generations=6, initial=8)
+    design = opt.design.copy()
+    seeds = [[0.1, 0.2, 0.3], [0.9, 0.8, 0.7]]
+    opt.inject(seeds)
+    x = opt.ask()
+    assert np.array_equal(x[:2], seeds) and np.array_equal(x[2:], design[2:4])  # in place of the first design points
+    opt.tell(x, -((x - 0.5) ** 2).sum(axis=1))
+    assert np.array_equal(opt.ask(), design[4:8])
+    opt.tell(opt.ask(), -((opt.ask() - 0.5) ** 2).sum(axis=1))
+    opt.inject([[0.5, 0.5, 0.5]])  # after the design: the rest of the batch is acquired around it
+    restored = round_trip(opt)
+    x = opt.ask()
+    assert np.array_equal(x[0], [0.5, 0.5, 0.5]) and np.array_equal(restored.ask(), x)
+    assert len({tuple(row) for row in x}) == 4
+    with pytest.raises(ValueError, match="at most 3"):
+        opt.inject([[0.5] * 3] * 4)
+
+
+def test_best_is_the_posterior_mean_best_not_the_luckiest_trial():
+    """A is walked 4 times (0.95 once by luck, then ~0.3); B 4 times at ~0.6. B is the best gait."""
+    rng = np.random.default_rng(3)
+    a, b = [0.2, 0.8], [0.7, 0.3]
+    background = rng.random((24, 2))
+    opt = BayesOpt(2, np.random.default_rng(0), pop=8, generations=5, initial=8)
+
+    def truth(x):
+        x = np.atleast_2d(x)
+        return 0.6 * np.exp(-((x - b) ** 2).sum(axis=1) / 0.1) + 0.3 * np.exp(-((x - a) ** 2).sum(axis=1) / 0.1)
+
+    batches = [
+        (np.vstack([[a], [b], background[:6]]), None),
+        (np.vstack([[a], [b], background[6:12]]), None),
+        (np.vstack([[a], [b], background[12:18]]), None),
+        (np.vstack([[a], [b], background[18:24]]), None),
+    ]
+    lucky = {0: 0.95}
+    for i, (genomes, _) in enumerate(batches):
+        opt.inject(genomes)
+        x = opt.ask()
+        f = truth(x) + 0.03 * rng.standard_normal(len(x))
+        f[0] = lucky.get(i, f[0])
+        opt.tell(x, f)
+    assert opt.y.max() == 0.95 and np.array_equal(opt.X[np.argmax(opt.y)], a)
+    genome, mean = opt.best()
+    assert not np.array_equal(genome, a) and np.linalg.norm(genome - b) < 0.05  # B (or a background genome next to it)
+    assert 0.5 < mean < 0.7
+    assert opt.predict(np.array([a]))[0][0] < 0.5
+    assert 0.01 < opt.noise_std < 0.4
+
+
+def test_budget_initial_and_prior_are_checked():
+    with pytest.raises(ValueError, match="initial design"):
+        BayesOpt(9, np.random.default_rng(0), pop=4, budget=10, initial=12)
+    with pytest.raises(ValueError, match="larger than the trial budget"):
+        BayesOpt(9, np.random.default_rng(0), pop=8, budget=6)
+    with pytest.raises(ValueError, match="genes"):
+        BayesOpt(9, np.random.default_rng(0), prior=small_prior(dim=6))
+    with pytest.raises(UserError, match="initial design"):  # through the settings: the user's budget
+        make_optimizer("bo", 9, 0, 4, 2, initial=12)
+    with pytest.raises(ValueError, match="only for the bo optimizer"):
+        make_optimizer("ga", 6, 0, 8, 2, prior=small_prior())
+    with pytest.raises(ValueError, match="finite"):
+        Prior(np.random.default_rng(0).random((3, 2)), [0.0, np.nan, 1.0])
+    # defaults: 2 dim rounded up to whole batches, at most half the budget; one batch with a prior
+    assert BayesOpt(9, np.random.default_rng(0), pop=4, generations=25).initial == 20
+    assert BayesOpt(9, np.random.default_rng(0), pop=4, generations=5).initial == 8
+    assert BayesOpt(6, np.random.default_rng(0), pop=4, generations=5, prior=small_prior()).initial == 4
+    # a budget that is not a whole number of batches: the last batch is smaller
+    opt = BayesOpt(2, np.random.default_rng(0), pop=4, budget=10)
+    sizes = []
+    while not opt.stop():
+        x = opt.ask()
+        sizes.append(len(x))
+        opt.tell(x, -((x - 0.5) ** 2).sum(axis=1))
+    assert sizes == [4, 4, 2] and opt.trials == 10
+
+
+def test_state_json_size_with_a_2000_point_prior():
+    genomes = np.random.default_rng(0).random((2000, 9))
+    opt = BayesOpt(9, np.random.default_rng(0), pop=4, generations=5, prior=Prior(genomes, genomes.sum(axis=1)))
+    full, bare = len(json.dumps(opt.state())), len(json.dumps(opt.state(prior_arrays=False)))
+    assert 300_000 < full < 600_000 and bare < 5_000
