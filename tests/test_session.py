@@ -229,3 +229,47 @@ def test_an_on_robot_session_ends_by_rewalking_its_top_candidates(tmp_path, caps
     assert [c["walks"] for c in summary] == [2, 2]
     assert summary[0]["fitness_mean"] >= summary[1]["fitness_mean"]
     assert summary[0]["speed_mean"] == pytest.approx(top["speed"], rel=0.05)  # the twin walks a gait (almost) the same way twice
+
+
+@pytest.mark.parametrize("cut", [2, 6, 10])
+def test_a_bo_session_with_a_prior_resumes_exactly_and_tells_failed_genomes_as_infeasible(tmp_path, cut):
+    from hilgait.optimizer import Prior
+    from hilgait.trials.session.loop import PRIOR
+
+    rng = np.random.default_rng(3)
+    candidates = rng.random((60, 6))
+    prior = Prior(candidates, np.array([peak_result(x).fitness - 5.0 for x in candidates]), source="test")
+
+    class Blocky(PeakEvaluator):
+        def evaluate(self, genomes):
+            for g in genomes:
+                if self.interrupt_after is not None and self.calls >= self.interrupt_after:
+                    raise KeyboardInterrupt
+                self.calls += 1
+                yield Outcome.failed(Invalid.OVERLOAD, "blocked") if g[0] > 0.75 else Outcome(peak_result(g))
+
+    s = SessionSettings(morphology="nofoot", optimizer="bo", pop=3, gens=4, budget=12, seed=2, max_attempts=1)
+
+    def run(folder, interrupt):
+        with Journal.create(folder, s, {PRIOR: prior.to_json()}) as journal, pytest.raises(KeyboardInterrupt) if interrupt else _nothing():
+            return run_session(journal, Blocky(interrupt_after=interrupt))
+
+    whole = run(tmp_path / "whole", None)
+    run(tmp_path / "cut", cut)
+    with Journal.open(tmp_path / "cut") as journal:
+        resumed = run_session(journal, Blocky())
+        state = journal.last_state()[1]
+    assert resumed.state(prior_arrays=False) == whole.state(prior_arrays=False)
+    assert len(json.dumps(state)) < len(json.dumps(prior.to_json()))  # the prior's arrays are stored once, in the meta, not in every state
+    with Journal.open(tmp_path / "whole") as journal:
+        failed = sum(r["failed"] for r in journal.trial_rows())
+    assert failed > 0  # the test exercises failed genomes
+    assert len(state["X_infeasible"]) == failed and len(state["y"]) == 12 - failed  # told as infeasible, never as a fitness
+
+
+class _nothing:
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        return False

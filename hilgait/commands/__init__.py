@@ -14,12 +14,20 @@ from hilgait.errors import UserError
 SETTING_FLAGS = {
     "morphology": "morphology", "optimizer": "optimizer", "pop": "pop", "gens": "gens", "mutation": "mutation", "seed": "seed",
     "sigma0": "sigma0", "periods": "periods", "warmup": "warmup_periods", "seed_from": "seed_from", "rewalk": "rewalk",
+    "budget": "budget", "initial": "initial", "prior": "prior", "prior_candidates": "prior_candidates",
 }
 
 
 def add_backend_flags(p: argparse.ArgumentParser) -> None:
     p.add_argument("--workers", type=int, default=None, help="local worker processes (default: all cores; 1 = serial)")
     p.add_argument("--ray", nargs="?", const="local", default=None, metavar="ADDRESS", help="evaluate on Ray: a cluster ADDRESS, or a local Ray when no address is given")
+
+
+def add_bo_flags(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--budget", type=int, default=None, metavar="TRIALS", help="bo: trials in all (default pop x gens)")
+    p.add_argument("--initial", type=int, default=None, metavar="N", help="bo: the initial design's size (default: 2 x genes, or one batch with a prior)")
+    p.add_argument("--prior", choices=["none", "twin"], default=None, help="bo: twin = the GP models the robot's residual from the twin's prediction (default none)")
+    p.add_argument("--prior-candidates", type=int, default=None, metavar="M", help="bo --prior twin: genomes the twin walks before the session (default 2000)")
 
 
 def add_rewalk_flag(p: argparse.ArgumentParser, default: str) -> None:

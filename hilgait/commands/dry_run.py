@@ -11,7 +11,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from hilgait.commands import add_rewalk_flag, given_settings
+from hilgait.commands import add_bo_flags, add_rewalk_flag, given_settings
 from hilgait.morphology import MORPHOLOGIES
 from hilgait.optimizer import OPTIMIZERS
 
@@ -30,6 +30,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--faults", default="", help="e.g. drop=0.01,corrupt=0.01,heat=2:66,silent=20:2,encoder_dropout=5:0.3,lost_frames=0.05")
     p.add_argument("--out", type=Path, default=None, help="session folder (default logs/<time>-dryrun-<morphology>)")
     p.add_argument("--no-live", action="store_true", help="plain output instead of the live operator view")
+    add_bo_flags(p)
     add_rewalk_flag(p, "3")
     p.set_defaults(func=run)
 

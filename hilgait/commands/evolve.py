@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from hilgait.commands import SETTING_FLAGS, add_backend_flags, add_rewalk_flag, check_workers, given_settings
+from hilgait.commands import SETTING_FLAGS, add_backend_flags, add_bo_flags, add_rewalk_flag, check_workers, given_settings
 from hilgait.errors import UserError
 from hilgait.morphology import MORPHOLOGIES
 from hilgait.optimizer import OPTIMIZERS
@@ -30,6 +30,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--out", type=Path, default=None, help="session folder (default logs/<time>-<morphology>-<optimizer>-s<seed>)")
     p.add_argument("--resume", type=Path, default=None, metavar="DIR", help="continue the interrupted session in DIR with its own settings")
     add_backend_flags(p)
+    add_bo_flags(p)
     add_rewalk_flag(p, "3 on the robot, 0 on the twin")
     p.set_defaults(func=run)
 

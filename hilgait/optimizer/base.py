@@ -19,6 +19,7 @@ import numpy as np
 class Optimizer(Protocol):
     dim: int
     generation: int  # number of completed tells
+    accepts_infeasible: bool  # tell() takes NaN for a genome that failed for reasons of its own (bo); else it needs a score
 
     def ask(self) -> np.ndarray:
         """The next population to evaluate, shape (k, dim), genes in [0, 1]."""

@@ -27,6 +27,7 @@ class CMAES:
     """pycma's CMA-ES maximizing fitness over [0, 1]^dim, resumable from JSON."""
 
     kind = "cmaes"
+    accepts_infeasible = False  # a failed genome is told the score of a standing robot
 
     def __init__(self, dim: int, rng: np.random.Generator, pop: int | None = None, generations: int = 50, sigma0: float = 0.25, x0: np.ndarray | None = None) -> None:
         if generations < 1:

@@ -95,6 +95,7 @@ class PaperGA:
     """The paper's GA; see the module docstring for the algorithm and its readings."""
 
     kind = "ga"
+    accepts_infeasible = False  # a failed genome is told the score of a standing robot
 
     def __init__(self, dim: int, rng: np.random.Generator, pop: int = 256, generations: int = 50, mutation: float = 0.5) -> None:
         if pop < 4:

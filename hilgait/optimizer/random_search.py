@@ -12,6 +12,7 @@ from hilgait.optimizer.base import budget_stop, check_inject, check_state, check
 
 class RandomSearch:
     kind = "random"
+    accepts_infeasible = False  # a failed genome is told the score of a standing robot
 
     def __init__(self, dim: int, rng: np.random.Generator, pop: int = 256, generations: int = 50) -> None:
         if pop < 1 or generations < 1:

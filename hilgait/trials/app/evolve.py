@@ -10,9 +10,10 @@ from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, T
 from hilgait.errors import UserError
 from hilgait.optimizer import Optimizer
 from hilgait.trials.app.export import export_session
+from hilgait.trials.app.prior import twin_prior
 from hilgait.trials.evaluation.twin import make_evaluator
 from hilgait.trials.session.journal import Journal
-from hilgait.trials.session.loop import TrialError, run_session
+from hilgait.trials.session.loop import PRIOR, TrialError, run_session
 from hilgait.trials.session.settings import SessionSettings
 from hilgait.trials.session.warmstart import with_seeds
 from hilgait.trials.trial.outcome import Outcome
@@ -32,7 +33,8 @@ def evolve(folder: Path, settings: SessionSettings | None, workers: int | None =
     evaluator = make_evaluator(s.morphology, s.trial_config(), workers, ray)  # a bad --workers: refused before a new session's folder exists
     if journal is None:
         try:
-            journal = Journal.create(folder, s)
+            meta = {PRIOR: twin_prior(s, workers, ray, show).to_json()} if s.prior == "twin" else None
+            journal = Journal.create(folder, s, meta)
         except BaseException:
             evaluator.close()
             raise

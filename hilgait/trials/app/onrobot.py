@@ -21,12 +21,13 @@ from hilgait.optimizer import Optimizer
 from hilgait.sim_twin.faults import Faults, parse_faults
 from hilgait.trials.app.export import export_session
 from hilgait.trials.app.live import live_view
+from hilgait.trials.app.prior import twin_prior
 from hilgait.trials.app.rigs import DRY_RUN_FAULTS, Rig, open_dry_run, open_hardware, open_twin
 from hilgait.trials.evaluation.rig import RigEvaluator, SessionStopped
 from hilgait.trials.evaluation.view import SessionView
 from hilgait.trials.session.config import Config, load_config, parse_config
 from hilgait.trials.session.journal import JOURNAL, Journal
-from hilgait.trials.session.loop import TrialError, run_session
+from hilgait.trials.session.loop import PRIOR, TrialError, run_session
 from hilgait.trials.session.rewalk import rewalk_summary
 from hilgait.trials.session.settings import on_robot_defaults
 from hilgait.trials.session.warmstart import with_seeds
@@ -36,7 +37,9 @@ DRY_RUN_DEFAULTS = on_robot_defaults().with_values(pop=6, gens=2, periods=4, war
 
 
 def start_session(folder: Path, cfg: Config, calibration_text: str = "", **meta: Any) -> Journal:
-    """A new session folder holding the settings, the rig config and the calibration used (one atomic write)."""
+    """A new session folder holding the settings, the rig config, the calibration used and a bo twin prior (one atomic write)."""
+    if cfg.session.prior == "twin" and PRIOR not in meta:
+        meta[PRIOR] = twin_prior(cfg.session).to_json()  # walked on the twin before the rig session starts
     return Journal.create(folder, cfg.session, {"config": cfg.rig_dict(), "calibration": calibration_text, **meta})
 
 

@@ -249,6 +249,10 @@ class Journal:
             out.setdefault(slot, []).append(Invalid(kind) if kind else Invalid.ERROR)
         return out
 
+    def failed_slots(self, generation: int) -> set[int]:
+        """The slots of ``generation`` recorded as failed (their genome kept failing)."""
+        return {r[0] for r in self._db.execute("SELECT slot FROM trials WHERE generation = ? AND failed = 1", (generation,)).fetchall()}
+
     def valid_per_slot(self) -> dict[tuple[int, int], int]:
         """(generation, slot) -> how many valid trials it holds (the journal keeps at most one)."""
         rows = self._db.execute("SELECT generation, slot, count(*) FROM trials WHERE valid = 1 GROUP BY generation, slot").fetchall()

@@ -11,12 +11,13 @@ genomes), reuse the journaled trials, evaluate only what is missing.
 from __future__ import annotations
 
 from collections.abc import Callable
+from typing import Any
 
 import numpy as np
 
 from hilgait.errors import UserError
 from hilgait.morphology import morphology
-from hilgait.optimizer import Optimizer, restore
+from hilgait.optimizer import BayesOpt, Optimizer, Prior, restore
 from hilgait.trials.session.journal import Journal, JournalError
 from hilgait.trials.session.rewalk import rewalk_phase
 from hilgait.trials.trial.outcome import Evaluator, Invalid, Outcome
@@ -34,15 +35,29 @@ TrialCallback = Callable[[int, int, Outcome], None]  # (generation, slot, outcom
 GenerationCallback = Callable[[int, dict[str, float]], None]  # (generation, statistics)
 
 
+PRIOR = "prior"  # journal meta: the bo prior's candidate set, stored once (the states keep only its digest)
+
+
+def session_prior(journal: Journal) -> Prior | None:
+    stored = journal.meta(PRIOR)
+    return None if stored is None else Prior.from_json(stored)
+
+
+def optimizer_state(opt: Optimizer, prior: Prior | None) -> dict[str, Any]:
+    """The state to journal: a bo optimizer's prior arrays are in the journal once, not in every state."""
+    return opt.state(prior_arrays=False) if prior is not None and isinstance(opt, BayesOpt) else opt.state()
+
+
 def open_optimizer(journal: Journal) -> Optimizer:
     """The optimizer at the journal's last stored state (or a fresh one, stored as state 0)."""
+    prior = session_prior(journal)
     last = journal.last_state()
     if last is None:
-        opt = journal.settings.new_optimizer()  # with the warm start's genomes injected: part of state 0
-        journal.save_state(0, opt.state())
+        opt = journal.settings.new_optimizer(prior)  # with the warm start's genomes injected: part of state 0
+        journal.save_state(0, optimizer_state(opt, prior))
         return opt
     generation, state = last
-    opt = restore(state)
+    opt = restore(state, prior)
     if opt.generation != generation:
         raise JournalError(f"journal state {generation} holds an optimizer at generation {opt.generation}")
     return opt
@@ -66,6 +81,7 @@ def run_session(
     """
     s = journal.settings
     max_attempts = s.max_attempts
+    prior = session_prior(journal)
     opt = open_optimizer(journal)
     while not opt.stop():
         g = opt.generation
@@ -94,7 +110,9 @@ def run_session(
                     uncounted[slot] += 1
                 if on_trial is not None:
                     on_trial(g, slot, outcome)
+        failed_slots = journal.failed_slots(g)
         for slot in [k for k in range(len(genomes)) if k not in results and counted[k] >= max_attempts]:
+            failed_slots.add(slot)
             results[slot] = standing_result(s.trial_config(), morphology(s.morphology), genomes[slot])
             journal.add_trial(g, slot, genomes[slot], Outcome(results[slot], extra={"failed_attempts": counted[slot]}), failed=True)
         missing = [k for k in range(len(genomes)) if k not in results]
@@ -103,9 +121,12 @@ def run_session(
                 f"generation {g}: slots {missing} stayed invalid {MAX_UNCOUNTED} times for reasons that are not the gait's (the host could not keep the tick)",
                 "close other programs and --resume",
             )
-        fitness = np.array([results[s].fitness for s in range(len(genomes))], dtype=float)
-        opt.tell(genomes, fitness)
-        stats = journal.finish_generation(g, fitness, opt.state())
+        fitness = np.array([results[k].fitness for k in range(len(genomes))], dtype=float)
+        told = fitness.copy()
+        if opt.accepts_infeasible:  # bo: a failed genome is an infeasible point, not a fitness value
+            told[[k for k in failed_slots if k < len(told)]] = np.nan
+        opt.tell(genomes, told)
+        stats = journal.finish_generation(g, fitness, optimizer_state(opt, prior))
         if on_generation is not None:
             on_generation(g, stats)
     rewalk_phase(journal, evaluator)  # the top candidates walked again (rig sessions; twin sessions do not, by default)

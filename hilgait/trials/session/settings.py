@@ -22,7 +22,7 @@ from hilgait.errors import UserError
 from hilgait.gait.controller import GaitTiming
 from hilgait.gait.genome import genome_length
 from hilgait.morphology import MORPHOLOGIES, morphology
-from hilgait.optimizer import OPTIMIZERS, Optimizer, make_optimizer
+from hilgait.optimizer import OPTIMIZERS, Optimizer, Prior, make_optimizer
 from hilgait.trials.trial.plan import TrialConfig
 
 ROBOTS = ("twin", "dynamixel")
@@ -55,6 +55,10 @@ class SessionSettings:
     reevaluate_elite: bool = True  # on the rig: re-walk the best genome so far once per generation
     reference_every: int = 10  # on the rig: walk the reference gait every N trials (0 = never), to see drift
     max_attempts: int = 3  # attempts per genome; operator actions and host overruns do not count
+    budget: int = 0  # bo: trials in all (0 = pop x gens)
+    initial: int = 0  # bo: the initial design's size (0 = its default)
+    prior: str = "none"  # bo: "twin" = the GP models the rig's residual from the twin's prediction on a candidate set
+    prior_candidates: int = 2000  # bo with a twin prior: genomes the twin walks before the session
     rewalk: int = 0  # final phase: walk each of the top ``rewalk_top`` candidates this many times (0 = none; the twin is deterministic)
     rewalk_top: int = 3
     seed_from: str = ""  # warm start: the session folder the seed genomes came from (provenance only)
@@ -71,10 +75,15 @@ class SessionSettings:
         _one_of("morphology", self.morphology, MORPHOLOGIES)
         _one_of("robot", self.robot, ROBOTS)
         _one_of("optimizer", self.optimizer, OPTIMIZERS)
-        for name in ("pop", "gens", "periods", "max_attempts", "tick_hz", "gait_period", "move_s"):
+        for name in ("pop", "gens", "periods", "max_attempts", "tick_hz", "gait_period", "move_s", "prior_candidates"):
             if not getattr(self, name) > 0:
                 raise SettingsError(f"{name}: must be > 0, got {getattr(self, name)}")
-        for name in ("warmup_periods", "reference_every", "rewalk", "rewalk_top"):
+        _one_of("prior", self.prior, ("none", "twin"))
+        if self.optimizer != "bo":
+            given = [name for name, off in (("budget", 0), ("initial", 0), ("prior", "none")) if getattr(self, name) != off]
+            if given:
+                raise SettingsError(f"{given[0]}: only for the bo optimizer, not {self.optimizer!r}")
+        for name in ("warmup_periods", "reference_every", "rewalk", "rewalk_top", "budget", "initial"):
             if getattr(self, name) < 0:
                 raise SettingsError(f"{name}: must be >= 0, got {getattr(self, name)}")
         if not 0.0 < self.mutation <= 1.0:
@@ -97,10 +106,11 @@ class SessionSettings:
     def trial_config(self) -> TrialConfig:
         return TrialConfig(periods=self.periods, warmup_periods=self.warmup_periods, tick_hz=self.tick_hz, timing=GaitTiming(self.gait_period, self.duty))
 
-    def new_optimizer(self) -> Optimizer:
+    def new_optimizer(self, prior: Prior | None = None) -> Optimizer:
         """A fresh optimizer for these settings, with the seed genomes injected (the state stored as state 0)."""
         dim = genome_length(morphology(self.morphology))
-        opt = make_optimizer(self.optimizer, dim, self.seed, self.pop, self.gens, mutation=self.mutation, sigma0=self.sigma0)
+        bo = {"budget": self.budget or None, "initial": self.initial or None, "prior": prior} if self.optimizer == "bo" else {}
+        opt = make_optimizer(self.optimizer, dim, self.seed, self.pop, self.gens, mutation=self.mutation, sigma0=self.sigma0, **bo)
         if self.seed_genomes:
             opt.inject(self.seed_genomes)
         return opt

@@ -1,0 +1,43 @@
+"""The twin as a prior for Bayesian optimization on the rig (``--prior twin``): a candidate set the twin walks before the session.
+
+As in Intelligent Trial and Error, the twin's fitness over a space-filling set
+of genomes (a seeded Latin hypercube, plus the warm start's genomes) is the
+GP's prior mean; the session only looks the set up, it never waits on the
+twin. The set is deterministic for the session's seed and stored in the
+journal, so resume is exact.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
+
+from hilgait.gait.genome import genome_length
+from hilgait.morphology import morphology
+from hilgait.optimizer import Prior
+from hilgait.optimizer.bo import latin_hypercube
+from hilgait.trials.evaluation.twin import make_evaluator
+from hilgait.trials.session.settings import SessionSettings
+
+PRIOR_STREAM = 0x9121  # the candidate set's random stream, apart from the optimizer's (seed, PRIOR_STREAM)
+
+
+def twin_prior(settings: SessionSettings, workers: int | None = None, ray: str | None = None, show: bool = True) -> Prior:
+    """Walk ``prior_candidates`` genomes (and the seed genomes) on the twin with the session's trial settings; their fitness is the prior."""
+    morph = morphology(settings.morphology)
+    rng = np.random.default_rng([settings.seed, PRIOR_STREAM])
+    design = latin_hypercube(settings.prior_candidates, genome_length(morph), rng)
+    genomes = np.vstack([np.array(settings.seed_genomes, dtype=float).reshape(-1, design.shape[1]), design])
+    evaluator = make_evaluator(morph.name, settings.trial_config(), workers, ray)
+    fitness = np.empty(len(genomes))
+    columns = (TextColumn("twin prior"), BarColumn(), MofNCompleteColumn(), TimeRemainingColumn())
+    try:
+        with Progress(*columns, disable=not show, transient=True) as progress:
+            task = progress.add_task("", total=len(genomes))
+            for k, outcome in enumerate(evaluator.evaluate(list(genomes))):
+                fitness[k] = outcome.result.fitness if outcome.result is not None else np.nan
+                progress.advance(task)
+    finally:
+        evaluator.close()
+    worst = float(np.nanmin(fitness)) if np.isfinite(fitness).any() else 0.0
+    return Prior(genomes, np.where(np.isfinite(fitness), fitness, worst), source=f"twin, {morph.name}, default physics, {len(genomes)} candidates")
