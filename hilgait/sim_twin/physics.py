@@ -1,0 +1,234 @@
+"""The twin's physics as data: every constant in which a real rig can differ from the twin, and its TOML file.
+
+``TwinPhysics()`` is today's twin, bit for bit (the ``stiff`` servo law: a
+PyBullet position motor with gain 0.3 at 1.8 N m). A rig is not that: an
+AX-18 is a soft P controller (``servo = "ax18"``: torque from the position
+error through the compliance margin and slope, punch, the torque limit and
+the torque-speed line, with gearbox backlash and a command latency), its
+masses, friction and contacts differ, and it walks differently every trial.
+``twin fit`` fits these numbers to logged trials; ``--twin FILE`` uses them,
+``--reality FILE`` gives the virtual rig its own.
+
+``twin.toml`` (units in the key names; unknown keys and out-of-range values
+are refused with the key named)::
+
+    version = 1
+    servo = "ax18"                 # "stiff" | "ax18"
+    [stiff]   position_gain, velocity_gain
+    [ax18]    compliance_margin_ticks, compliance_slope_ticks, punch_fraction, backlash_deg, latency_s
+    [masses]  body_scale, beam_scale, thigh_scale, shank_scale, foot_scale
+    [contact] ground_friction, contact_stiffness, contact_damping  (0 stiffness = PyBullet's default rigid contact)
+    [hub]     yaw_coulomb_nm, yaw_viscous_nm_s, pitch_coulomb_nm
+    [servo_model]  armature_kg_m2, damping_nm_s
+    [noise]   position_ticks                      (reading noise, servo ticks 1-sigma)
+    [variation]  ground_friction, hub_friction, servo_warmth, seed  (per-trial spreads of a "reality" rig)
+    [fit]     provenance of a fitted file (logs, loss, validation numbers): free-form, kept as written
+"""
+
+from __future__ import annotations
+
+import math
+import tomllib
+from dataclasses import asdict, dataclass, field, fields, replace
+from pathlib import Path
+from typing import Any
+
+import tomli_w
+
+from hilgait.atomic import write_atomic
+from hilgait.errors import UserError
+from hilgait.morphology import AX18_MAX_SPEED_RAD_S, AX18_STALL_TORQUE_NM
+
+VERSION = 1
+SERVO_LAWS = ("stiff", "ax18")
+
+
+class PhysicsError(UserError):
+    """A twin or reality file that cannot be used; the message names the file and the key."""
+
+
+@dataclass(frozen=True)
+class StiffServo:
+    """Today's servo: PyBullet's position motor (dimensionless gains), force-limited at the torque limit."""
+
+    position_gain: float = 0.3
+    velocity_gain: float = 1.0
+
+
+@dataclass(frozen=True)
+class AX18Servo:
+    """The AX-18A's own control law (manual, control table 26-29 and 48), torque each physics step.
+
+    tau = 0 inside the margin; outside it, punch + (limit - punch) * (|e| - margin) / slope, capped at
+    the limit, signed with e, and along the torque-speed line; e is the goal (as the servo saw it
+    ``latency_s`` ago) minus the horn's angle after the gearbox's backlash.
+    """
+
+    compliance_margin_ticks: float = 1.0  # dead band (register 26/27, default 1)
+    compliance_slope_ticks: float = 32.0  # error over which torque ramps to the limit (register 28/29, default 32)
+    punch_fraction: float = 32.0 / 1023.0  # minimum torque outside the margin, of the limit (register 48, default 32)
+    backlash_deg: float = 0.0  # gearbox dead zone, total
+    latency_s: float = 0.0  # a goal takes effect this long after it is written (USB + bus)
+
+
+@dataclass(frozen=True)
+class Masses:
+    """Scale factors on the morphology's masses (``hilgait.morphology``), per part."""
+
+    body_scale: float = 1.0
+    beam_scale: float = 1.0
+    thigh_scale: float = 1.0
+    shank_scale: float = 1.0
+    foot_scale: float = 1.0
+
+
+@dataclass(frozen=True)
+class Contact:
+    ground_friction: float = 0.9  # lateral friction of the ground and the feet
+    contact_stiffness: float = 0.0  # N/m; 0 = PyBullet's default (rigid) contact
+    contact_damping: float = 0.0  # N s/m; used with contact_stiffness
+
+
+@dataclass(frozen=True)
+class Hub:
+    yaw_coulomb_nm: float = 0.02  # bearing friction at the hub's vertical axis
+    yaw_viscous_nm_s: float = 0.0
+    pitch_coulomb_nm: float = 0.0
+
+
+@dataclass(frozen=True)
+class ServoModel:
+    armature_kg_m2: float = 1.0e-3  # gearbox rotor inertia reflected to each driven link
+    damping_nm_s: float = AX18_STALL_TORQUE_NM / AX18_MAX_SPEED_RAD_S  # the DC motor's torque-speed line as joint damping
+
+
+@dataclass(frozen=True)
+class Noise:
+    position_ticks: float = 0.0  # 1-sigma reading noise added to each position read
+
+
+@dataclass(frozen=True)
+class Variation:
+    """Per-trial spreads of a rig that walks the same gait differently each time (relative, 1-sigma), drawn from a seeded stream."""
+
+    ground_friction: float = 0.0
+    hub_friction: float = 0.0
+    servo_warmth: float = 0.0  # relative drop of the torque limit (a warm servo is weaker)
+    seed: int = 0
+
+
+@dataclass(frozen=True)
+class TwinPhysics:
+    """Every physical constant of the twin that a real rig can differ in; the default is today's twin."""
+
+    servo: str = "stiff"
+    stiff: StiffServo = field(default_factory=StiffServo)
+    ax18: AX18Servo = field(default_factory=AX18Servo)
+    masses: Masses = field(default_factory=Masses)
+    contact: Contact = field(default_factory=Contact)
+    hub: Hub = field(default_factory=Hub)
+    servo_model: ServoModel = field(default_factory=ServoModel)
+    noise: Noise = field(default_factory=Noise)
+    variation: Variation = field(default_factory=Variation)
+    fit: dict[str, Any] = field(default_factory=dict)  # provenance of a fitted file; never read by the physics
+
+    def __post_init__(self) -> None:
+        check_physics(self)
+
+    def with_values(self, **dotted: float | str) -> TwinPhysics:
+        """These physics with ``{"ax18.latency_s": 0.004, "servo": "ax18", ...}`` replaced (what a fit varies)."""
+        out = self
+        for key, value in dotted.items():
+            section, _, name = key.partition(".")
+            if not name:
+                out = replace(out, **{section: value})
+            else:
+                out = replace(out, **{section: replace(getattr(out, section), **{name: value})})
+        return out
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"version": VERSION, **asdict(self)}
+
+
+# (section.key) -> (low, high): the physically sensible range; values outside are refused
+RANGES: dict[str, tuple[float, float]] = {
+    "stiff.position_gain": (1e-3, 10.0), "stiff.velocity_gain": (0.0, 10.0),
+    "ax18.compliance_margin_ticks": (0.0, 254.0), "ax18.compliance_slope_ticks": (1.0, 254.0), "ax18.punch_fraction": (0.0, 1.0),
+    "ax18.backlash_deg": (0.0, 10.0), "ax18.latency_s": (0.0, 0.1),
+    "masses.body_scale": (0.1, 10.0), "masses.beam_scale": (0.1, 10.0), "masses.thigh_scale": (0.1, 10.0),
+    "masses.shank_scale": (0.1, 10.0), "masses.foot_scale": (0.1, 10.0),
+    "contact.ground_friction": (0.01, 5.0), "contact.contact_stiffness": (0.0, 1e8), "contact.contact_damping": (0.0, 1e6),
+    "hub.yaw_coulomb_nm": (0.0, 5.0), "hub.yaw_viscous_nm_s": (0.0, 5.0), "hub.pitch_coulomb_nm": (0.0, 5.0),
+    "servo_model.armature_kg_m2": (0.0, 0.1), "servo_model.damping_nm_s": (0.0, 5.0),
+    "noise.position_ticks": (0.0, 20.0),
+    "variation.ground_friction": (0.0, 1.0), "variation.hub_friction": (0.0, 2.0), "variation.servo_warmth": (0.0, 0.5),
+}
+
+
+def check_physics(p: TwinPhysics, source: str = "twin physics") -> None:
+    if p.servo not in SERVO_LAWS:
+        raise PhysicsError(f"{source}: servo: {p.servo!r} is not one of {', '.join(SERVO_LAWS)}")
+    for key, (lo, hi) in RANGES.items():
+        section, _, name = key.partition(".")
+        v = getattr(getattr(p, section), name)
+        if not (isinstance(v, (int, float)) and math.isfinite(v) and lo <= v <= hi):
+            raise PhysicsError(f"{source}: [{section}].{name}: {v!r} is outside [{lo:g}, {hi:g}]")
+
+
+def parse_physics(data: dict[str, Any], source: str) -> TwinPhysics:
+    """Validate a parsed TOML document into ``TwinPhysics``: unknown keys refused, types and ranges checked."""
+    data = dict(data)
+    version = data.pop("version", VERSION)
+    if version != VERSION:
+        raise PhysicsError(f"{source}: version must be {VERSION}, got {version!r}")
+    sections = {f.name: f for f in fields(TwinPhysics)}
+    unknown = sorted(set(data) - set(sections))
+    if unknown:
+        raise PhysicsError(f"{source}: unknown key {unknown[0]!r}; known: {', '.join(sorted(sections))}")
+    values: dict[str, Any] = {}
+    for name, value in data.items():
+        if name == "servo":
+            if not isinstance(value, str):
+                raise PhysicsError(f"{source}: servo must be a string ({' or '.join(SERVO_LAWS)})")
+            values[name] = value
+        elif name == "fit":
+            if not isinstance(value, dict):
+                raise PhysicsError(f"{source}: [fit] must be a table")
+            values[name] = value
+        else:
+            cls = type(getattr(TwinPhysics(), name))
+            if not isinstance(value, dict):
+                raise PhysicsError(f"{source}: [{name}] must be a table")
+            known = {f.name: f for f in fields(cls)}
+            bad = sorted(set(value) - set(known))
+            if bad:
+                raise PhysicsError(f"{source}: [{name}]: unknown key {bad[0]!r}; known keys: {', '.join(sorted(known))}")
+            for key, v in value.items():
+                if isinstance(v, bool) or not isinstance(v, (int, float)):
+                    raise PhysicsError(f"{source}: [{name}].{key}: must be a number, got {v!r}")
+            values[name] = cls(**{k: (int(v) if k == "seed" else float(v)) for k, v in value.items()})
+    try:
+        return TwinPhysics(**values)
+    except PhysicsError as exc:
+        raise PhysicsError(str(exc).replace("twin physics", source, 1)) from None
+
+
+def load_physics(path: str | Path) -> TwinPhysics:
+    """Read and validate a twin (or reality) file; a missing or broken file is a ``PhysicsError`` naming it."""
+    path = Path(path)
+    try:
+        text = path.read_text(encoding="utf-8")
+    except OSError as exc:
+        raise PhysicsError(f"twin file {path}: cannot read it ({exc.strerror})", "give the file `hilgait twin fit` wrote, or leave --twin out for the default twin") from None
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise PhysicsError(f"twin file {path}: not valid TOML: {exc}") from None
+    return parse_physics(data, str(path))
+
+
+def save_physics(physics: TwinPhysics, path: str | Path) -> None:
+    """Write ``physics`` to ``path`` atomically (validated by re-reading first; the previous file kept as .bak)."""
+    text = "# hilgait twin physics (see docs/twin.md)\n" + tomli_w.dumps(physics.to_dict())
+    parse_physics(tomllib.loads(text), str(path))
+    write_atomic(path, text)
