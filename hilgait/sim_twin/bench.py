@@ -18,7 +18,7 @@ import numpy as np
 from hilgait.gait.controller import joint_trajectory
 from hilgait.gait.genome import default_genome
 from hilgait.morphology import morphology
-from hilgait.sim_twin.twin import PHYSICS_HZ, TwinRobot
+from hilgait.sim_twin.twin import PHYSICS_HZ, StepHook, TwinRobot
 from hilgait.trials.trial.loop import run_trial
 from hilgait.trials.trial.plan import TrialConfig
 
@@ -33,15 +33,19 @@ class TwinSpeed:
     loop_steps_per_s: float  # physics steps per second of the whole evaluation loop
 
 
-class _TimedTwin(TwinRobot):
-    """A twin that adds up the wall time spent inside physics steps."""
+class _PhysicsTimer:
+    """Adds up the wall time inside physics steps, from a step hook on either side of each."""
 
-    physics_s = 0.0
+    def __init__(self) -> None:
+        self.physics_s = 0.0
+        self._start = 0.0
+        self.hook = StepHook(before=self._before, after=self._after)
 
-    def step_until(self, t: float) -> None:
-        start = time.perf_counter()
-        super().step_until(t)
-        self.physics_s += time.perf_counter() - start
+    def _before(self, t: float) -> None:
+        self._start = time.perf_counter()
+
+    def _after(self, t: float) -> None:
+        self.physics_s += time.perf_counter() - self._start
 
 
 def measure(name: str, repeats: int = 5, config: TrialConfig = TrialConfig()) -> TwinSpeed:
@@ -50,21 +54,23 @@ def measure(name: str, repeats: int = 5, config: TrialConfig = TrialConfig()) ->
     sim_s = (config.periods + config.warmup_periods) * config.timing.period
     steps = round(sim_s * PHYSICS_HZ)
     q0 = joint_trajectory(genome, morph, np.zeros(1), config.timing).q[0]
-    twin = _TimedTwin(morph)
+    twin = TwinRobot(morph)
     full, share, raw = [], [], []
     try:
         for _ in range(repeats + 1):  # the first round warms caches and is dropped
-            twin.physics_s = 0.0
+            timer = _PhysicsTimer()
+            twin.add_step_hook(timer.hook)
             t = time.perf_counter()
             twin.reset(q0)
             with twin:
                 run_trial(twin, twin.odometer, genome, config)
             full.append(time.perf_counter() - t)
-            share.append(twin.physics_s / full[-1])
+            twin.remove_step_hook(timer.hook)
+            share.append(timer.physics_s / full[-1])
             twin.reset(q0)
             t = time.perf_counter()
             with twin:
-                TwinRobot.step_until(twin, steps / PHYSICS_HZ)
+                twin.step_until(steps / PHYSICS_HZ)  # no hook: raw stepping
             raw.append(time.perf_counter() - t)
     finally:
         twin.close()

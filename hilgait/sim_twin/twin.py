@@ -7,6 +7,12 @@ stall torque (1.8 N m), a DC motor's torque-speed line (no-load speed
 the CPU allows. Each ``TwinRobot`` owns its own ``BulletClient`` (DIRECT by
 default), so twins in one process never share state; ``reset`` rebuilds the
 world from scratch, which makes every episode bit-for-bit repeatable.
+
+``write`` sets goals only; ``command`` also sets each servo's torque enable,
+torque limit and speed cap (the registers a bus write sets; the virtual rig
+drives it from its bus). A ``StepHook`` runs code around every physics step
+(time physics, apply a servo law's torques, sample joints at their own times)
+without subclassing the twin.
 """
 
 from __future__ import annotations
@@ -17,7 +23,8 @@ import math
 import os
 import sys
 import tempfile
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
+from dataclasses import dataclass
 from types import TracebackType
 
 import numpy as np
@@ -30,6 +37,7 @@ from hilgait.morphology import (
 )
 from hilgait.robot.interface import HubReading, JointState
 from hilgait.sim_twin.rig import HUB_JOINTS, rig_urdf
+
 
 @contextlib.contextmanager
 def _quiet_stdio() -> Iterator[None]:
@@ -77,6 +85,15 @@ def quantize_within(q: np.ndarray, lo_ticks: np.ndarray, hi_ticks: np.ndarray) -
     return np.minimum(np.maximum(np.rint(np.asarray(q, dtype=float) / AX18_TICK_RAD), lo_ticks), hi_ticks) * AX18_TICK_RAD
 
 
+def _per_joint(value: object, n: int, what: str, ok: Callable[[np.ndarray], bool]) -> np.ndarray:
+    """One entry per joint from one value or ``n`` of them; ``ValueError`` unless ``ok`` holds."""
+    a = np.asarray(value)
+    if a.shape not in ((), (n,)) or not ok(a):
+        raise ValueError(f"{what} must be one value or {n}, one per joint; got {value!r}")
+    dtype = bool if a.dtype == bool else float
+    return np.full(n, a, dtype=dtype) if a.ndim == 0 else a.astype(dtype)  # a copy: the caller's array may change
+
+
 def connect(gui: bool = False) -> BulletClient:
     """A private PyBullet client: DIRECT (headless) unless a window is asked for."""
     with _quiet_stdio():
@@ -107,8 +124,30 @@ class TwinOdometer:
         return HubReading(t=self._twin.sim_time, angle=angle, arc=angle * self._twin.morphology.hub_radius, sigma=0.0, pitch=pitch)
 
 
+StepFn = Callable[[float], None]
+
+
+@dataclass(frozen=True, eq=False)
+class StepHook:
+    """Code run around every physics step: ``before(t)`` ahead of the step from sim time ``t`` (a servo
+    law sets that step's torques), ``after(t)`` once physics reached ``t`` (a sampler reads joints)."""
+
+    before: StepFn | None = None
+    after: StepFn | None = None
+
+
+@dataclass(frozen=True, eq=False)
+class JointCommand:
+    """What every servo is told, in the morphology's joint order: the registers a bus write sets."""
+
+    goal: np.ndarray  # rad, on the tick grid inside the joint limits
+    enabled: np.ndarray  # bool, torque enable per servo
+    torque_limit: np.ndarray  # N m, the most each servo may push (an AX-18 stalls at 1.8)
+    speed_limit: np.ndarray  # rad/s, goal-seeking speed cap; inf: the motor's torque-speed line alone
+
+
 class TwinRobot:
-    """The PyBullet rig as a ``Robot``; torque is on only inside ``with``."""
+    """The PyBullet rig as a ``Robot``; torque is on only inside ``with`` (or per servo by ``command``)."""
 
     def __init__(self, morph: Morphology, gui: bool = False, client: BulletClient | None = None) -> None:
         self._morph = morph
@@ -122,8 +161,12 @@ class TwinRobot:
         self._upper = np.asarray(morph.upper)
         self._ticks = tick_limits(self._lower, self._upper)
         n = len(morph.joint_names)
-        self._motor_lists = ([AX18_STALL_TORQUE_NM] * n, [POSITION_GAIN] * n, [VELOCITY_GAIN] * n, [0.0] * n)
-        self._torque = False
+        self._enabled = np.zeros(n, dtype=bool)
+        self._torque_limit = np.full(n, AX18_STALL_TORQUE_NM)
+        self._speed_limit = np.full(n, math.inf)
+        self._hooks: tuple[StepHook, ...] = ()
+        self._before: tuple[StepFn, ...] = ()
+        self._after: tuple[StepFn, ...] = ()
         self.reset()
 
     # -- world ---------------------------------------------------------------
@@ -136,7 +179,8 @@ class TwinRobot:
         return self._steps / PHYSICS_HZ
 
     def reset(self, q0: np.ndarray | None = None) -> None:
-        """Rebuild the world with the joints at ``q0`` (rad, default 0) and the beam level, at rest."""
+        """Rebuild the world with the joints at ``q0`` (rad, default 0) and the beam level, at rest;
+        goals move to ``q0``, torque enables and limits stay as commanded."""
         p = self._p
         p.resetSimulation()
         p.setGravity(0.0, 0.0, -9.81)
@@ -168,15 +212,40 @@ class TwinRobot:
         self._steps = 0
         self._sampled_at = -1
         self._goal = quantize_within(q0, *self._ticks)
+        self._clamp = np.full(len(self._joints), math.inf)  # the speed cap PyBullet holds per joint: inf on a new world
+        self._plan: tuple | None = None
         self._apply_motors()
 
     def step_until(self, t: float) -> None:
-        """Advance physics until ``sim_time >= t`` (to the nearest physics step)."""
+        """Advance physics until ``sim_time >= t`` (to the nearest physics step), running the step hooks."""
         n = math.ceil(t * PHYSICS_HZ - 1e-9) - self._steps
         step, cid = pybullet.stepSimulation, self._cid
+        if not self._hooks:
+            for _ in range(n):
+                step(physicsClientId=cid)
+            self._steps += max(n, 0)
+            return
         for _ in range(n):
+            for before in self._before:
+                before(self._steps / PHYSICS_HZ)
             step(physicsClientId=cid)
-        self._steps += max(n, 0)
+            self._steps += 1
+            for after in self._after:
+                after(self._steps / PHYSICS_HZ)
+
+    def add_step_hook(self, hook: StepHook) -> None:
+        """Run ``hook`` around every physics step from now on; ``reset`` keeps it."""
+        self._set_hooks((*self._hooks, hook))
+
+    def remove_step_hook(self, hook: StepHook) -> None:
+        if not any(h is hook for h in self._hooks):
+            raise ValueError(f"{hook!r} is not a step hook of this twin")
+        self._set_hooks(tuple(h for h in self._hooks if h is not hook))
+
+    def _set_hooks(self, hooks: tuple[StepHook, ...]) -> None:
+        self._hooks = hooks
+        self._before = tuple(h.before for h in hooks if h.before is not None)
+        self._after = tuple(h.after for h in hooks if h.after is not None)
 
     def _sample(self) -> list[tuple]:
         """Hub and joint states at the current step: one PyBullet call, cached until the next step."""
@@ -192,41 +261,123 @@ class TwinRobot:
 
     # -- Robot ---------------------------------------------------------------
     def __enter__(self) -> TwinRobot:
-        self._torque = True
-        self._apply_motors()
+        self.torque_on()
         return self
 
     def __exit__(self, exc_type: type[BaseException] | None, exc: BaseException | None, tb: TracebackType | None) -> None:
-        self._torque = False
-        self._apply_motors()
+        self.torque_off()
+
+    def torque_on(self) -> None:
+        self.command(self._goal, enabled=True)
+
+    def torque_off(self) -> None:
+        self.command(self._goal, enabled=False)
 
     def close(self) -> None:
         self._p.disconnect()
 
     @property
     def torque_enabled(self) -> bool:
-        return self._torque
+        """True while any servo's torque is on."""
+        return bool(self._enabled.any())
+
+    @property
+    def commanded(self) -> JointCommand:
+        """What the servos are told now (read-only copies)."""
+        arrays = [a.copy() for a in (self._goal, self._enabled, self._torque_limit, self._speed_limit)]
+        for a in arrays:
+            a.flags.writeable = False
+        return JointCommand(*arrays)
+
+    def joint_state(self) -> JointState:
+        """Every joint as physics has it now, unquantized: the truth a servo law or a sampler starts from."""
+        q, qd, _, tau = zip(*self._sample()[len(HUB_JOINTS) :])
+        return JointState(t=self.sim_time, position=np.array(q), velocity=np.array(qd), effort=np.array(tau))
 
     def read(self) -> JointState:
+        """What the servos report: ``joint_state`` with positions on the tick grid."""
         q, qd, _, tau = zip(*self._sample()[len(HUB_JOINTS) :])
         return JointState(t=self.sim_time, position=np.rint(np.array(q) / AX18_TICK_RAD) * AX18_TICK_RAD, velocity=np.array(qd), effort=np.array(tau))
 
     def write(self, targets: np.ndarray) -> None:
+        """New goals (rad, clamped to the limits, quantized to ticks); enables and limits stay."""
+        self._goal = self._checked_goal(targets)
+        self._apply_motors()
+
+    def command(
+        self,
+        goal: np.ndarray,
+        enabled: bool | np.ndarray | None = None,
+        torque_limit: float | np.ndarray | None = None,
+        speed_limit: float | np.ndarray | None = None,
+    ) -> None:
+        """Set goals as ``write`` does and, where given (a value or one per joint), torque enable,
+        torque limit (N m, default stall) and speed cap (rad/s, default inf); what is not given stays."""
+        new_goal, n = self._checked_goal(goal), len(self._joints)  # check everything before changing anything
+        on = None if enabled is None else _per_joint(enabled, n, "enabled (bool)", lambda a: a.dtype == bool)
+        tau = None if torque_limit is None else _per_joint(
+            torque_limit, n, "torque_limit (finite N m >= 0)", lambda a: a.dtype.kind in "iuf" and bool(np.isfinite(a).all() and (a >= 0).all())
+        )
+        w = None if speed_limit is None else _per_joint(
+            speed_limit, n, "speed_limit (rad/s > 0, inf for none)", lambda a: a.dtype.kind in "iuf" and bool((a > 0).all())
+        )
+        if on is not None or tau is not None or w is not None:
+            self._enabled = self._enabled if on is None else on
+            self._torque_limit = self._torque_limit if tau is None else tau
+            self._speed_limit = self._speed_limit if w is None else w
+            self._plan = None
+        self._goal = new_goal
+        self._apply_motors()
+
+    def _checked_goal(self, targets: np.ndarray) -> np.ndarray:
         targets = np.asarray(targets, dtype=float)
         if targets.shape != self._goal.shape or not np.isfinite(targets).all():
             raise ValueError(f"targets must be {len(self._joints)} finite angles in rad ({', '.join(self._morph.joint_names)}); got {targets!r}")
-        self._goal = quantize_within(targets, *self._ticks)
-        self._apply_motors()
+        return quantize_within(targets, *self._ticks)
 
     def _apply_motors(self) -> None:
-        forces, kp, kd, zeros = self._motor_lists
-        if self._torque:
+        """The command to PyBullet: an array call per control mode, or while any speed cap is (or was) set,
+        a call per joint: the array call takes no cap, and a joint keeps the last cap it was sent."""
+        if self._plan is None:
+            self._plan = self._motor_plan()
+        if not self._plan:
+            self._apply_per_joint()
+            return
+        on, joints, forces, kp, kd, off, zeros = self._plan
+        if joints:
+            goal = self._goal.tolist() if on is None else self._goal[on].tolist()
             pybullet.setJointMotorControlArray(
-                self._body, self._joints, pybullet.POSITION_CONTROL, targetPositions=self._goal.tolist(),
+                self._body, joints, pybullet.POSITION_CONTROL, targetPositions=goal,
                 forces=forces, positionGains=kp, velocityGains=kd, physicsClientId=self._cid,
             )
-        else:
+        if off:
             # Torque off: no holding torque; the gearbox's damping (set in reset) still resists motion.
             pybullet.setJointMotorControlArray(
-                self._body, self._joints, pybullet.VELOCITY_CONTROL, targetVelocities=zeros, forces=zeros, physicsClientId=self._cid
+                self._body, off, pybullet.VELOCITY_CONTROL, targetVelocities=zeros, forces=zeros, physicsClientId=self._cid
             )
+
+    def _motor_plan(self) -> tuple:
+        """The array calls' arguments that change only with enables and limits (``write`` is the hot path);
+        empty when a speed cap needs a call per joint."""
+        if not (np.isinf(self._speed_limit).all() and np.isinf(self._clamp).all()):
+            return ()
+        on = np.flatnonzero(self._enabled)
+        joints = np.asarray(self._joints)
+        k = len(on)
+        return (
+            None if k == len(joints) else on, joints[on].tolist(), self._torque_limit[on].tolist(),
+            [POSITION_GAIN] * k, [VELOCITY_GAIN] * k, joints[~self._enabled].tolist(), [0.0] * (len(joints) - k),
+        )
+
+    def _apply_per_joint(self) -> None:
+        for j, goal, on, force, vmax in zip(self._joints, self._goal.tolist(), self._enabled, self._torque_limit.tolist(), self._speed_limit.tolist()):
+            if on:
+                pybullet.setJointMotorControl2(
+                    self._body, j, pybullet.POSITION_CONTROL, targetPosition=goal, force=force,
+                    positionGain=POSITION_GAIN, velocityGain=VELOCITY_GAIN, maxVelocity=vmax, physicsClientId=self._cid,
+                )
+            else:
+                pybullet.setJointMotorControl2(self._body, j, pybullet.VELOCITY_CONTROL, targetVelocity=0.0, force=0.0, physicsClientId=self._cid)
+        self._clamp[self._enabled] = self._speed_limit[self._enabled]
+        if np.isinf(self._speed_limit).all() and np.isinf(self._clamp).all():
+            self._plan = None  # every cap is gone: back to the array calls

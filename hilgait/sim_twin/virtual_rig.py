@@ -39,8 +39,8 @@ from hilgait.morphology import AX18_MAX_SPEED_RAD_S, AX18_STALL_TORQUE_NM, morph
 from hilgait.robot import ax18
 from hilgait.robot.interface import HubReading
 from hilgait.robot.jointmap import JointMap, default_joint_map, joint_map_from_dict
-from hilgait.sim_twin.twin import PHYSICS_HZ, POSITION_GAIN, VELOCITY_GAIN, TwinRobot, pybullet  # imported quietly there
 from hilgait.sim_twin.faults import Faults
+from hilgait.sim_twin.twin import PHYSICS_HZ, TwinRobot
 from hilgait.sim_twin.virtual_bus import Silence, VirtualBus, thermal_step
 
 SPIN_S = 0.0  # wait for due replies in select (spinning starves the host on a 2-core machine)
@@ -85,30 +85,6 @@ class RigTruth:
     temperature: tuple[float, ...]  # C, the thermal model per servo
     goal_ticks: tuple[int, ...]
     stats: dict[str, int]  # bus counters: packets, replies, dropped, corrupted, checksum_errors
-
-
-class _ServoTwin(TwinRobot):
-    """The twin with per-servo torque enable, torque limit and speed cap, as the bus commands them."""
-
-    _enabled: np.ndarray | None = None
-    _force: np.ndarray | None = None
-    _vmax: np.ndarray | None = None
-
-    def command(self, goal: np.ndarray, enabled: np.ndarray, force_frac: np.ndarray, vmax: np.ndarray) -> None:
-        self._enabled, self._force, self._vmax = enabled, force_frac * AX18_STALL_TORQUE_NM, vmax
-        self.write(goal)  # clamps to the joint limits and applies the motors
-
-    def _apply_motors(self) -> None:
-        if self._enabled is None:
-            return super()._apply_motors()
-        for j, goal, on, force, vmax in zip(self._joints, self._goal, self._enabled, self._force, self._vmax):
-            if on:
-                pybullet.setJointMotorControl2(
-                    self._body, j, pybullet.POSITION_CONTROL, targetPosition=float(goal), force=float(force),
-                    positionGain=POSITION_GAIN, velocityGain=VELOCITY_GAIN, maxVelocity=float(vmax), physicsClientId=self._cid,
-                )
-            else:
-                pybullet.setJointMotorControl2(self._body, j, pybullet.VELOCITY_CONTROL, targetVelocity=0.0, force=0.0, physicsClientId=self._cid)
 
 
 class RigHandle:
@@ -223,7 +199,7 @@ class _Rig:
     def __init__(self, morph_name: str, jmap: JointMap, faults: Faults, wire_time: bool, specs: Sequence[AttachmentSpec], q0: list | None) -> None:
         self.morph = morphology(morph_name)
         self.jmap = jmap
-        self.twin = _ServoTwin(self.morph)
+        self.twin = TwinRobot(self.morph)
         self.bus = VirtualBus(jmap.ids, faults, wire_time)
         self.temps = np.array([float(s.get("present_temperature")) for s in self.bus.servos])
         self.master, self.slave = os.openpty()
@@ -254,12 +230,14 @@ class _Rig:
         return self.jmap.to_ticks(self.twin.read().position, clamp=False)
 
     def _command(self) -> None:
-        """Bus registers -> twin motors."""
+        """Bus registers -> the twin's servos: goal, torque enable, torque limit and speed cap."""
         bus = self.bus
         speed = np.array([s.get("moving_speed") & 0x3FF for s in bus.servos]) * ax18.SPEED_UNIT_RAD_S
         vmax = np.where(speed > 0, np.minimum(speed, AX18_MAX_SPEED_RAD_S), AX18_MAX_SPEED_RAD_S)
         self._last = (bus.goal_ticks().tobytes(), bus.torque().tobytes(), bus.torque_limit().tobytes(), vmax.tobytes())
-        self.twin.command(self.jmap.to_rad(bus.goal_ticks()), bus.torque(), bus.torque_limit(), vmax)
+        self.twin.command(
+            self.jmap.to_rad(bus.goal_ticks()), enabled=bus.torque(), torque_limit=bus.torque_limit() * AX18_STALL_TORQUE_NM, speed_limit=vmax
+        )
 
     def _command_if_changed(self) -> None:
         bus = self.bus
