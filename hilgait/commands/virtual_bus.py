@@ -4,22 +4,23 @@ from __future__ import annotations
 
 import argparse
 import signal
-import time
+from pathlib import Path
 
 from hilgait.morphology import MORPHOLOGIES
 
 
 def register(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("virtual-bus", help="emulate the robot's AX-18 bus on a pty (print its port; run until Ctrl-C)")
+    p = sub.add_parser("virtual-bus", help="emulate the robot: its AX-18 bus and hub encoder on ptys, driven by the twin (print the ports; run until Ctrl-C)")
     p.add_argument("--morphology", choices=MORPHOLOGIES, default="active")
     p.add_argument("--faults", default="", help="e.g. drop=0.05,corrupt=0.01,heat=2:72,silent=10:2,voltage=11.1,seed=1")
     p.add_argument("--wire-time", action="store_true", help="delay replies by their wire time at the servos' baud")
+    p.add_argument("--link", type=Path, default=None, metavar="DIR", help="make DIR/servos and DIR/encoder links to the ptys and DIR/calibration.toml (see examples/virtual-rig.toml)")
     p.set_defaults(func=run)
 
 
 def run(args: argparse.Namespace) -> int:
     from hilgait.sim_twin.faults import parse_faults
-    from hilgait.sim_twin.virtual_rig import start_rig
+    from hilgait.sim_twin.rehearsal import serve
 
     faults = parse_faults(args.faults)
 
@@ -27,13 +28,5 @@ def run(args: argparse.Namespace) -> int:
         raise KeyboardInterrupt
 
     signal.signal(signal.SIGTERM, on_term)  # stop cleanly on SIGTERM too
-    with start_rig(args.morphology, faults=faults, wire_time=args.wire_time) as rig:
-        print(rig.port, flush=True)
-        n = len(rig.truth().goal_ticks)
-        print(f"virtual bus: {args.morphology}, {n} AX-18As; try `hilgait scan --port {rig.port} --ids 1-6`; Ctrl-C to stop", flush=True)
-        try:
-            while True:
-                time.sleep(1.0)
-        except KeyboardInterrupt:
-            pass
+    serve(args.morphology, faults, args.wire_time, args.link, say=lambda line: print(line, flush=True))
     return 0

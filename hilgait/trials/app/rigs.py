@@ -32,15 +32,15 @@ from hilgait.robot.ports import require_port
 from hilgait.robot.safety import SafetyPolicy
 from hilgait.sim_twin.faults import Faults
 from hilgait.sim_twin.odometry_trial import synthetic_calibration
+from hilgait.sim_twin.rehearsal import ENCODER_COUNTS_PER_LAP, encoder_spec
 from hilgait.sim_twin.synthetic_camera import SyntheticCamera
 from hilgait.sim_twin.twin import TwinRobot
-from hilgait.sim_twin.virtual_rig import AttachmentSpec, RigHandle, start_rig
+from hilgait.sim_twin.virtual_rig import RigHandle, start_rig
 from hilgait.trials.evaluation.rig import RigRobot
 from hilgait.trials.session.config import Config, ConfigError
 
 DRY_RUN_FAULTS = Faults(lost_frames=0.05)  # a dry run's camera drops 5 % of frames unless told otherwise
 
-ENCODER_COUNTS_PER_LAP = 2400.0  # the virtual encoder's (a 600-line quadrature encoder)
 CAMERA_FPS = 30.0
 
 
@@ -130,12 +130,8 @@ def _camera_feed(source: str, cal: Calibration) -> Iterator[CameraFeed]:
 def open_dry_run(morphology_name: str, faults: Faults = DRY_RUN_FAULTS, policy: SafetyPolicy = SafetyPolicy(), camera: bool = True) -> Iterator[Rig]:
     """The hardware path against the twin: real SDK, reader, tracker and filter; virtual servos, encoder and camera."""
     morph = morphology(morphology_name)
-    encoder_spec = AttachmentSpec(
-        "hilgait.sim_twin.virtual_encoder:VirtualEncoder",
-        {"counts_per_lap": ENCODER_COUNTS_PER_LAP, "noise_counts": 0.3, "dropouts": faults.encoder_dropouts, "seed": faults.seed},
-    )
     with contextlib.ExitStack() as stack:
-        handle = stack.enter_context(start_rig(morph.name, faults=faults, attachments=[encoder_spec]))
+        handle = stack.enter_context(start_rig(morph.name, faults=faults, attachments=[encoder_spec(ENCODER_COUNTS_PER_LAP, faults.encoder_dropouts, faults.seed)]))
         encoder = stack.enter_context(HubEncoder(handle.attachments[0]["port"], ENCODER_COUNTS_PER_LAP, morph.hub_radius))
         feed = None
         if camera:

@@ -1,0 +1,46 @@
+"""Rehearse the real session path: `virtual-bus --link DIR` and `evolve --config examples/virtual-rig.toml`."""
+
+from __future__ import annotations
+
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from hilgait.calibration.file import load_calibration
+from hilgait.cli import main
+from hilgait.trials.session.journal import Journal
+
+EXAMPLE = Path(__file__).resolve().parents[1] / "examples" / "virtual-rig.toml"
+
+
+@pytest.mark.realtime
+def test_the_example_config_runs_the_real_evolve_path_on_the_virtual_rig(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.chdir(tmp_path)
+    shutil.copy(EXAMPLE, tmp_path / "rig.toml")
+    rig = subprocess.Popen(
+        [sys.executable, "-m", "hilgait", "virtual-bus", "--morphology", "static", "--link", "virtual-rig"],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env={**os.environ, "PYTHONUNBUFFERED": "1"},
+    )
+    try:
+        deadline = time.monotonic() + 60
+        while not (tmp_path / "virtual-rig" / "calibration.toml").exists():
+            assert rig.poll() is None and time.monotonic() < deadline, rig.stderr.read() if rig.poll() is not None else "rig slow to start"
+            time.sleep(0.1)
+        assert os.path.realpath("virtual-rig/servos").startswith("/dev/pts/") and os.path.realpath("virtual-rig/encoder").startswith("/dev/pts/")
+        assert load_calibration("virtual-rig/calibration.toml").hub.counts_per_lap == 2400.0
+        argv = ["evolve", "--config", "rig.toml", "--pop", "2", "--gens", "1", "--periods", "1", "--warmup", "0", "--rewalk", "0", "--no-live", "--out", "s"]
+        assert main(argv) == 0
+        with Journal.open(tmp_path / "s") as journal:
+            assert journal.count_trials()[0] == 2 and journal.settings.robot == "dynamixel"
+            assert "counts_per_lap" in journal.meta("calibration")
+    finally:
+        rig.send_signal(signal.SIGTERM)
+        rig.wait(timeout=30)
+    assert rig.returncode == 0
+    assert not (tmp_path / "virtual-rig" / "servos").exists()  # the links go with the rig
