@@ -44,3 +44,23 @@ def test_the_example_config_runs_the_real_evolve_path_on_the_virtual_rig(tmp_pat
         rig.wait(timeout=30)
     assert rig.returncode == 0
     assert not (tmp_path / "virtual-rig" / "servos").exists()  # the links go with the rig
+
+
+@pytest.mark.realtime
+def test_ctrl_c_in_a_dry_run_ends_torque_off_with_the_resume_hint_and_no_traceback(tmp_path: Path) -> None:
+    """Ctrl-C reaches the whole foreground process group, the virtual rig's process too: the rig outlives it."""
+    out = tmp_path / "dry"
+    argv = [sys.executable, "-m", "hilgait", "dry-run", "--optimizer", "random", "--pop", "3", "--gens", "1", "--periods", "2", "--warmup", "0", "--rewalk", "0", "--no-live", "--out", str(out)]
+    proc = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True, env={**os.environ, "PYTHONUNBUFFERED": "1"})
+    deadline = time.monotonic() + 120
+    while not (out / "journal.sqlite").exists() and time.monotonic() < deadline and proc.poll() is None:
+        time.sleep(0.2)
+    time.sleep(3.0)  # into a trial
+    os.killpg(proc.pid, signal.SIGINT)  # what the terminal does on Ctrl-C
+    stdout, stderr = proc.communicate(timeout=60)
+    assert proc.returncode == 130, stderr
+    assert "Traceback" not in stderr and "termios" not in stderr, stderr
+    assert f"continue with  hilgait evolve --resume {out}" in stdout
+    assert main(["evolve", "--resume", str(out), "--no-live"]) == 0
+    with Journal.open(out) as journal:
+        assert journal.count_trials()[0] == 3

@@ -24,6 +24,7 @@ import importlib
 import multiprocessing
 import os
 import select
+import signal
 import threading
 import time
 import tty
@@ -329,6 +330,9 @@ class _Rig:
 
 
 def _serve(conn: Any, morph_name: str, jmap_dict: dict, faults: Faults, wire_time: bool, specs: Sequence[AttachmentSpec], q0: list | None) -> None:
+    # The terminal's Ctrl-C goes to the whole foreground process group: the rig must outlive it,
+    # so the session can still switch every servo off before the parent ends the rig.
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
     try:
         rig = _Rig(morph_name, joint_map_from_dict(jmap_dict), faults, wire_time, specs, q0)
     except Exception as exc:  # report, do not hang the parent
