@@ -18,8 +18,8 @@ def simulate(read_s: float, ticks: int = 300, servos: int = 6) -> tuple[list[flo
         clock = max(clock, k * TICK)  # wait for the tick
         writes.append(clock)
         clock += 0.0003
-        positions, telemetry = schedule.next_tick()
-        for i in positions + ([telemetry] if telemetry is not None else []):
+        positions, health = schedule.next_tick()
+        for i in [health, *positions]:
             clock += read_s
             reads[i].append(clock)
     return writes, reads
@@ -40,6 +40,21 @@ def test_the_plan_says_its_rates() -> None:
     slow = plan_reads(BusTiming(0.0003, 0.002), 6, TICK)
     assert slow.positions_per_tick == 4 and slow.position_hz == pytest.approx(4 / 0.06) and slow.worst_position_gap_s == pytest.approx(0.02)
     assert "Hz" in slow.describe()
+    assert slow.telemetry_hz == pytest.approx(100 / 6) and slow.health_gap_s == pytest.approx(0.06)
+    heat, stall = slow.reaction(1.5)
+    assert heat == pytest.approx(0.07) and stall == pytest.approx(1.63)
+    one = plan_reads(BusTiming(0.0003, 0.008), 6, TICK)  # one read a tick: the health read, still every servo every 60 ms
+    assert one.positions_per_tick == 1 and one.worst_position_gap_s == pytest.approx(0.06)
+
+
+def test_the_schedule_reads_health_round_robin_and_positions_around_it() -> None:
+    schedule = ReadSchedule(plan_reads(BusTiming(0.0003, 0.002), 6, TICK))
+    ticks = [schedule.next_tick() for _ in range(6)]
+    assert [h for _, h in ticks] == [0, 1, 2, 3, 4, 5]
+    assert all(h not in p and len(p) == 3 for p, h in ticks)
+    positions, health = schedule.next_tick()
+    schedule.unread(positions[1:])  # the bus was slow: two did not fit
+    assert schedule.next_tick()[0][0] == positions[1]
 
 
 def test_a_bus_at_the_ftdi_default_latency_is_refused_with_the_fix() -> None:
