@@ -25,6 +25,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from typing import Any
 
 from hilgait.errors import UserError
 
@@ -106,7 +107,7 @@ def _names(n_per_leg: int) -> tuple[str, ...]:
     return tuple(f"{side}_{p}" for side in ("left", "right") for p in parts)
 
 
-_FOOT = dict(foot_height=0.04, foot_toe=0.07, foot_heel=0.03, foot_mass=0.03, shank=0.18, shank_mass=0.04 + AX18_MASS_KG)
+_FOOT: dict[str, Any] = dict(foot_height=0.04, foot_toe=0.07, foot_heel=0.03, foot_mass=0.03, shank=0.18, shank_mass=0.04 + AX18_MASS_KG)
 
 NOFOOT = Morphology("nofoot", joint_names=_names(2))
 STATIC = Morphology("static", joint_names=_names(3), **_FOOT)

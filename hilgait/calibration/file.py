@@ -12,6 +12,7 @@ import math
 import tomllib
 from dataclasses import asdict, dataclass, fields, replace
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import tomli_w
@@ -85,7 +86,7 @@ def _unit(where: str, v: object) -> tuple[float, float, float]:
     return u  # type: ignore[return-value]
 
 
-def _section(src: str, data: dict, name: str, cls: type) -> object:
+def _section(src: str, data: dict, name: str, cls: type) -> Any:
     raw = data.get(name)
     if raw is None:
         return None
@@ -114,7 +115,8 @@ def _section(src: str, data: dict, name: str, cls: type) -> object:
             if len(dist) not in (4, 5, 8, 12, 14):
                 raise CalibrationError(f"{w('distortion')} must have 4, 5, 8, 12 or 14 OpenCV coefficients, got {len(dist)}")
             width, height = (int(_num(w(k), raw[k], positive=True)) for k in ("width", "height"))
-            return CameraCal(width, height, matrix, dist, _num(w("rms_px"), raw["rms_px"]), _num(w("latency"), raw.get("latency", 0.0)))
+            rms, latency = _num(w("rms_px"), raw["rms_px"]), _num(w("latency"), raw.get("latency", 0.0))
+            return CameraCal(width, height, matrix, dist, rms, latency)
         if cls is MarkerCal:
             import cv2
 
@@ -127,7 +129,7 @@ def _section(src: str, data: dict, name: str, cls: type) -> object:
             geo = {k: raw.get(k) for k in ("centre", "normal", "zero", "radius")}
             if any(v is not None for v in geo.values()) and any(v is None for v in geo.values()):
                 raise CalibrationError(f"{src}: [marker] needs all of centre, normal, zero, radius or none of them")
-            circle = {}
+            circle: dict[str, Any] = {}
             if geo["centre"] is not None:
                 circle = dict(
                     centre=_vec(w("centre"), geo["centre"], 3), normal=_unit(w("normal"), geo["normal"]),
@@ -224,7 +226,7 @@ def save_calibration(cal: Calibration, path: str | Path) -> None:
         ) from None
 
 
-def update_calibration(path: str | Path, **sections: object) -> Calibration:
+def update_calibration(path: str | Path, **sections: Any) -> Calibration:
     """Replace some sections of the file at ``path`` (created if missing) and write it back."""
     path = Path(path)
     cal = load_calibration(path) if path.exists() else Calibration()

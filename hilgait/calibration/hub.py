@@ -17,7 +17,7 @@ The normal is signed so that the walk in the video turns positively, and angle
 from __future__ import annotations
 
 import math
-from typing import Iterable
+from collections.abc import Iterable
 
 import cv2
 import numpy as np

@@ -2,8 +2,8 @@
 
 from __future__ import annotations
 
+from collections.abc import Iterable
 from pathlib import Path
-from typing import Iterable
 
 import cv2
 import numpy as np
@@ -56,6 +56,7 @@ def calibrate_camera(images: Iterable[np.ndarray], pattern: tuple[int, int] = (9
             "check --pattern and take more views",
         )
     # k3 fixed at 0: a k3 fitted to views that do not reach the corners of the image overfits wildly.
+    assert size is not None  # at least min_views images were read
     rms, K, dist, _, _ = cv2.calibrateCamera(obj, img, size, None, None, flags=cv2.CALIB_FIX_K3)
     return CameraCal(size[0], size[1], tuple(tuple(float(v) for v in row) for row in K), tuple(float(v) for v in dist.ravel()[:5]), float(rms)), len(obj)
 
@@ -72,8 +73,8 @@ def read_images(directory: str | Path) -> list[np.ndarray]:
             f"no images ({', '.join(IMAGE_SUFFIXES)}) in {directory}",
             "put the checkerboard photos there, or try `hilgait synth checkerboards --out DIR`",
         )
-    images = [cv2.imread(str(p), cv2.IMREAD_GRAYSCALE) for p in paths]
-    unreadable = [p.name for p, img in zip(paths, images) if img is None]
+    read = [cv2.imread(str(p), cv2.IMREAD_GRAYSCALE) for p in paths]
+    unreadable = [p.name for p, img in zip(paths, read) if img is None]
     if unreadable:
         raise UserError(f"cannot read {len(unreadable)} image(s) in {directory}: {', '.join(unreadable[:5])}", "remove or re-save them")
-    return images
+    return [np.asarray(img) for img in read if img is not None]

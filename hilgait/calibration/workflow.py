@@ -51,7 +51,10 @@ def hub(out: str, video: str | None, encoder: str | None, laps: float, radius: f
         if not radius > 0:
             raise UserError(f"--radius must be > 0 m, got {radius}")
         hub_cal = replace(hub_cal, path_radius=radius)
-    marker = replace(marker, **{k: v for k, v in (("id", marker_id), ("size", marker_size)) if v is not None})
+    if marker_id is not None:
+        marker = replace(marker, id=marker_id)
+    if marker_size is not None:
+        marker = replace(marker, size=marker_size)
     if video:
         src = VideoSource(video)
         try:
@@ -62,6 +65,7 @@ def hub(out: str, video: str | None, encoder: str | None, laps: float, radius: f
         finally:
             src.close()
         marker = fit_circle(*marker_observations(images, cal.require_camera(), marker), marker)
+        assert marker.radius is not None and marker.rms is not None and marker.centre is not None  # fit_circle sets them
         print(f"marker circle: radius {marker.radius:.4f} m (camera units), fit residual {1000 * marker.rms:.2f} mm, "
               f"centre ({', '.join(f'{v:.3f}' for v in marker.centre)}) m from {len(images)} frames")
     if encoder:

@@ -20,18 +20,24 @@ SETTING_FLAGS = {
 
 def add_backend_flags(p: argparse.ArgumentParser) -> None:
     p.add_argument("--workers", type=int, default=None, help="local worker processes (default: all cores; 1 = serial)")
-    p.add_argument("--ray", nargs="?", const="local", default=None, metavar="ADDRESS", help="evaluate on Ray: a cluster ADDRESS, or a local Ray when no address is given")
+    p.add_argument(
+        "--ray", nargs="?", const="local", default=None, metavar="ADDRESS", help="evaluate on Ray: a cluster ADDRESS, or a local Ray when no address is given",
+    )
 
 
 def add_bo_flags(p: argparse.ArgumentParser) -> None:
     p.add_argument("--budget", type=int, default=None, metavar="TRIALS", help="bo: trials in all (default pop x gens)")
     p.add_argument("--initial", type=int, default=None, metavar="N", help="bo: the initial design's size (default: 2 x genes, or one batch with a prior)")
-    p.add_argument("--prior", choices=["none", "twin"], default=None, help="bo: twin = the GP models the robot's residual from the twin's prediction (default none)")
+    p.add_argument(
+        "--prior", choices=["none", "twin"], default=None, help="bo: twin = the GP models the robot's residual from the twin's prediction (default none)",
+    )
     p.add_argument("--prior-candidates", type=int, default=None, metavar="M", help="bo --prior twin: genomes the twin walks before the session (default 2000)")
 
 
 def add_rewalk_flag(p: argparse.ArgumentParser, default: str) -> None:
-    p.add_argument("--rewalk", type=int, default=None, metavar="K", help=f"at the end, walk the top 3 candidates K more times each (0 = none; default {default})")
+    p.add_argument(
+        "--rewalk", type=int, default=None, metavar="K", help=f"at the end, walk the top 3 candidates K more times each (0 = none; default {default})",
+    )
 
 
 def given_settings(args: argparse.Namespace) -> dict[str, Any]:

@@ -8,7 +8,9 @@ from hilgait.morphology import MORPHOLOGIES
 
 
 def register(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("doctor", help="check the latency timer, servos, limits, voltage, heat and bus speed; print what to fix (exit 1) and what the driver sets itself")
+    p = sub.add_parser(
+        "doctor", help="check the latency timer, servos, limits, voltage, heat and bus speed; print what to fix (exit 1) and what the driver sets itself",
+    )
     p.add_argument("--port", required=True, help="serial port, e.g. /dev/ttyUSB0")
     p.add_argument("--baud", type=int, default=1_000_000)
     p.add_argument("--morphology", choices=MORPHOLOGIES, default="active")

@@ -39,7 +39,7 @@ class Optimizer(Protocol):
 
 def rng_state(rng: np.random.Generator) -> dict[str, Any]:
     """The bit generator state of ``rng`` (JSON-able: ints and strings)."""
-    return rng.bit_generator.state
+    return dict(rng.bit_generator.state)
 
 
 def rng_from_state(state: dict[str, Any]) -> np.random.Generator:

@@ -29,7 +29,9 @@ class CMAES:
     kind = "cmaes"
     accepts_infeasible = False  # a failed genome is told the score of a standing robot
 
-    def __init__(self, dim: int, rng: np.random.Generator, pop: int | None = None, generations: int = 50, sigma0: float = 0.25, x0: np.ndarray | None = None) -> None:
+    def __init__(
+        self, dim: int, rng: np.random.Generator, pop: int | None = None, generations: int = 50, sigma0: float = 0.25, x0: np.ndarray | None = None,
+    ) -> None:
         if generations < 1:
             raise ValueError(f"generations must be >= 1, got {generations}")
         if pop is not None and pop < 2:
@@ -126,7 +128,10 @@ class CMAES:
     @classmethod
     def from_state(cls, state: dict[str, Any]) -> CMAES:
         check_state(state, cls.kind)
-        es = cls(int(state["dim"]), rng_from_state(state["rng0"]), pop=int(state["pop"]), generations=int(state["generations"]), sigma0=float(state["sigma0"]), x0=np.array(state["x0"], dtype=float))
+        es = cls(
+            int(state["dim"]), rng_from_state(state["rng0"]), pop=int(state["pop"]), generations=int(state["generations"]),
+            sigma0=float(state["sigma0"]), x0=np.array(state["x0"], dtype=float),
+        )
         injected = {int(g): [[float(x) for x in row] for row in v] for g, v in state.get("injected", {}).items()}
         es.injected = injected
         for g, f in enumerate(state["history"]):

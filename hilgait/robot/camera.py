@@ -110,7 +110,7 @@ class MarkerTracker:
         self.camera, self.marker = camera, marker
         self.K, self.dist = camera.K, camera.dist
         self.centre, self.normal, self.zero = (np.array(v, dtype=float) for v in (marker.centre, marker.normal, marker.zero))
-        self.radius = float(marker.radius)
+        self.radius = float(marker.radius or 0.0)
         self.sigma_px, self.min_confidence, self.roi_scale = sigma_px, min_confidence, roi_scale
         self._detector = aruco_detector(marker.dictionary)
         self._last: np.ndarray | None = None  # corners in the last frame

@@ -16,7 +16,7 @@ import numpy as np
 class CameraCal:
     width: int
     height: int
-    matrix: tuple[tuple[float, float, float], ...]  # 3x3 intrinsics, px
+    matrix: tuple[tuple[float, ...], ...]  # 3x3 intrinsics, px
     distortion: tuple[float, ...]  # OpenCV k1 k2 p1 p2 k3
     rms_px: float  # reprojection error of the checkerboard fit
     latency: float = 0.0  # s, exposure to frame delivery (live cameras)
@@ -35,8 +35,8 @@ class MarkerCal:
     dictionary: str = "DICT_4X4_50"
     id: int = 0
     size: float = 0.10  # m, black square side
-    centre: tuple[float, float, float] | None = None  # m, circle centre in the camera frame
-    normal: tuple[float, float, float] | None = None  # unit hub axis; forward walking turns positively about it
-    zero: tuple[float, float, float] | None = None  # unit, in the circle plane: direction of angle 0
+    centre: tuple[float, ...] | None = None  # m, circle centre in the camera frame
+    normal: tuple[float, ...] | None = None  # unit hub axis; forward walking turns positively about it
+    zero: tuple[float, ...] | None = None  # unit, in the circle plane: direction of angle 0
     radius: float | None = None  # m, the marker's circle radius
     rms: float | None = None  # m, radial residual of the circle fit

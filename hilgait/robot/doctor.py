@@ -86,11 +86,14 @@ def diagnose(port: str, baud: int, morph_name: str, joint_map: str | None) -> tu
         if s.model != 18:
             findings.append(Finding(f"servo {i} ({name}): model {s.model}, expected an AX-18A (18)", True))
         if s.return_delay_us:
-            findings.append(Finding(f"servo {i} ({name}): return delay {s.return_delay_us} us; the driver sets it to 0 on start (4.2 -> 1.2 ms per bus cycle)", False))
+            note = f"servo {i} ({name}): return delay {s.return_delay_us} us; the driver sets it to 0 on start (4.2 -> 1.2 ms per bus cycle)"
+            findings.append(Finding(note, False))
         if (s.cw_limit, s.ccw_limit) != (cw[k], ccw[k]):
-            findings.append(Finding(f"servo {i} ({name}): angle limits {s.cw_limit}..{s.ccw_limit} ticks, joint map says {cw[k]}..{ccw[k]}; the driver writes them on start", False))
+            note = f"servo {i} ({name}): angle limits {s.cw_limit}..{s.ccw_limit} ticks, joint map says {cw[k]}..{ccw[k]}; the driver writes them on start"
+            findings.append(Finding(note, False))
         if s.temperature_c > policy.start_max_c:
-            findings.append(Finding(f"servo {i} ({name}): {s.temperature_c:.0f} C, above {policy.start_max_c:.0f} C: let it cool to {policy.cool_c:.0f} C", True))
+            hot = f"servo {i} ({name}): {s.temperature_c:.0f} C, above {policy.start_max_c:.0f} C: let it cool to {policy.cool_c:.0f} C"
+            findings.append(Finding(hot, True))
         lo, hi = policy.start_volts
         if not lo <= s.voltage_v <= hi:
             findings.append(Finding(f"servo {i} ({name}): supply {s.voltage_v:.1f} V outside {lo}-{hi} V: charge or replace the battery", True))

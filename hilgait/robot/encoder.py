@@ -27,8 +27,8 @@ from __future__ import annotations
 
 import math
 import re
+from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Callable
 
 import serial
 
@@ -161,6 +161,8 @@ class HubEncoder:
 
     def _drop(self, exc: Exception) -> None:
         self.stats.errors.append(f"read {self.port}: {exc}")
+        if self._serial is None:
+            return
         try:
             self._serial.close()
         except (serial.SerialException, OSError):
@@ -192,7 +194,7 @@ class HubEncoder:
     def poll(self) -> list[EncoderSample]:
         """Every new sample since the last call, oldest first (never blocks)."""
         now = self._clock.now()
-        if not self._ensure_open(now):
+        if not self._ensure_open(now) or self._serial is None:
             return []
         try:
             data = self._serial.read(max(self._serial.in_waiting, 1))

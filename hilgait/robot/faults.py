@@ -39,7 +39,7 @@ class ServoFault(RobotError):
     def __init__(self, servo_id: int, bits: int) -> None:
         self.id = servo_id
         self.bits = ErrorBits(bits & 0x7F)
-        names = [b.name.lower() for b in ErrorBits if b in self.bits]
+        names = [str(b.name).lower() for b in ErrorBits if b in self.bits]
         fixes = "; ".join(_FIXES[b] for b in ErrorBits if b in self.bits)
         super().__init__(f"servo {servo_id} reports {', '.join(names) or 'no error'} (0x{int(self.bits):02x}): {fixes}")
 

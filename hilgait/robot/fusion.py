@@ -26,8 +26,9 @@ for any latency up to ``lag``; older stragglers are dropped and counted.
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass, field
-from typing import Protocol, Sequence
+from typing import Protocol
 
 import numpy as np
 from filterpy.kalman import KalmanFilter
@@ -87,7 +88,10 @@ def transition(dt: float, q: float, q_b: float) -> tuple[np.ndarray, np.ndarray]
 class HubFilter:
     """The filter alone: feed ``Measurement``s in time order, ask for the estimate at any later time."""
 
-    def __init__(self, path_radius: float = 0.55, accel_psd: float = 2.0, offset_psd: float = 1e-8, rate_sigma0: float = 2.0, gate: float = GATE_D2, reanchor_after: int = 15) -> None:
+    def __init__(
+        self, path_radius: float = 0.55, accel_psd: float = 2.0, offset_psd: float = 1e-8, rate_sigma0: float = 2.0,
+        gate: float = GATE_D2, reanchor_after: int = 15,
+    ) -> None:
         if not path_radius > 0 or not accel_psd > 0 or offset_psd < 0 or not gate > 0:
             raise ValueError("need path_radius > 0, accel_psd > 0, offset_psd >= 0, gate > 0")
         self.path_radius = path_radius
@@ -197,7 +201,10 @@ class FusedOdometer:
     ``stale_s``: a trial must not be scored from a prediction alone.
     """
 
-    def __init__(self, encoder: EncoderStream | None = None, camera: CameraStream | None = None, hub_filter: HubFilter | None = None, clock: Clock | None = None, lag: float = 0.1, stale_s: float = 0.5) -> None:
+    def __init__(
+        self, encoder: EncoderStream | None = None, camera: CameraStream | None = None, hub_filter: HubFilter | None = None,
+        clock: Clock | None = None, lag: float = 0.1, stale_s: float = 0.5,
+    ) -> None:
         if encoder is None and camera is None:
             raise ValueError("a fused odometer needs an encoder, a camera, or both")
         self.encoder, self.camera = encoder, camera
@@ -226,6 +233,7 @@ class FusedOdometer:
                 self._last_accepted = max(self._last_accepted, self._pending[k].t)
             k += 1
         self._pending = self._pending[k:]
+        est: HubEstimate | None
         if self._pending:
             snap = f.snapshot()
             for m in self._pending:

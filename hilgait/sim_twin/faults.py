@@ -1,7 +1,8 @@
 """What a virtual rig injects, in one spec: bus faults (virtual AX-18s), encoder dropouts and lost camera frames.
 
-The virtual bus reads ``drop``, ``corrupt``, ``heat``, ``silent`` and
-``voltage``; the virtual encoder ``encoder_dropouts``; the synthetic camera
+The virtual bus reads ``drop``, ``corrupt``, ``heat``, ``silent``,
+``voltage`` and ``usb_latency_ms`` (not a fault: the time a USB adapter adds
+to every reply, 1-2 ms at a 1 ms latency timer, ~16 ms at the FTDI default); the virtual encoder ``encoder_dropouts``; the synthetic camera
 ``lost_frames``. A dry run stores the whole spec in its journal (JSON), so a
 resumed dry run injects the same faults.
 """
@@ -14,7 +15,7 @@ from typing import Any
 from hilgait.errors import UserError
 
 SYNTAX = (
-    "drop=F, corrupt=F, heat=SERVO:C, silent=AT:FOR, voltage=V, encoder_dropout=AT:FOR (may repeat), lost_frames=F, seed=N (comma-separated)"
+    "drop=F, corrupt=F, heat=SERVO:C, silent=AT:FOR, voltage=V, encoder_dropout=AT:FOR (may repeat), lost_frames=F, usb_latency_ms=MS, seed=N (comma-separated)"
 )
 
 
@@ -34,6 +35,7 @@ class Faults:
     encoder_dropouts: tuple[tuple[float, float], ...] = ()  # (at s, for s) silent periods of the encoder
     lost_frames: float = 0.0  # fraction of camera frames dropped
     seed: int = 0
+    usb_latency_ms: float = 0.0  # ms the USB adapter adds to every reply, on top of the wire time
 
     def __post_init__(self) -> None:
         for name in ("drop", "corrupt", "lost_frames"):
@@ -41,6 +43,8 @@ class Faults:
                 raise FaultsError(f"--faults {name}={getattr(self, name)}: a fraction in [0, 1]")
         if not self.voltage > 0:
             raise FaultsError(f"--faults voltage={self.voltage}: volts > 0")
+        if not 0.0 <= self.usb_latency_ms <= 100.0:
+            raise FaultsError(f"--usb-latency-ms {self.usb_latency_ms:g}: ms in [0, 100]")
 
     def check_servos(self, n: int) -> None:
         """Refuse a ``heat`` index that is not one of the rig's ``n`` servos."""
@@ -54,7 +58,9 @@ class Faults:
     def from_dict(cls, d: dict[str, Any]) -> Faults:
         """The JSON form (lists for tuples) back into ``Faults``."""
         known = {f.name for f in fields(cls)}
-        fix: dict[str, Any] = {k: (tuple(tuple(x) for x in v) if k == "encoder_dropouts" else tuple(v)) if isinstance(v, list) else v for k, v in d.items() if k in known}
+        fix: dict[str, Any] = {
+            k: (tuple(tuple(x) for x in v) if k == "encoder_dropouts" else tuple(v)) if isinstance(v, list) else v for k, v in d.items() if k in known
+        }
         return cls(**fix)
 
 
@@ -69,7 +75,7 @@ def parse_faults(text: str, defaults: Faults = Faults()) -> Faults:
     for item in filter(None, (x.strip() for x in text.split(","))):
         key, _, value = item.partition("=")
         try:
-            if key in ("drop", "corrupt", "voltage", "lost_frames"):
+            if key in ("drop", "corrupt", "voltage", "lost_frames", "usb_latency_ms"):
                 f[key] = float(value)
             elif key == "seed":
                 f[key] = int(value)

@@ -10,6 +10,7 @@ distance error is the odometer's alone.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 
@@ -33,7 +34,7 @@ def synthetic_calibration(camera: Pinhole = Pinhole(), seed: int = 11) -> tuple[
     """Known intrinsics and a marker circle fitted, as a user would, from a synthetic 1.1-lap video."""
     cam = CameraCal(camera.size[0], camera.size[1], tuple(tuple(r) for r in camera.K.tolist()), (0.0,) * 5, 0.0)
     t, yaw, pitch = lap_track(1.1, seed=seed)
-    frames = [f.image for f in iter(SyntheticCamera(track_truth(t, yaw, pitch), camera=camera, drop=0.0, seed=seed).read, None)]
+    frames = [f.image for f in iter(SyntheticCamera(track_truth(t, yaw, pitch), camera=camera, drop=0.0, seed=seed).read, None) if f.image is not None]
     return cam, fit_circle(*marker_observations(frames, cam, MarkerCal()))
 
 
@@ -75,7 +76,8 @@ class _Split:
     """One measurement stream read by several filters, each through its own ``_View``."""
 
     def __init__(self, src, n: int, sigma_angle: float = 0.0) -> None:
-        self.src, self.bufs, self.sigma_angle = src, [[] for _ in range(n)], sigma_angle
+        self.src, self.sigma_angle = src, sigma_angle
+        self.bufs: list[list[Any]] = [[] for _ in range(n)]
 
 
 class _View:
@@ -149,7 +151,7 @@ def odometry_trial(
         clock.sleep_until(0.2)  # sensors warm up before the trial starts
         tee = _Tee(fused, {"encoder": enc_only, "camera": cam_only}, twin.odometer)
         with twin:
-            res = run_trial(_Rig(twin, clock), tee, genome, config)
+            res = run_trial(_Rig(twin, clock), tee, genome, config)  # type: ignore[arg-type]  # torque is the twin's (the with above)
         n = config.ticks_per_period
         s, e = config.warmup_periods * n, (config.warmup_periods + config.periods) * n
         dist = {k: v[e] - v[s] for k, v in tee.records.items()}

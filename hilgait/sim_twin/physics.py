@@ -27,6 +27,7 @@ are refused with the key named)::
 
 from __future__ import annotations
 
+import json
 import math
 import tomllib
 from dataclasses import asdict, dataclass, field, fields, replace
@@ -135,7 +136,7 @@ class TwinPhysics:
     def __post_init__(self) -> None:
         check_physics(self)
 
-    def with_values(self, **dotted: float | str) -> TwinPhysics:
+    def with_values(self, **dotted: Any) -> TwinPhysics:
         """These physics with ``{"ax18.latency_s": 0.004, "servo": "ax18", ...}`` replaced (what a fit varies)."""
         out = self
         for key, value in dotted.items():
@@ -162,6 +163,7 @@ RANGES: dict[str, tuple[float, float]] = {
     "servo_model.armature_kg_m2": (0.0, 0.1), "servo_model.damping_nm_s": (0.0, 5.0),
     "noise.position_ticks": (0.0, 20.0),
     "variation.ground_friction": (0.0, 1.0), "variation.hub_friction": (0.0, 2.0), "variation.servo_warmth": (0.0, 0.5),
+    "variation.seed": (0, 2**63 - 1),
 }
 
 
@@ -232,3 +234,36 @@ def save_physics(physics: TwinPhysics, path: str | Path) -> None:
     text = "# hilgait twin physics (see docs/twin.md)\n" + tomli_w.dumps(physics.to_dict())
     parse_physics(tomllib.loads(text), str(path))
     write_atomic(path, text)
+
+
+def physics_setting(physics: TwinPhysics) -> dict[str, Any]:
+    """The physics as a session stores it (``SessionSettings.twin_physics``, JSON): {} for the default twin,
+    else ``to_dict()`` made JSON-exact (a TOML date in ``[fit]`` becomes its text), so a file and its stored copy compare equal."""
+    if physics == TwinPhysics():
+        return {}
+    return json.loads(json.dumps(physics.to_dict(), sort_keys=True, default=str))
+
+
+def physics_from_setting(stored: dict[str, Any], source: str = "the session's twin physics") -> TwinPhysics:
+    """The physics a session stored (``physics_setting``); {} is the default twin; validated like a file."""
+    return TwinPhysics() if not stored else parse_physics(stored, source)
+
+
+def is_varying(physics: TwinPhysics) -> bool:
+    """True for a "reality" physics whose trials differ (per-trial variation or reading noise)."""
+    v = physics.variation
+    return bool(v.ground_friction or v.hub_friction or v.servo_warmth or physics.noise.position_ticks)
+
+
+def describe_physics(physics: TwinPhysics) -> str:
+    """One line: the servo law and what differs from the default twin."""
+    base = TwinPhysics()
+    diffs = []
+    for section in ("stiff", "ax18", "masses", "contact", "hub", "servo_model", "noise", "variation"):
+        if section in ("stiff", "ax18") and physics.servo != section:
+            continue
+        for f in fields(getattr(physics, section)):
+            v, d = getattr(getattr(physics, section), f.name), getattr(getattr(base, section), f.name)
+            if v != d:
+                diffs.append(f"{section}.{f.name}={v:g}")
+    return f"{physics.servo} servo law" + (f", {', '.join(diffs)}" if diffs else ", default constants")

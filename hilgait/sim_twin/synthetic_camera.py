@@ -16,9 +16,10 @@ Also: ``checkerboard_images`` (calibration targets at random poses) and
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Callable
+from typing import Any
 
 import cv2
 import numpy as np
@@ -107,7 +108,10 @@ class SyntheticCamera:
     dropped with probability ``drop`` (returned as ``Frame(t, None)``).
     """
 
-    def __init__(self, truth: Truth, camera: Pinhole = Pinhole(), scene: Scene = Scene(), noise: float = 3.0, blur: float = 0.7, exposure: float = 0.02, drop: float = 0.05, seed: int = 0) -> None:
+    def __init__(
+        self, truth: Truth, camera: Pinhole = Pinhole(), scene: Scene = Scene(), noise: float = 3.0, blur: float = 0.7, exposure: float = 0.02,
+        drop: float = 0.05, seed: int = 0,
+    ) -> None:
         self.truth, self.camera, self.scene = truth, camera, scene
         self.noise, self.blur, self.exposure, self.drop = noise, blur, exposure, drop
         self._rng = np.random.default_rng(seed)
@@ -137,7 +141,7 @@ class SyntheticCamera:
             self._gain = self._rng.uniform(0.7, 1.3)
         self._gain = min(max(self._gain, 0.5), 1.6)
         noise = np.empty(img.shape, np.int16)
-        cv2.randn(noise, 0, self.noise)
+        cv2.randn(noise, 0, self.noise)  # type: ignore[call-overload]  # the stubs miss the scalar mean/stddev form
         out = cv2.addWeighted(img, self._gain, img, 0.0, 0.0, dtype=cv2.CV_16S)
         return np.clip(out + noise, 0, 255).astype(np.uint8)
 
@@ -162,25 +166,26 @@ def intrinsics_dict(camera: Pinhole) -> dict:
     return {"width": camera.size[0], "height": camera.size[1], "matrix": camera.K.tolist(), "distortion": [0.0] * 5}
 
 
-def checkerboard_images(n: int = 15, pattern: tuple[int, int] = (9, 6), square: float = 0.025, camera: Pinhole = Pinhole(), noise: float = 2.0, blur: float = 0.6, seed: int = 0) -> list[np.ndarray]:
+def checkerboard_images(
+    n: int = 15, pattern: tuple[int, int] = (9, 6), square: float = 0.025, camera: Pinhole = Pinhole(), noise: float = 2.0, blur: float = 0.6, seed: int = 0,
+) -> list[np.ndarray]:
     """``n`` grey images of a checkerboard (``pattern`` inner corners, ``square`` m) at random poses 0.5-0.9 m away."""
     rng = np.random.default_rng(seed)
     cols, rows = pattern[0] + 1, pattern[1] + 1
     cell = 24
-    board = np.kron((np.indices((rows, cols)).sum(axis=0) % 2 == 0), np.ones((cell, cell))).astype(np.uint8) * 255
-    board = 255 - board  # black first square
-    board = cv2.copyMakeBorder(board, cell, cell, cell, cell, cv2.BORDER_CONSTANT, value=255)
+    squares: np.ndarray = np.kron((np.indices((rows, cols)).sum(axis=0) % 2 == 0), np.ones((cell, cell))).astype(np.uint8) * 255
+    board: np.ndarray = cv2.copyMakeBorder(255 - squares, cell, cell, cell, cell, cv2.BORDER_CONSTANT, value=255)  # black first square
     bh, bw = board.shape
     S = np.array([[square / cell, 0, -bw * square / cell / 2], [0, square / cell, -bh * square / cell / 2], [0, 0, 1]])
     w, h = camera.size
-    images = []
+    images: list[np.ndarray] = []
     while len(images) < n:
         rvec = rng.uniform([-0.6, -0.6, -0.5], [0.6, 0.6, 0.5])
         R, _ = cv2.Rodrigues(rvec)
         z = rng.uniform(0.5, 0.9)
         t = np.array([rng.uniform(-0.15, 0.15) * z, rng.uniform(-0.1, 0.1) * z, z])
         H = camera.K @ np.column_stack([R[:, 0], R[:, 1], t]) @ S
-        img = np.full((h, w), 90, np.uint8)
+        img: np.ndarray = np.full((h, w), 90, np.uint8)
         img = cv2.warpPerspective(board, H, (w, h), dst=img, borderMode=cv2.BORDER_TRANSPARENT)
         corners = cv2.perspectiveTransform(np.array([[[0, 0], [bw, 0], [bw, bh], [0, bh]]], np.float32), H)[0]
         if (corners < 5).any() or (corners[:, 0] > w - 5).any() or (corners[:, 1] > h - 5).any():
@@ -202,11 +207,11 @@ def lap_track(laps: float = 2.0, speed: float = 0.5, fps: float = 30.0, radius: 
     return t, yaw, pitch
 
 
-def write_video(path: str | Path, t: np.ndarray, yaw: np.ndarray, pitch: np.ndarray, fps: float = 30.0, **camera_kw: object) -> int:
+def write_video(path: str | Path, t: np.ndarray, yaw: np.ndarray, pitch: np.ndarray, fps: float = 30.0, **camera_kw: Any) -> int:
     """Write the synthetic recording of a track as MJPG; dropped frames are written black. Returns frames written."""
     cam = SyntheticCamera(track_truth(t, yaw, pitch), **camera_kw)
     w, h = cam.camera.size
-    writer = cv2.VideoWriter(str(path), cv2.VideoWriter_fourcc(*"MJPG"), fps, (w, h), isColor=False)
+    writer = cv2.VideoWriter(str(path), cv2.VideoWriter.fourcc(*"MJPG"), fps, (w, h), isColor=False)
     if not writer.isOpened():
         raise UserError(f"cannot write video {path}", "give an --out in a directory that exists and you may write to")
     n = 0

@@ -159,10 +159,16 @@ def run(folder: Path, cfg: Config, opener: RigOpener, live: bool, create: Callab
         raise
     print(f"stopped: {'; '.join(opt.stop())}; {valid} valid and {invalid} invalid trials")
     if best is not None:
-        print(f"best single trial: fitness {best['fitness']:.2f} (distance {best['distance']:.3f} m, speed {best['speed']:.3f} m/s) at generation {best['generation']}")
+        print(
+            f"best single trial: fitness {best['fitness']:.2f} (distance {best['distance']:.3f} m, speed {best['speed']:.3f} m/s)"
+            f" at generation {best['generation']}"
+        )
     for k, c in enumerate(rewalked):
         label = "best gait (re-walked)" if k == 0 else "candidate"
-        print(f"{label}: speed {c['speed_mean']:.3f} +/- {c['speed_std']:.3f} m/s, fitness {c['fitness_mean']:.2f} +/- {c['fitness_std']:.2f} over {c['walks']} walks")
+        print(
+            f"{label}: speed {c['speed_mean']:.3f} +/- {c['speed_std']:.3f} m/s, fitness {c['fitness_mean']:.2f} +/- {c['fitness_std']:.2f}"
+            f" over {c['walks']} walks"
+        )
     print(f"session folder: {folder}")
     print(f"report: hilgait report {folder}")
     return 0
@@ -191,7 +197,9 @@ def _calibration_text(cfg: Config) -> str:
     try:
         return Path(cfg.rig.calibration).read_text(encoding="utf-8")
     except OSError as exc:
-        raise UserError(f"[rig].calibration: cannot read {cfg.rig.calibration!r} ({exc.strerror})", "fix the path, or run `hilgait calibrate` to make the file") from None
+        raise UserError(
+            f"[rig].calibration: cannot read {cfg.rig.calibration!r} ({exc.strerror})", "fix the path, or run `hilgait calibrate` to make the file",
+        ) from None
 
 
 def _export_quietly(journal: Journal) -> None:

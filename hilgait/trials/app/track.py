@@ -27,17 +27,19 @@ def track(
     radius = cal.hub.path_radius
     clock = WallClock()
     offline = video is not None and encoder_port is None  # a recording alone: as fast as it decodes
-    feed = encoder = None
-    if video is not None or camera_index is not None:
+    feed: CameraFeed | None = None
+    encoder: HubEncoder | None = None
+    source_name: str | int | None = video if video is not None else camera_index
+    if source_name is not None:
         camera = cal.require_camera()
         marker = cal.require_circle()
         t0 = 0.0 if offline else clock.now()
-        source = VideoSource(video if video is not None else camera_index, t0=t0, latency=camera.latency, clock=clock)
+        source = VideoSource(source_name, t0=t0, latency=camera.latency, clock=clock)
         feed = CameraFeed(MarkerTracker(camera, marker), source, path_radius=radius, clock=clock)
     if encoder_port is not None:
         encoder = HubEncoder(encoder_port, cal.require_counts(), radius, clock=clock)
-    rows = []
-    if offline:
+    rows: list[tuple[float, ...]] = []
+    if offline and feed is not None:
         last = {"t": 0.0}
 
         class FrameClock:

@@ -243,7 +243,9 @@ class RigEvaluator:
 
     def _rest(self, tel: Telemetry) -> Telemetry:
         hot = int(np.argmax(tel.temperature_c))
-        self.view.event(f"resting (torque off): servo {tel.ids[hot]} at {tel.temperature_c[hot]:.0f} C, waiting until every servo is at {self.policy.cool_c:.0f} C")
+        self.view.event(
+            f"resting (torque off): servo {tel.ids[hot]} at {tel.temperature_c[hot]:.0f} C, waiting until every servo is at {self.policy.cool_c:.0f} C"
+        )
         while not cool_enough(tel, self.policy):
             hot = int(np.argmax(tel.temperature_c))
             self.view.status = f"resting: servo {tel.ids[hot]} at {tel.temperature_c[hot]:.0f} C, waiting for {self.policy.cool_c:.0f} C"

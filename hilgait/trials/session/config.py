@@ -1,12 +1,13 @@
 """The rig and session config file (TOML), validated with errors that name the field.
 
-Three tables, every key optional (defaults are what a first session on the
+Four tables, every key optional (defaults are what a first session on the
 rig wants); unknown keys are errors, so a typo never silently falls back to a
 default::
 
     [rig]       # where the robot is and how to talk to it (and which robot and morphology)
     [safety]    # thermal, voltage and load limits: the driver's ``SafetyPolicy``
     [session]   # optimizer, budget and trial settings: ``SessionSettings``
+    [twin]      # file = "twin.toml": the twin's physics (``hilgait twin fit`` writes it); empty = the default twin
 
 ``[rig]``'s ``robot`` and ``morphology`` keys are the session's settings of
 those names (one schema: ``SessionSettings``); the file keeps them in
@@ -28,7 +29,7 @@ from hilgait.robot.safety import SafetyPolicy
 from hilgait.trials.session.settings import SessionSettings, on_robot_defaults
 
 RIG_SETTINGS = ("robot", "morphology")  # session settings written in the [rig] table
-NOT_IN_FILES = ("seed_genomes",)  # session settings a config file cannot set (derived from seed_from)
+NOT_IN_FILES = ("seed_genomes", "twin_physics")  # session settings a config file cannot set (from seed_from, from [twin].file)
 
 
 class ConfigError(UserError):
@@ -51,6 +52,14 @@ class RigConfig:
         if self.baud not in ax18.BAUD_REGISTER:
             raise UserError(f"baud: {self.baud} is not an AX-18 rate; choose one of {', '.join(str(b) for b in sorted(ax18.BAUD_REGISTER, reverse=True))}")
         _positive("reply_margin_ms", self.reply_margin_ms)
+
+
+@dataclass(frozen=True)
+class TwinConfig:
+    """Which twin the session's predictions, prior and twin trials use: a physics file (read when the session starts;
+    the session stores the physics itself, so resume never reads it again)."""
+
+    file: str = ""  # twin physics TOML (docs/twin.md); empty = the default twin
 
 
 def check_safety(policy: SafetyPolicy) -> None:
@@ -76,6 +85,7 @@ class Config:
     rig: RigConfig = field(default_factory=RigConfig)
     safety: SafetyPolicy = field(default_factory=SafetyPolicy)
     session: SessionSettings = field(default_factory=on_robot_defaults)
+    twin: TwinConfig = field(default_factory=TwinConfig)
 
     def to_dict(self) -> dict[str, Any]:
         """The TOML-shaped dict ``parse_config`` reads back (``[rig]`` holding robot and morphology)."""
@@ -84,12 +94,13 @@ class Config:
         for k in NOT_IN_FILES:
             session.pop(k)
         safety = {k: list(v) if isinstance(v, tuple) else v for k, v in asdict(self.safety).items()}
-        return {"rig": rig, "safety": safety, "session": session}
+        return {"rig": rig, "safety": safety, "session": session, "twin": asdict(self.twin)}
 
     def rig_dict(self) -> dict[str, Any]:
-        """What the journal stores beside the settings: ``[rig]`` and ``[safety]`` (the settings are stored once, apart)."""
+        """What the journal stores beside the settings: ``[rig]``, ``[safety]`` and ``[twin]`` (the settings, with the
+        twin's physics itself, are stored once, apart)."""
         d = self.to_dict()
-        return {"rig": {k: v for k, v in d["rig"].items() if k not in RIG_SETTINGS}, "safety": d["safety"]}
+        return {"rig": {k: v for k, v in d["rig"].items() if k not in RIG_SETTINGS}, "safety": d["safety"], "twin": d["twin"]}
 
 
 def _positive(name: str, value: float) -> None:
@@ -152,10 +163,10 @@ def _checked_rig(**values: Any) -> RigConfig:
 
 def parse_config(data: dict[str, Any], source: str = "config", base: SessionSettings | None = None) -> Config:
     """Validate TOML data (already parsed) into a ``Config``; settings not given come from ``base`` (default: the rig's)."""
-    tables = ("rig", "safety", "session")
+    tables = ("rig", "safety", "session", "twin")
     unknown = sorted(set(data) - set(tables))
     if unknown:
-        raise ConfigError(f"{source}: unknown table [{unknown[0]}]; known tables: [rig], [safety], [session]")
+        raise ConfigError(f"{source}: unknown table [{unknown[0]}]; known tables: [rig], [safety], [session], [twin]")
     settings = {f.name for f in fields(SessionSettings)}
     rig_keys = {f.name for f in fields(RigConfig)} | set(RIG_SETTINGS)
     rig_values = _table(_RigFile, data.get("rig", {}), f"{source}: [rig]", rig_keys)
@@ -169,6 +180,7 @@ def parse_config(data: dict[str, Any], source: str = "config", base: SessionSett
         rig=_build(_checked_rig, rig_values, f"{source}: [rig]"),
         safety=_build(_checked_safety, _table(SafetyPolicy, data.get("safety", {}), f"{source}: [safety]"), f"{source}: [safety]"),
         session=_build(base.with_values, session_values, f"{source}: [session]"),
+        twin=_build(TwinConfig, _table(TwinConfig, data.get("twin", {}), f"{source}: [twin]"), f"{source}: [twin]"),
     )
 
 

@@ -16,8 +16,11 @@ Tables:
 
 Trials and checks carry an ``extra`` JSON object: what the on-robot runner
 measured besides the score (distance uncertainty, peak temperature, lowest
-voltage, control-tick lateness), and an invalid one its ``Invalid`` kind
-(column ``invalid``) beside the free-text ``reason``.
+voltage, control-tick lateness, the twin's predicted speed), and an invalid one its ``Invalid`` kind
+(column ``invalid``) beside the free-text ``reason``. A trial's per-tick log
+(``Outcome.log``) is a sidecar file beside the journal, ``logs/trial-<id>.npz``
+(``logs/check-<id>.npz`` for checks), named in ``extra["log"]``: the journal
+stays small, its queries as fast (benchmarks/journal_queries.py).
 
 Schema versions (SQLite's ``user_version``): 1 = the first (no ``invalid``
 column; the settings lacked the rig-only session settings, kept in the
@@ -35,6 +38,7 @@ pickled; ``export`` writes the human-readable files.
 from __future__ import annotations
 
 import csv
+import hashlib
 import json
 import os
 import sqlite3
@@ -46,6 +50,7 @@ import numpy as np
 
 from hilgait.errors import UserError
 from hilgait.trials.session.settings import SessionSettings, SettingsError, setting_names
+from hilgait.trials.trial.log import TrialRecord, save_npz
 from hilgait.trials.trial.outcome import Invalid, Outcome
 from hilgait.trials.trial.result import TrialResult
 
@@ -80,7 +85,10 @@ class JournalError(UserError):
 def generation_stats(fitness: np.ndarray) -> dict[str, float]:
     """mean, std (population, ddof=0), best, min and median of one generation's fitness."""
     f = np.asarray(fitness, dtype=float)
-    return {"n": len(f), "best": float(f.max()), "mean": float(f.mean()), "std": float(f.std()), "min": float(f.min()), "median": float(np.median(f)), "best_slot": int(np.argmax(f))}
+    return {
+        "n": len(f), "best": float(f.max()), "mean": float(f.mean()), "std": float(f.std()), "min": float(f.min()), "median": float(np.median(f)),
+        "best_slot": int(np.argmax(f)),
+    }
 
 
 class Journal:
@@ -182,7 +190,7 @@ class Journal:
             values = [getattr(result, k) for k in RESULT_FIELDS]
             values[-1] = json.dumps(list(values[-1]))
         with self._db:
-            self._db.execute(
+            cur = self._db.execute(
                 "INSERT INTO trials (generation, slot, genome, fitness, distance, speed, joint_travel, clamped, period_distance, valid, reason, wall_time,"
                 " extra, invalid, failed) VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
                 (
@@ -190,6 +198,7 @@ class Journal:
                     _kind(outcome), int(failed),
                 ),
             )
+            self._save_log("trials", cur.lastrowid, outcome, genome, {"generation": generation, "slot": slot})
 
     def put_meta(self, key: str, value: Any) -> None:
         with self._db:
@@ -205,11 +214,55 @@ class Journal:
         r = outcome.result if outcome.valid else None
         fit, dist, speed = (None, None, None) if r is None else (r.fitness, r.distance, r.speed)
         with self._db:
-            self._db.execute(
+            cur = self._db.execute(
                 "INSERT INTO checks (generation, kind, after_trial, genome, fitness, distance, speed, valid, reason, wall_time, extra, invalid)"
                 " VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
-                (generation, kind, last, _genome_json(genome), fit, dist, speed, int(outcome.valid), outcome.reason, time.time(), _json_or_none(outcome.extra), _kind(outcome)),
+                (
+                    generation, kind, last, _genome_json(genome), fit, dist, speed, int(outcome.valid), outcome.reason, time.time(),
+                    _json_or_none(outcome.extra), _kind(outcome),
+                ),
             )
+            self._save_log("checks", cur.lastrowid, outcome, genome, {"generation": generation, "kind": kind})
+
+    def _save_log(self, table: str, row_id: int | None, outcome: Outcome, genome: np.ndarray, where: dict[str, Any]) -> None:
+        """Write the attempt's per-tick log beside the journal and name it in the row's ``extra`` (same transaction).
+
+        A log that cannot be written (a full disk) is noted in ``extra["log_error"]``: the trial itself is kept.
+        """
+        record = outcome.log
+        if record is None or row_id is None or record.ticks == 0:
+            return
+        name = f"logs/{'trial' if table == 'trials' else 'check'}-{row_id}.npz"
+        extra = dict(outcome.extra or {})
+        try:
+            extra["log_bytes"] = save_npz(self._log_context(record, table, row_id, outcome, genome, where), self.folder / name)
+            extra["log"] = name
+        except OSError as exc:
+            extra["log_error"] = f"{name}: {exc}"
+        self._db.execute(f"UPDATE {table} SET extra = ? WHERE id = ?", (json.dumps(extra, allow_nan=True), row_id))
+
+    def _log_context(self, record: TrialRecord, table: str, row_id: int, outcome: Outcome, genome: np.ndarray, where: dict[str, Any]) -> TrialRecord:
+        """The log with what the journal knows: its result, where it came from, the calibration's digest, the session."""
+        r = outcome.result if outcome.valid else None
+        calibration = self.meta("calibration") or ""
+        robot = "dry run" if self.meta("dry_run") is not None else self.settings.robot
+        return record.with_header(
+            genome=np.asarray(genome, dtype=float).tolist(), valid=outcome.valid, reason=outcome.reason,
+            result=None if r is None else r.to_dict(), extra={k: v for k, v in (outcome.extra or {}).items() if isinstance(v, (int, float, str))},
+            calibration_sha256=hashlib.sha256(calibration.encode()).hexdigest() if calibration else None,
+            source={"session": str(self.folder), "table": table, "id": row_id, "robot": robot, **where},
+        )
+
+    def log_paths(self, valid_only: bool = True) -> list[Path]:
+        """The sidecar logs of the journaled trials and checks, in attempt order (trials first), that exist."""
+        out = []
+        for table in ("trials", "checks"):
+            where = " WHERE valid = 1" if valid_only else ""
+            for (extra,) in self._db.execute(f"SELECT extra FROM {table}{where} ORDER BY id").fetchall():
+                name = json.loads(extra).get("log") if extra else None
+                if name and (self.folder / name).is_file():
+                    out.append(self.folder / name)
+        return out
 
     def checks(self, kind: str | None = None) -> list[dict[str, Any]]:
         cols = ("id", "generation", "kind", "after_trial", "genome", "fitness", "distance", "speed", "valid", "reason", "wall_time", "extra", "invalid")
@@ -230,7 +283,8 @@ class Journal:
 
     def genomes(self, trial_ids: list[int]) -> list[list[float]]:
         """The genomes of the given trial ids, in that order."""
-        rows = dict(self._db.execute(f"SELECT id, genome FROM trials WHERE id IN ({','.join('?' * len(trial_ids))})", trial_ids).fetchall()) if trial_ids else {}
+        marks = ",".join("?" * len(trial_ids))
+        rows = dict(self._db.execute(f"SELECT id, genome FROM trials WHERE id IN ({marks})", trial_ids).fetchall()) if trial_ids else {}
         return [json.loads(rows[i]) for i in trial_ids]
 
     def trial_rows(self) -> list[dict[str, Any]]:
@@ -238,7 +292,8 @@ class Journal:
         cols = ("id", "generation", "slot", "valid", "failed", "reason", "fitness", "distance", "speed", "wall_time", "invalid", "extra")
         rows = self._db.execute(f"SELECT {', '.join(cols)} FROM trials ORDER BY id").fetchall()
         return [
-            {**dict(zip(cols, r)), "failed": bool(r[4]), "invalid": Invalid(r[-2]) if r[-2] else None, "extra": json.loads(r[-1]) if r[-1] else {}} for r in rows
+            {**dict(zip(cols, r)), "failed": bool(r[4]), "invalid": Invalid(r[-2]) if r[-2] else None, "extra": json.loads(r[-1]) if r[-1] else {}}
+            for r in rows
         ]
 
     def invalid_kinds(self, generation: int) -> dict[int, list[Invalid]]:
@@ -320,7 +375,8 @@ class Journal:
         """Write evaluations.csv, generations.csv, best.json and settings.json next to the journal."""
         out = {k: self.folder / k for k in ("evaluations.csv", "generations.csv", "best.json", "settings.json")}
         rows = self._db.execute(
-            "SELECT id, generation, slot, valid, reason, fitness, distance, speed, joint_travel, clamped, period_distance, genome, wall_time FROM trials ORDER BY id"
+            "SELECT id, generation, slot, valid, reason, fitness, distance, speed, joint_travel, clamped, period_distance, genome, wall_time"
+            " FROM trials ORDER BY id"
         ).fetchall()
         with open(out["evaluations.csv"], "w", newline="") as fh:
             w = csv.writer(fh)

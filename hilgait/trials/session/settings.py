@@ -15,7 +15,7 @@ candidates (``ON_ROBOT_REWALK``): those are the only other defaults.
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass, fields, replace
+from dataclasses import asdict, dataclass, field, fields, replace
 from typing import Any
 
 from hilgait.errors import UserError
@@ -65,6 +65,10 @@ class SessionSettings:
     # Warm start: genomes the optimizer is given before its first ask (a twin session's best). Stored
     # here, so a resumed session never depends on the folder they came from.
     seed_genomes: tuple[tuple[float, ...], ...] = ()
+    # The twin's physics (``TwinPhysics`` as JSON, from --twin FILE or [twin].file): what the twin walks in a
+    # twin session, a bo prior and the predictions. Stored here, so a resumed session never needs the file;
+    # {} = the default twin. (Validated where it is used: ``sim_twin.physics.physics_from_setting``.)
+    twin_physics: dict[str, Any] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "seed_genomes", tuple(tuple(float(x) for x in g) for g in self.seed_genomes))
@@ -97,6 +101,8 @@ class SessionSettings:
             raise SettingsError(f"seed_genomes: at most pop = {self.pop} genomes of {n} genes for {self.morphology}")
         if any(not 0.0 <= x <= 1.0 for g in self.seed_genomes for x in g):
             raise SettingsError("seed_genomes: genes must be in [0, 1]")
+        if not isinstance(self.twin_physics, dict):
+            raise SettingsError(f"twin_physics: a twin physics table (TwinPhysics as JSON), got {self.twin_physics!r}")
         try:
             self.trial_config()
         except UserError as exc:
@@ -109,14 +115,15 @@ class SessionSettings:
     def new_optimizer(self, prior: Prior | None = None) -> Optimizer:
         """A fresh optimizer for these settings, with the seed genomes injected (the state stored as state 0)."""
         dim = genome_length(morphology(self.morphology))
-        bo = {"budget": self.budget or None, "initial": self.initial or None, "prior": prior} if self.optimizer == "bo" else {}
+        bo: dict[str, Any] = {"budget": self.budget or None, "initial": self.initial or None, "prior": prior} if self.optimizer == "bo" else {}
         opt = make_optimizer(self.optimizer, dim, self.seed, self.pop, self.gens, mutation=self.mutation, sigma0=self.sigma0, **bo)
         if self.seed_genomes:
             opt.inject(self.seed_genomes)
         return opt
 
     def describe(self) -> str:
-        return f"{self.morphology}, {self.optimizer}, pop {self.pop} x {self.gens}, seed {self.seed}"
+        twin = f", {self.twin_physics.get('servo', '?')} twin from a file" if self.twin_physics else ""
+        return f"{self.morphology}, {self.optimizer}, pop {self.pop} x {self.gens}, seed {self.seed}{twin}"
 
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)

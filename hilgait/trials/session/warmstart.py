@@ -16,7 +16,10 @@ def seeds_from(folder: str | Path, morphology_name: str, n: int) -> tuple[tuple[
     with Journal.open(folder) as journal:
         theirs = journal.settings.morphology
         if theirs != morphology_name:
-            raise UserError(f"--seed-from {folder}: that session evolved the {theirs} morphology, this one is {morphology_name}", "seed from a session of the same morphology")
+            raise UserError(
+                f"--seed-from {folder}: that session evolved the {theirs} morphology, this one is {morphology_name}",
+                "seed from a session of the same morphology",
+            )
         rows = sorted((r for r in journal.trial_rows() if r["valid"]), key=lambda r: (-r["fitness"], r["id"]))
         genomes = journal.genomes([r["id"] for r in rows])
     out: list[tuple[float, ...]] = []
