@@ -152,6 +152,19 @@ def test_wire_time_is_emulated_at_the_configured_baud() -> None:
     assert due2 == pytest.approx(due + 16e-5)
 
 
+def test_usb_latency_delays_every_reply_not_the_wire() -> None:
+    bus = VirtualBus((1, 2), Faults(usb_latency_ms=2.0), wire_time=True)
+    bus.servos[0].set("return_delay_time", 0)
+    bus.servos[1].set("return_delay_time", 0)
+    (due, _), = bus.receive(encode(1, 0x02, bytes([36, 2])), now=10.0)
+    assert due == pytest.approx(10.0 + 16e-5 + 2e-3)
+    (due2, _), = bus.receive(encode(2, 0x02, bytes([36, 2])), now=10.0)  # the wire is free after 160 us: USB time is the adapter's
+    assert due2 == pytest.approx(10.0 + 32e-5 + 2e-3)
+    assert parse_faults("usb_latency_ms=1") == Faults(usb_latency_ms=1.0)
+    with pytest.raises(FaultsError, match="usb-latency-ms"):
+        Faults(usb_latency_ms=-1.0)
+
+
 def test_thermal_model_and_fault_parsing() -> None:
     t = np.array([25.0, 25.0])
     for _ in range(1500):

@@ -15,7 +15,9 @@ and feeds back present position, speed, load, voltage and the temperature of
 ``thermal_step``. Wire time: with ``wire_time=True`` a reply is due when its
 last byte would have arrived at the configured baud (10 bits per byte), after
 the instruction's own bytes and the return delay, on one half-duplex bus.
-Faults (``hilgait.sim_twin.faults.Faults``): drop or corrupt a fraction of replies, heat one servo,
+USB time: every reply is due ``faults.usb_latency_ms`` later still (a USB
+adapter holds a short reply until its latency timer or the next frame; the
+wire itself is not held). Faults (``hilgait.sim_twin.faults.Faults``): drop or corrupt a fraction of replies, heat one servo,
 go silent ("unplugged": nothing heard, nothing said) for a while.
 """
 
@@ -199,7 +201,7 @@ class VirtualBus:
                 k = self._rng.randrange(2, len(raw))
                 raw = raw[:k] + bytes((raw[k] ^ 0x5A,)) + raw[k + 1 :]
             self.stats["replies"] += 1
-            out.append((end, raw))
+            out.append((end + 1e-3 * self.faults.usb_latency_ms, raw))
         return out
 
     def _find(self, servo_id: int) -> VirtualServo | None:

@@ -309,6 +309,8 @@ class _Rig:
             if key in ("drop", "corrupt"):
                 bus.faults = replace(bus.faults, **{key: float(value)})
             elif key == "heat":
+            elif key == "usb_latency_ms":  # not a fault: the USB adapter's time per reply
+                bus.faults = replace(bus.faults, usb_latency_ms=float(value))
                 i, c = value
                 self.temps[int(i)] = float(c)
             elif key == "silent":

@@ -39,7 +39,9 @@ from hilgait.sim_twin.virtual_rig import RigHandle, start_rig
 from hilgait.trials.evaluation.rig import RigRobot
 from hilgait.trials.session.config import Config, ConfigError
 
-DRY_RUN_FAULTS = Faults(lost_frames=0.05)  # a dry run's camera drops 5 % of frames unless told otherwise
+# A dry run's camera drops 5 % of frames and its USB adapter adds 1 ms to every reply (an FTDI adapter at a 1 ms
+# latency timer) unless told otherwise.
+DRY_RUN_FAULTS = Faults(lost_frames=0.05, usb_latency_ms=1.0)
 
 CAMERA_FPS = 30.0
 
