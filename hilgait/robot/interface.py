@@ -30,6 +30,9 @@ class JointState:
     position: np.ndarray  # rad
     velocity: np.ndarray  # rad/s
     effort: np.ndarray  # N m (servo load); NaN where the robot does not measure it
+    # s, per joint, when each position was read where the robot reads them one by one (None: all at ``t``);
+    # a joint not read in this reading has NaN position (never its previous value repeated)
+    read_t: np.ndarray | None = None
 
 
 @runtime_checkable

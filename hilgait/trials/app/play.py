@@ -15,6 +15,7 @@ from hilgait.robot.interface import HubReading, JointState
 from hilgait.robot.jointmap import load_joint_map
 from hilgait.robot.latency import latency_advice
 from hilgait.sim_twin.evaluate import TwinEvaluator
+from hilgait.sim_twin.physics import TwinPhysics
 from hilgait.trials.trial.loop import run_trial
 from hilgait.trials.trial.plan import TrialConfig
 from hilgait.trials.trial.result import TrialResult
@@ -41,12 +42,26 @@ class _Tracking:
         self.robot = robot
         self.sent: list[np.ndarray] = []
         self.seen: list[np.ndarray] = []
+        self.started: list[float] = []  # s, when each tick's read began
         self.morphology, self.clock = robot.morphology, robot.clock
 
     def read(self) -> JointState:
+        self.started.append(self.clock.now())
         state = self.robot.read()
         self.seen.append(state.position)
         return state
+
+    def timing(self, tick_hz: float) -> str:
+        """The achieved tick lateness (p50/p99 against the first tick's grid) and each servo's position read rate: no silent slowdowns."""
+        t = np.asarray(self.started)
+        late = np.abs(t - (t[0] + np.arange(len(t)) / tick_hz)) * 1e3
+        span = max(t[-1] - t[0], 1e-9)
+        hz = np.isfinite(np.array(self.seen)).sum(axis=0) / span
+        slipped = span > 1.2 * (len(t) - 1) / tick_hz
+        return (
+            f"timing: tick lateness p50 {np.percentile(late, 50):.1f} ms, p99 {np.percentile(late, 99):.1f} ms; "
+            f"position reads per servo {hz.min():.0f}-{hz.max():.0f} Hz" + ("; the gait's timing SLIPPED (the bus or host is too slow: run `hilgait doctor`)" if slipped else "")
+        )
 
     def write(self, targets: np.ndarray) -> None:
         self.sent.append(np.clip(targets, self.robot.joint_map.lower, self.robot.joint_map.upper))
@@ -54,20 +69,20 @@ class _Tracking:
 
     def error(self) -> tuple[float, float]:
         err = np.array(self.seen[1:]) - np.array(self.sent[: len(self.seen) - 1])
-        return float(np.sqrt((err**2).mean())), float(np.abs(err).max())
+        return float(np.sqrt(np.nanmean(err**2))), float(np.nanmax(np.abs(err)))  # NaN: a joint the bus did not read that tick
 
 
 def play(
     morphology_name: str, genome_text: str | None, periods: int, warmup: int, robot: str = "twin",
-    port: str | None = None, baud: int = 1_000_000, joint_map: str | None = None, gui: bool = False,
+    port: str | None = None, baud: int = 1_000_000, joint_map: str | None = None, gui: bool = False, physics: TwinPhysics = TwinPhysics(),
 ) -> int:
-    """``hilgait play``: walk one gait (the default gait, or ``genome_text``) on the twin or the robot and print the result."""
+    """``hilgait play``: walk one gait (the default gait, or ``genome_text``) on the twin (with ``physics``: ``--twin FILE``) or the robot and print the result."""
     morph = morphology(morphology_name)
     genome = parse_genome(genome_text, morph) if genome_text else default_genome(morph)
     config = TrialConfig(periods=periods, warmup_periods=warmup)
     if robot == "dynamixel":
         return _run_dynamixel(port, baud, joint_map, morph, genome, config)
-    evaluator = TwinEvaluator(morph.name, config, gui=gui)
+    evaluator = TwinEvaluator(morph.name, config, gui=gui, physics=physics)
     try:
         print(format_result(morph.name, evaluator(genome)))
     finally:
@@ -95,4 +110,5 @@ def _run_dynamixel(port: str | None, baud: int, joint_map: str | None, morph: Mo
         f"{morph.name:7s} distance unmeasured (no hub sensor on this path)   joint tracking RMS {np.degrees(rms):5.2f} deg"
         f"   worst {np.degrees(worst):5.1f} deg   hottest servo {health.temperature_c.max():.0f} C   supply {health.voltage_v.min():.1f} V"
     )
+    print(tracked.timing(config.tick_hz))
     return 0

@@ -14,7 +14,7 @@ import numpy as np
 from hilgait.gait.controller import joint_trajectory
 from hilgait.robot.interface import Odometer, Robot
 from hilgait.trials.trial.plan import TrialConfig
-from hilgait.trials.trial.result import TrialResult, result_from_ticks
+from hilgait.trials.trial.result import TrialResult, at_ticks, result_from_ticks
 
 
 def run_trial(robot: Robot, odometer: Odometer, genome: object, config: TrialConfig = TrialConfig()) -> TrialResult:
@@ -25,15 +25,18 @@ def run_trial(robot: Robot, odometer: Odometer, genome: object, config: TrialCon
     traj = joint_trajectory(genome, robot.morphology, times, config.timing)
     scored = joint_trajectory(genome, robot.morphology, times[config.warmup_periods * n : -1], config.timing)
     positions = np.empty((total + 1, traj.q.shape[1]))
+    read_t = np.empty_like(positions)  # s, when each position was read (NaN position: not read in that tick)
     arc = np.empty(total + 1)
     pitch = np.empty(total + 1)
     clock = robot.clock
     t0 = clock.now()
     for k in range(total + 1):
-        positions[k] = robot.read().position
+        state = robot.read()
+        positions[k] = state.position
+        read_t[k] = state.t if state.read_t is None else state.read_t
         hub = odometer.read()
         arc[k], pitch[k] = hub.arc, hub.pitch
         if k < total:
             robot.write(traj.q[k + 1])
             clock.sleep_until(t0 + times[k + 1])
-    return result_from_ticks(config, positions, arc, pitch, scored.clamped)
+    return result_from_ticks(config, at_ticks(positions, read_t, t0 + times), arc, pitch, scored.clamped)

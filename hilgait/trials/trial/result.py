@@ -25,6 +25,29 @@ class TrialResult:
         return asdict(self)
 
 
+def at_ticks(positions: np.ndarray, read_t: np.ndarray, tick_t: np.ndarray) -> np.ndarray:
+    """Every joint's position at every tick from the reads the bus made (NaN: not read in that tick).
+
+    A driver on a slow bus reads the servos round robin: joint j was read at
+    read_t[k, j] (s) when positions[k, j] is finite. Each joint is linearly
+    interpolated between its own reads, at the ticks' times, and held at its
+    first and last read beyond them, so Eq. 2's joint travel sums real
+    movement, never a held value's jump. A joint never read stays NaN.
+    """
+    positions = np.asarray(positions, dtype=float)
+    if np.isfinite(positions).all():
+        return positions
+    out = np.full_like(positions, np.nan)
+    stamps = np.broadcast_to(np.asarray(read_t, dtype=float), positions.shape)
+    for j in range(positions.shape[1]):
+        ok = np.isfinite(positions[:, j]) & np.isfinite(stamps[:, j])
+        if ok.any():
+            t, q = stamps[ok, j], positions[ok, j]
+            order = np.argsort(t, kind="stable")
+            out[:, j] = np.interp(tick_t, t[order], q[order])
+    return out
+
+
 def score_ticks(config: TrialConfig, positions: np.ndarray, arc: np.ndarray, pitch: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Per scored period: distance (m), joint travel (rad) and mean |pitch| (rad) from per-tick records.
 

@@ -42,7 +42,7 @@ from hilgait.robot.interface import HubReading, Odometer, Robot, Telemetered
 from hilgait.robot.safety import Telemetry
 from hilgait.trials.trial.outcome import Invalid, Outcome
 from hilgait.trials.trial.plan import TrialConfig
-from hilgait.trials.trial.result import TrialResult, result_from_ticks
+from hilgait.trials.trial.result import TrialResult, at_ticks, result_from_ticks
 
 MAX_OVERRUN = 0.2  # a trial whose scored part runs > 20% longer than planned (late ticks) is invalid
 
@@ -70,12 +70,19 @@ class TrialLog:
     live_distance: float = 0.0  # m, arc since the scored part began (for the operator view)
     live_speed: float = 0.0  # m/s, over the last period
     phase: str = "idle"  # move, warmup, scored, done
+    position_reads: list[int] = field(default_factory=list)  # per servo, position reads over the warm-up and scored ticks
+    read_span_s: float = math.nan  # s, the time those reads span
+
+    def read_hz(self) -> list[float]:
+        """Each servo's achieved position read rate (Hz): on a slow bus the driver reads them round robin."""
+        return [c / self.read_span_s if self.read_span_s > 0 else math.nan for c in self.position_reads]
 
     def summary(self) -> dict[str, Any]:
         late = np.abs(np.asarray(self.lateness)) if self.lateness else np.zeros(1)
         return {
             "tick_lateness_p50_ms": float(np.percentile(late, 50) * 1e3),
             "tick_lateness_p99_ms": float(np.percentile(late, 99) * 1e3),
+            "position_read_hz": [round(f, 1) for f in self.read_hz()],
             "peak_temperature_c": self.peak_temperature,
             "min_voltage_v": self.min_voltage,
             "distance_sigma_m": self.distance_sigma,
@@ -232,6 +239,7 @@ class TrialRunner:
 
         # 2. Warm-up and scored periods, measuring every tick.
         positions = np.empty((total + 1, traj.q.shape[1]))
+        read_t = np.empty_like(positions)  # s, when each position was read (NaN position: not read in that tick)
         arc = np.empty(total + 1)
         pitch = np.empty(total + 1)
         sigma = np.empty(total + 1)
@@ -242,7 +250,9 @@ class TrialRunner:
             if k == first:
                 t_first = clock.now()
             log.lateness.append(clock.now() - (t0 + times[k]))
-            positions[k] = (await clock.io(robot.read)).position
+            state = await clock.io(robot.read)
+            positions[k] = state.position
+            read_t[k] = state.t if state.read_t is None else state.read_t
             # Scoring needs the hub exactly at period boundaries; in real time the odometry task
             # keeps the filter fed (and watches for lost tracking) between them.
             boundary = k == 0 or (k >= first and (k - first) % n == 0)
@@ -259,15 +269,20 @@ class TrialRunner:
         log.distance_sigma = float(math.hypot(sigma[first], sigma[-1]))
         # A late tick delays every later one (the gait runs slower, it never skips): fitness is per
         # gait period and unaffected, but a badly dilated trial is a different, slower gait.
+        # Reading fewer positions (a slow bus, round robin) is fine: they are interpolated at the ticks' times.
         planned = cfg.periods * cfg.timing.period
         took = clock.now() - t_first
+        log.position_reads = [int(c) for c in np.isfinite(positions).sum(axis=0)]
+        log.read_span_s = float(clock.now() - t0)
         if took > (1.0 + MAX_OVERRUN) * planned:
+            late = np.abs(np.asarray(log.lateness)) * 1e3
             raise TrialStopped(
                 Invalid.OVERRUN,
-                f"{planned:.1f} s of scored walking took {took:.1f} s "
-                f"(median tick {1e3 * float(np.median(log.lateness)):.0f} ms late): the host is overloaded, close other programs"
+                f"the gait's timing slipped: {planned:.1f} s of scored walking took {took:.1f} s "
+                f"(tick lateness p50 {np.percentile(late, 50):.0f} ms, p99 {np.percentile(late, 99):.0f} ms): the host or the bus is too slow; "
+                "close other programs, and run `hilgait doctor` to measure the bus"
             )
-        return result_from_ticks(cfg, positions, arc, pitch, scored.clamped)
+        return result_from_ticks(cfg, at_ticks(positions, read_t, t0 + times), arc, pitch, scored.clamped)
 
     def _hub(self) -> HubReading:
         try:
