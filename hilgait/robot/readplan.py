@@ -147,8 +147,7 @@ class ReadSchedule:
     def next_tick(self) -> tuple[list[int], int]:
         """(servo indices whose position to read after the health read, in order; the servo index whose health to read first)."""
         n = self.plan.servos
-        health = self._next_health
-        self._next_health = (health + 1) % n
+        health = self.next_health()
         positions: list[int] = []
         p = self._next_position
         while len(positions) < min(self.plan.positions_per_tick, n) - 1:
@@ -157,6 +156,12 @@ class ReadSchedule:
             p = (p + 1) % n
         self._next_position = p
         return positions, health
+
+    def next_health(self) -> int:
+        """The servo whose health to read next (a tick that only writes reads one too)."""
+        health = self._next_health
+        self._next_health = (health + 1) % self.plan.servos
+        return health
 
     def unread(self, positions: list[int]) -> None:
         """The tail of this tick's positions that did not fit (the bus was slower than planned): they come first next tick."""
