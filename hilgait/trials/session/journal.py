@@ -250,7 +250,7 @@ class Journal:
             genome=np.asarray(genome, dtype=float).tolist(), valid=outcome.valid, reason=outcome.reason,
             result=None if r is None else r.to_dict(), extra={k: v for k, v in (outcome.extra or {}).items() if isinstance(v, (int, float, str))},
             calibration_sha256=hashlib.sha256(calibration.encode()).hexdigest() if calibration else None,
-            source={"session": str(self.folder), "table": table, "id": row_id, "robot": robot, **where},
+            source={"robot": robot, **(record.header.get("source") or {}), "session": str(self.folder), "table": table, "id": row_id, **where},
         )
 
     def log_paths(self, valid_only: bool = True) -> list[Path]:

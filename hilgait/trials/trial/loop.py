@@ -4,7 +4,8 @@ The loop ticks at ``tick_hz`` on the robot's clock: read joints and hub,
 write the next targets, sleep until the next tick. Targets are precomputed
 for every tick (the gait is a pure function of time). A trial starts with an
 unscored warm-up of ``warmup_periods``; then ``periods`` periods are scored by
-Eq. 2 (``hilgait.trials.fitness``).
+Eq. 2 (``hilgait.trials.fitness``). Given a ``TickRecorder``, the loop logs
+every tick into it (``hilgait.trials.trial.log``), as the asyncio runner does.
 """
 
 from __future__ import annotations
@@ -13,12 +14,13 @@ import numpy as np
 
 from hilgait.gait.controller import joint_trajectory
 from hilgait.robot.interface import Odometer, Robot
+from hilgait.trials.trial.log import TickRecorder
 from hilgait.trials.trial.plan import TrialConfig
 from hilgait.trials.trial.result import TrialResult, at_ticks, result_from_ticks
 
 
-def run_trial(robot: Robot, odometer: Odometer, genome: object, config: TrialConfig = TrialConfig()) -> TrialResult:
-    """Walk ``genome`` on ``robot`` (already entered) and score it from ``odometer``."""
+def run_trial(robot: Robot, odometer: Odometer, genome: object, config: TrialConfig = TrialConfig(), recorder: TickRecorder | None = None) -> TrialResult:
+    """Walk ``genome`` on ``robot`` (already entered) and score it from ``odometer``; log every tick into ``recorder`` if given."""
     n = config.ticks_per_period
     total = (config.warmup_periods + config.periods) * n
     times = np.arange(total + 1) / config.tick_hz
@@ -30,13 +32,20 @@ def run_trial(robot: Robot, odometer: Odometer, genome: object, config: TrialCon
     pitch = np.empty(total + 1)
     clock = robot.clock
     t0 = clock.now()
+    if recorder is not None:
+        recorder.start(t0)
     for k in range(total + 1):
         state = robot.read()
         positions[k] = state.position
         read_t[k] = state.t if state.read_t is None else state.read_t
         hub = odometer.read()
         arc[k], pitch[k] = hub.arc, hub.pitch
+        if recorder is not None:
+            recorder.read(k, state.t, state.position, state.t if state.read_t is None else state.read_t, state.effort)
+            recorder.hub(k, hub.t, hub.arc, hub.sigma, hub.pitch)
         if k < total:
+            if recorder is not None:
+                recorder.wrote(k, clock.now(), traj.q[k + 1])
             robot.write(traj.q[k + 1])
             clock.sleep_until(t0 + times[k + 1])
     return result_from_ticks(config, at_ticks(positions, read_t, t0 + times), arc, pitch, scored.clamped)

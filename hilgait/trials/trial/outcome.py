@@ -16,6 +16,7 @@ from typing import Any, Protocol
 
 import numpy as np
 
+from hilgait.trials.trial.log import TrialRecord
 from hilgait.trials.trial.result import TrialResult
 
 
@@ -56,12 +57,14 @@ class Invalid(enum.Enum):
 
 @dataclass(frozen=True)
 class Outcome:
-    """One trial's result, or (``invalid`` set) why it has none; ``extra`` is what the rig measured besides the score."""
+    """One trial's result, or (``invalid`` set) why it has none; ``extra`` is what the rig measured besides the score,
+    ``log`` its per-tick log (the journal saves it as a sidecar file and names it in ``extra["log"]``)."""
 
     result: TrialResult | None
     invalid: Invalid | None = None
     detail: str = ""
     extra: dict[str, Any] | None = None
+    log: TrialRecord | None = None
 
     @classmethod
     def failed(cls, kind: Invalid, detail: str, extra: dict[str, Any] | None = None) -> Outcome:

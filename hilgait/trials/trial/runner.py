@@ -40,6 +40,7 @@ from hilgait.robot.encoder import StaleOdometry
 from hilgait.robot.faults import BusError, LoadStop, RobotError, ServoFault, ThermalStop, VoltageStop
 from hilgait.robot.interface import HubReading, Odometer, Robot, Telemetered
 from hilgait.robot.safety import Telemetry
+from hilgait.trials.trial.log import TickRecorder, TrialRecord, recorder_for, trial_header
 from hilgait.trials.trial.outcome import Invalid, Outcome
 from hilgait.trials.trial.plan import TrialConfig
 from hilgait.trials.trial.result import TrialResult, at_ticks, result_from_ticks
@@ -70,6 +71,7 @@ class TrialLog:
     live_distance: float = 0.0  # m, arc since the scored part began (for the operator view)
     live_speed: float = 0.0  # m/s, over the last period
     phase: str = "idle"  # move, warmup, scored, done
+    record: TrialRecord | None = None  # the per-tick log (``hilgait.trials.trial.log``), a stopped trial's as far as it got
     position_reads: list[int] = field(default_factory=list)  # per servo, position reads over the warm-up and scored ticks
     read_span_s: float = math.nan  # s, the time those reads span
 
@@ -170,6 +172,7 @@ class TrialRunner:
         odometry_hz: float = 20.0,
         max_sigma_m: float = 0.05,
         commands: queue.Queue[str] | None = None,
+        record: bool = True,
     ) -> None:
         self.robot = robot
         self.odometer = odometer
@@ -181,6 +184,8 @@ class TrialRunner:
         self._latest: HubReading | None = None
         self.max_sigma_m = max_sigma_m
         self.commands = commands
+        self.record = record  # keep each trial's per-tick log in ``TrialLog.record``
+        self._recorder: TickRecorder | None = None
         self.log = TrialLog()
         self.last_telemetry: Telemetry | None = None
         self.paused = False  # set by a "pause" command; the session clears it on "resume"
@@ -193,10 +198,12 @@ class TrialRunner:
     async def run(self, genome: np.ndarray) -> tuple[Outcome, TrialLog]:
         """One trial; the outcome is invalid with a reason when anything stopped it."""
         self.log = TrialLog()
+        genome = np.asarray(genome, dtype=float)
+        self._recorder = recorder_for(self.robot.morphology.name, self.config) if self.record else None
         realtime = self._realtime if self._realtime is not None else isinstance(self.robot.clock, WallClock)
         clock = AsyncClock(self.robot.clock, realtime)
         done = asyncio.Event()
-        control = asyncio.ensure_future(self._control(clock, np.asarray(genome, dtype=float)))
+        control = asyncio.ensure_future(self._control(clock, genome))
         self._latest = None
         helpers = [asyncio.ensure_future(self._telemetry(clock, done)), asyncio.ensure_future(self._odometry(clock, done))]
         if self.commands is not None:
@@ -209,15 +216,19 @@ class TrialRunner:
                     if task.exception() is not None:
                         raise task.exception()  # type: ignore[misc]
             self.log.phase = "done"
-            return Outcome(control.result()), self.log
+            outcome = Outcome(control.result())
         except (RobotError, TrialStopped, OSError) as exc:
             self.log.phase = "stopped"
-            return failed_outcome(exc), self.log
+            outcome = failed_outcome(exc)
         finally:
             done.set()
             for task in [control, *helpers]:
                 task.cancel()
             await asyncio.gather(control, *helpers, return_exceptions=True)
+        if self._recorder is not None:
+            header = trial_header(self.robot.morphology.name, self.config, genome)
+            self.log.record = self._recorder.record({**header, "valid": outcome.valid, "reason": outcome.reason})
+        return outcome, self.log
 
     async def _control(self, clock: AsyncClock, genome: np.ndarray) -> TrialResult:
         cfg, robot, log = self.config, self.robot, self.log
@@ -244,26 +255,40 @@ class TrialRunner:
         pitch = np.empty(total + 1)
         sigma = np.empty(total + 1)
         first = cfg.warmup_periods * n
+        rec = self._recorder
+        telemetered = isinstance(robot, Telemetered)
+        seen = np.full(traj.q.shape[1], np.nan)  # when each servo's telemetry load was last read
         t0 = clock.now()
         t_first = t0
+        if rec is not None:
+            rec.start(t0)
         for k in range(total + 1):
+            now = clock.now()
             if k == first:
-                t_first = clock.now()
-            log.lateness.append(clock.now() - (t0 + times[k]))
+                t_first = now
+            log.lateness.append(now - (t0 + times[k]))
             state = await clock.io(robot.read)
             positions[k] = state.position
             read_t[k] = state.t if state.read_t is None else state.read_t
+            if rec is not None:
+                rec.read(k, now, state.position, state.t if state.read_t is None else state.read_t, state.effort)
+                if telemetered:
+                    seen = self._record_loads(rec, k, seen)
             # Scoring needs the hub exactly at period boundaries; in real time the odometry task
             # keeps the filter fed (and watches for lost tracking) between them.
             boundary = k == 0 or (k >= first and (k - first) % n == 0)
             hub = self._hub() if boundary or not clock.realtime or self._latest is None else self._latest
             arc[k], pitch[k], sigma[k] = hub.arc, hub.pitch, hub.sigma
+            if rec is not None:
+                rec.hub(k, hub.t, hub.arc, hub.sigma, hub.pitch)
             log.phase = "warmup" if k < first else "scored"
             if k >= first:
                 log.live_distance = arc[k] - arc[first]
                 back = max(first, k - n)
                 log.live_speed = (arc[k] - arc[back]) / max((k - back) * dt, dt)
             if k < total:
+                if rec is not None:
+                    rec.wrote(k, clock.now(), traj.q[k + 1])
                 await clock.io(robot.write, traj.q[k + 1])
                 await clock.advance_until(t0 + times[k + 1])
         log.distance_sigma = float(math.hypot(sigma[first], sigma[-1]))
@@ -284,13 +309,28 @@ class TrialRunner:
             )
         return result_from_ticks(cfg, at_ticks(positions, read_t, t0 + times), arc, pitch, scored.clamped)
 
+    def _record_loads(self, rec: TickRecorder, k: int, seen: np.ndarray) -> np.ndarray:
+        """The loads the driver's telemetry round robin read since the last tick (no bus traffic), into tick ``k``."""
+        tel = self.robot.latest_telemetry()  # type: ignore[attr-defined]  # Telemetered, checked by the caller
+        sampled = getattr(tel, "sampled_t", None)
+        if sampled is None:
+            return seen
+        sampled = np.asarray(sampled, dtype=float)
+        new = np.isfinite(sampled) & ~(sampled <= seen)
+        if new.any():
+            rec.loads(k, np.where(new, np.asarray(tel.load_nm, dtype=float), np.nan))
+        return np.where(np.isfinite(sampled), sampled, seen)
+
     def _hub(self) -> HubReading:
         try:
             hub = self.odometer.read()
         except StaleOdometry as exc:
             raise TrackingLost(str(exc)) from None
         if not math.isfinite(hub.arc) or hub.sigma > self.max_sigma_m:
-            raise TrackingLost(f"hub position uncertain ({hub.sigma * 100:.1f} cm 1-sigma > {self.max_sigma_m * 100:.1f} cm): check the encoder and the camera's view of the marker")
+            raise TrackingLost(
+                f"hub position uncertain ({hub.sigma * 100:.1f} cm 1-sigma > {self.max_sigma_m * 100:.1f} cm): "
+                "check the encoder and the camera's view of the marker"
+            )
         self._latest = hub
         return hub
 
@@ -317,6 +357,8 @@ class TrialRunner:
         while not done.is_set():
             tel: Telemetry = fn()
             self.last_telemetry = tel
+            if self._recorder is not None:
+                self._recorder.telemetry(clock.now(), tel.temperature_c, tel.voltage_v)
             if np.isfinite(tel.temperature_c).any():
                 self.log.peak_temperature = float(np.nanmax([self.log.peak_temperature, *tel.temperature_c]))
                 self.log.min_voltage = float(np.nanmin([self.log.min_voltage, *tel.voltage_v]))
