@@ -6,6 +6,7 @@ Commands import the library lazily (inside ``run``), so ``hilgait --help`` stays
 from __future__ import annotations
 
 import argparse
+from pathlib import Path
 from typing import Any
 
 from hilgait.errors import UserError
@@ -32,6 +33,20 @@ def add_bo_flags(p: argparse.ArgumentParser) -> None:
         "--prior", choices=["none", "twin"], default=None, help="bo: twin = the GP models the robot's residual from the twin's prediction (default none)",
     )
     p.add_argument("--prior-candidates", type=int, default=None, metavar="M", help="bo --prior twin: genomes the twin walks before the session (default 2000)")
+
+
+def add_twin_flag(p: argparse.ArgumentParser, what: str = "the twin's physics") -> None:
+    p.add_argument(
+        "--twin", type=Path, default=None, metavar="FILE",
+        help=f"{what}: a twin physics TOML (docs/twin.md, e.g. from `hilgait twin fit`); default the default twin",
+    )
+
+
+def add_reality_flag(p: argparse.ArgumentParser) -> None:
+    p.add_argument(
+        "--reality", type=Path, default=None, metavar="FILE",
+        help="the virtual rig's own physics (docs/twin.md; e.g. examples/reality/soft.toml): a robot that differs from the twin; default the twin's",
+    )
 
 
 def add_rewalk_flag(p: argparse.ArgumentParser, default: str) -> None:

@@ -5,12 +5,14 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+from hilgait.commands import add_twin_flag
 
 
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("demo", help="evolve the active morphology on the twin for a minute or two (GA, pop 24, 8 generations)")
     p.add_argument("--workers", type=int, default=2, help="local worker processes (default 2)")
     p.add_argument("--out", type=Path, default=None, help="session folder (default logs/<time>-demo-active-ga-s1)")
+    add_twin_flag(p, "the twin to evolve on")
     p.set_defaults(func=run)
 
 
@@ -19,4 +21,4 @@ def run(args: argparse.Namespace) -> int:
     from hilgait.trials.app.evolve import demo
 
     check_workers(args.workers)
-    return demo(args.out, args.workers)
+    return demo(args.out, args.workers, args.twin)

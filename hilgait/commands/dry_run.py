@@ -11,7 +11,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from hilgait.commands import add_bo_flags, add_rewalk_flag, given_settings
+from hilgait.commands import add_bo_flags, add_reality_flag, add_rewalk_flag, add_twin_flag, given_settings
 from hilgait.morphology import MORPHOLOGIES
 from hilgait.optimizer import OPTIMIZERS
 
@@ -33,6 +33,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--no-live", action="store_true", help="plain output instead of the live operator view")
     add_bo_flags(p)
     add_rewalk_flag(p, "3")
+    add_reality_flag(p)
+    add_twin_flag(p, "the session's twin (predictions, a bo prior; overrides [twin].file)")
     p.set_defaults(func=run)
 
 
@@ -40,4 +42,4 @@ def run(args: argparse.Namespace) -> int:
     from hilgait.trials.app.onrobot import dry_run
 
     faults = args.faults if args.usb_latency_ms is None else ",".join(filter(None, (args.faults, f"usb_latency_ms={args.usb_latency_ms:g}")))
-    return dry_run(args.config, given_settings(args), faults, args.out, live=not args.no_live)
+    return dry_run(args.config, given_settings(args), faults, args.out, live=not args.no_live, twin=args.twin, reality=args.reality)

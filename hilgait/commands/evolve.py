@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from hilgait.commands import SETTING_FLAGS, add_backend_flags, add_bo_flags, add_rewalk_flag, check_workers, given_settings
+from hilgait.commands import SETTING_FLAGS, add_backend_flags, add_bo_flags, add_rewalk_flag, add_twin_flag, check_workers, given_settings
 from hilgait.errors import UserError
 from hilgait.morphology import MORPHOLOGIES
 from hilgait.optimizer import OPTIMIZERS
@@ -32,23 +32,25 @@ def register(sub: argparse._SubParsersAction) -> None:
     add_backend_flags(p)
     add_bo_flags(p)
     add_rewalk_flag(p, "3 on the robot, 0 on the twin")
+    add_twin_flag(p, "the twin the session evolves on (--robot twin) or predicts with (overrides [twin].file)")
     p.set_defaults(func=run)
 
 
 def run(args: argparse.Namespace) -> int:
     from hilgait.trials.app import onrobot
     from hilgait.trials.app.evolve import evolve_twin
+    from hilgait.trials.app.physics_files import with_twin_file
     from hilgait.trials.session.settings import SessionSettings
 
     given = given_settings(args)
     check_workers(args.workers)
     if args.resume is not None:
-        extra = [f"--{flag.replace('_', '-')}" for flag in (*SETTING_FLAGS, "out", "config") if getattr(args, flag) is not None]
+        extra = [f"--{flag.replace('_', '-')}" for flag in (*SETTING_FLAGS, "out", "config", "twin") if getattr(args, flag) is not None]
         if extra:
             raise UserError(f"--resume takes the settings stored in the session; drop {', '.join(extra)}")
         if onrobot.is_rig_session(args.resume):
             return onrobot.resume(args.resume, args.port, live=not args.no_live)
         return evolve_twin(None, args.resume, None, args.workers, args.ray)
     if args.robot == "dynamixel" or args.config is not None:
-        return onrobot.new_session(args.config, {**given, "robot": args.robot}, args.port, args.out, live=not args.no_live)
-    return evolve_twin(SessionSettings().with_values(**given), None, args.out, args.workers, args.ray)
+        return onrobot.new_session(args.config, {**given, "robot": args.robot}, args.port, args.out, live=not args.no_live, twin=args.twin)
+    return evolve_twin(with_twin_file(SessionSettings().with_values(**given), args.twin), None, args.out, args.workers, args.ray)

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import argparse
 
+from hilgait.commands import add_twin_flag
 from hilgait.morphology import MORPHOLOGIES
 
 
@@ -24,13 +25,20 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--periods", type=int, default=12, help="scored gait periods (default 12)")
     p.add_argument("--warmup", type=int, default=2, help="unscored warm-up periods (default 2)")
     p.add_argument("--gui", action="store_true", help="open PyBullet's window to watch the twin")
+    add_twin_flag(p, "the twin to walk on (--robot twin)")
     p.set_defaults(func=run)
 
 
 def run(args: argparse.Namespace) -> int:
     from hilgait.commands import check_baud
+    from hilgait.errors import UserError
+    from hilgait.sim_twin.physics import TwinPhysics
+    from hilgait.trials.app.physics_files import read_physics
     from hilgait.trials.app.play import play
 
     if args.robot == "dynamixel":
         check_baud(args.baud)
-    return play(args.morphology, args.genome, args.periods, args.warmup, args.robot, args.port, args.baud, args.joint_map, args.gui)
+        if args.twin is not None:
+            raise UserError("--twin is the twin's physics: it goes with --robot twin, not the robot")
+    physics = read_physics(args.twin, "--twin") if args.twin is not None else TwinPhysics()
+    return play(args.morphology, args.genome, args.periods, args.warmup, args.robot, args.port, args.baud, args.joint_map, args.gui, physics)

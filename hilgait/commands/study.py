@@ -12,7 +12,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from hilgait.commands import add_backend_flags, check_workers
+from hilgait.commands import add_backend_flags, add_twin_flag, check_workers
 
 STUDY_MORPHOLOGIES = ("active", "static", "nofoot")  # Table 3's column order
 
@@ -25,6 +25,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--morphologies", nargs="+", default=list(STUDY_MORPHOLOGIES), choices=STUDY_MORPHOLOGIES)
     p.add_argument("--out", type=Path, default=None, help="study folder (default logs/<time>-study); run again to resume")
     add_backend_flags(p)
+    add_twin_flag(p, "the twin every run evolves on (a study folder run on another twin is refused)")
     p.set_defaults(func=run)
 
 
@@ -32,4 +33,4 @@ def run(args: argparse.Namespace) -> int:
     from hilgait.trials.app.study import run_study
 
     check_workers(args.workers)
-    return run_study(args.out, args.morphologies, args.seeds, args.pop, args.gens, args.workers, args.ray)
+    return run_study(args.out, args.morphologies, args.seeds, args.pop, args.gens, args.workers, args.ray, args.twin)

@@ -6,6 +6,7 @@ import argparse
 import signal
 from pathlib import Path
 
+from hilgait.commands import add_reality_flag
 from hilgait.morphology import MORPHOLOGIES
 
 
@@ -16,18 +17,22 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--wire-time", action="store_true", help="delay replies by their wire time at the servos' baud")
     p.add_argument("--usb-latency-ms", type=float, default=0.0, metavar="MS", help="delay every reply by MS more, as a USB adapter does (1-2 at a 1 ms latency timer, 16 at the FTDI default; default 0)")
     p.add_argument("--link", type=Path, default=None, metavar="DIR", help="make DIR/servos and DIR/encoder links to the ptys and DIR/calibration.toml (see examples/virtual-rig.toml)")
+    add_reality_flag(p)
     p.set_defaults(func=run)
 
 
 def run(args: argparse.Namespace) -> int:
     from hilgait.sim_twin.faults import parse_faults
+    from hilgait.sim_twin.physics import TwinPhysics
     from hilgait.sim_twin.rehearsal import serve
+    from hilgait.trials.app.physics_files import read_physics
 
     faults = parse_faults(args.faults + f",usb_latency_ms={args.usb_latency_ms}")
+    physics = read_physics(args.reality, "--reality", "reality") if args.reality is not None else TwinPhysics()
 
     def on_term(signum: int, frame: object) -> None:
         raise KeyboardInterrupt
 
     signal.signal(signal.SIGTERM, on_term)  # stop cleanly on SIGTERM too
-    serve(args.morphology, faults, args.wire_time, args.link, say=lambda line: print(line, flush=True))
+    serve(args.morphology, faults, args.wire_time, args.link, say=lambda line: print(line, flush=True), physics=physics)
     return 0

@@ -18,6 +18,7 @@ import numpy as np
 from hilgait.gait.controller import joint_trajectory
 from hilgait.gait.genome import default_genome
 from hilgait.morphology import morphology
+from hilgait.sim_twin.physics import TwinPhysics
 from hilgait.sim_twin.twin import PHYSICS_HZ, StepHook, TwinRobot
 from hilgait.trials.trial.loop import run_trial
 from hilgait.trials.trial.plan import TrialConfig
@@ -48,13 +49,14 @@ class _PhysicsTimer:
         self.physics_s += time.perf_counter() - self._start
 
 
-def measure(name: str, repeats: int = 5, config: TrialConfig = TrialConfig()) -> TwinSpeed:
+def measure(name: str, repeats: int = 5, config: TrialConfig = TrialConfig(), physics: TwinPhysics = TwinPhysics()) -> TwinSpeed:
+    """The twin's speed for ``name`` on ``physics`` (the ``ax18`` law sets torques every physics step: it costs a little)."""
     morph = morphology(name)
     genome = default_genome(morph)
     sim_s = (config.periods + config.warmup_periods) * config.timing.period
     steps = round(sim_s * PHYSICS_HZ)
     q0 = joint_trajectory(genome, morph, np.zeros(1), config.timing).q[0]
-    twin = TwinRobot(morph)
+    twin = TwinRobot(morph, physics)
     full, share, raw = [], [], []
     try:
         for _ in range(repeats + 1):  # the first round warms caches and is dropped

@@ -1,9 +1,17 @@
-"""Evaluate genomes on the twin: the fitness function for simulation studies.
+"""Evaluate genomes on the twin: the fitness function for simulation studies, and the fast "reality" rig.
 
 ``TwinEvaluator`` keeps one ``TwinRobot`` (one BulletClient) and rebuilds the
 world for every genome, starting at rest in the gait's own start pose, so a
-genome's result depends on nothing but the genome, the morphology and the
-trial settings: the same on every call, in every process.
+genome's result depends on nothing but the genome, the morphology, the trial
+settings and the physics (and, for physics with per-trial variation, the
+trial's number): the same on every call, in every process.
+
+``RealityEvaluator`` is the same walk on a "reality" physics (``--reality FILE``:
+another servo law, masses, friction, with per-trial variation): the virtual
+rig's robot without its pty, bus and wall clock, so a benchmark can walk
+hundreds of "rig" trials in minutes. Its trials are numbered in the order they
+are walked, so the same genome scores differently each time, and the whole
+sequence is the same for a seed.
 """
 
 from __future__ import annotations
@@ -12,6 +20,7 @@ import numpy as np
 
 from hilgait.gait.controller import joint_trajectory
 from hilgait.morphology import morphology
+from hilgait.sim_twin.physics import TwinPhysics
 from hilgait.sim_twin.twin import TwinRobot
 from hilgait.trials.trial.loop import run_trial
 from hilgait.trials.trial.plan import TrialConfig
@@ -19,23 +28,48 @@ from hilgait.trials.trial.result import TrialResult
 
 
 class TwinEvaluator:
-    """Callable ``genome -> TrialResult`` on a private twin of one morphology."""
+    """Callable ``genome -> TrialResult`` on a private twin of one morphology with ``physics``.
 
-    def __init__(self, morphology_name: str, config: TrialConfig = TrialConfig(), gui: bool = False) -> None:
+    ``trial``: the trial's number, which a physics with per-trial variation draws from
+    (default: the twin's next trial); without variation it changes nothing.
+    """
+
+    def __init__(self, morphology_name: str, config: TrialConfig = TrialConfig(), gui: bool = False, physics: TwinPhysics = TwinPhysics()) -> None:
         self.morphology = morphology(morphology_name)
         self.config = config
+        self.physics = physics
         self._gui = gui
         self._twin: TwinRobot | None = None
 
-    def __call__(self, genome: object) -> TrialResult:
+    @property
+    def twin(self) -> TwinRobot:
+        """The twin the trials walk on (built on first use)."""
         if self._twin is None:
-            self._twin = TwinRobot(self.morphology, gui=self._gui)
+            self._twin = TwinRobot(self.morphology, self.physics, gui=self._gui)
+        return self._twin
+
+    def __call__(self, genome: object, trial: int | None = None) -> TrialResult:
+        twin = self.twin
         start = joint_trajectory(genome, self.morphology, np.zeros(1), self.config.timing).q[0]
-        self._twin.reset(start)
-        with self._twin:
-            return run_trial(self._twin, self._twin.odometer, genome, self.config)
+        twin.reset(start, trial)
+        with twin:
+            return run_trial(twin, twin.odometer, genome, self.config)
 
     def close(self) -> None:
         if self._twin is not None:
             self._twin.close()
             self._twin = None
+
+
+class RealityEvaluator(TwinEvaluator):
+    """A ``TwinEvaluator`` on a reality physics: trial ``first_trial``, ``first_trial + 1``, ... in call order
+    (unless a call names its trial), each with its own draw of ground friction, hub friction and servo warmth."""
+
+    def __init__(self, morphology_name: str, config: TrialConfig = TrialConfig(), physics: TwinPhysics = TwinPhysics(), first_trial: int = 1) -> None:
+        super().__init__(morphology_name, config, physics=physics)
+        self.next_trial = first_trial
+
+    def __call__(self, genome: object, trial: int | None = None) -> TrialResult:
+        k = self.next_trial if trial is None else trial
+        self.next_trial = k + 1
+        return super().__call__(genome, k)

@@ -215,17 +215,21 @@ def parse_physics(data: dict[str, Any], source: str) -> TwinPhysics:
         raise PhysicsError(str(exc).replace("twin physics", source, 1)) from None
 
 
-def load_physics(path: str | Path) -> TwinPhysics:
-    """Read and validate a twin (or reality) file; a missing or broken file is a ``PhysicsError`` naming it."""
+def load_physics(path: str | Path, kind: str = "twin") -> TwinPhysics:
+    """Read and validate a twin (or, ``kind="reality"``, a reality) file; a missing or broken file is a ``PhysicsError`` naming it."""
     path = Path(path)
+    hint = (
+        "give the file `hilgait twin fit` wrote, or leave --twin out for the default twin" if kind == "twin"
+        else "give a physics file such as examples/reality/soft.toml, or leave --reality out for the default twin's physics"
+    )
     try:
         text = path.read_text(encoding="utf-8")
     except OSError as exc:
-        raise PhysicsError(f"twin file {path}: cannot read it ({exc.strerror})", "give the file `hilgait twin fit` wrote, or leave --twin out for the default twin") from None
+        raise PhysicsError(f"{kind} file {path}: cannot read it ({exc.strerror})", hint) from None
     try:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
-        raise PhysicsError(f"twin file {path}: not valid TOML: {exc}") from None
+        raise PhysicsError(f"{kind} file {path}: not valid TOML: {exc}") from None
     return parse_physics(data, str(path))
 
 

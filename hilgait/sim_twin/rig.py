@@ -15,9 +15,10 @@ Joint axes follow ``hilgait.morphology``'s sign conventions.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 from hilgait.morphology import Morphology
+from hilgait.sim_twin.physics import Masses
 
 HUB_JOINTS = ("hub_yaw", "hub_pitch")
 TIP_RADIUS = 0.012  # m, the nofoot shank's rounded tip
@@ -26,7 +27,8 @@ LINK_WIDTH = 0.03  # m, the legs' PLA profile
 # The servo's rotor seen through its 254:1 gearbox: J_rotor x 254^2 ~ 1.6e-8 kg m^2 x 64,516 ~ 1e-3 kg m^2,
 # 40x a foot's own inertia. PyBullet has no armature, so each servo-driven link carries it about the
 # joint axis (y). It keeps the light distal links from being flung by contact and makes the servo
-# damping (twin.SERVO_DAMPING) integrate stably: dt b / J = (1/240) x 0.18 / 1e-3 = 0.74 < 1.
+# damping (physics.ServoModel.damping_nm_s) integrate stably: dt b / J = (1/240) x 0.18 / 1e-3 = 0.74 < 1.
+# The default of ``physics.ServoModel.armature_kg_m2``; a twin file may change it.
 ARMATURE = 1.0e-3
 
 
@@ -64,21 +66,21 @@ def _joint(name: str, kind: str, parent: str, child: str, xyz: str, axis: str = 
     return f'<joint name="{name}" type="{kind}"><parent link="{parent}"/><child link="{child}"/><origin xyz="{xyz}" rpy="{rpy}"/>{ax}{lim}</joint>'
 
 
-def _leg(side: str, y: float, morph: Morphology) -> list[str]:
+def _leg(side: str, y: float, morph: Morphology, armature: float) -> list[str]:
     w = LINK_WIDTH
     parts: list[str] = []
     hip_l, knee_l, ankle_l = morph.limits[0], morph.limits[1], morph.limits[morph.joints_per_leg - 1]
-    parts.append(_box_link(f"{side}_thigh", morph.thigh_mass, (w, w, morph.thigh), f"0 0 {-morph.thigh / 2}", collide=False, armature=ARMATURE))
+    parts.append(_box_link(f"{side}_thigh", morph.thigh_mass, (w, w, morph.thigh), f"0 0 {-morph.thigh / 2}", collide=False, armature=armature))
     # Hip axis -y: positive q1 swings the foot forward (+x).
     parts.append(_joint(f"{side}_hip", "revolute", "body", f"{side}_thigh", f"0 {y} 0", "0 -1 0", limit=(hip_l.lower, hip_l.upper)))
     if morph.has_ankle:
-        parts.append(_box_link(f"{side}_shank", morph.shank_mass, (w, w, morph.shank), f"0 0 {-morph.shank / 2}", collide=False, armature=ARMATURE))
+        parts.append(_box_link(f"{side}_shank", morph.shank_mass, (w, w, morph.shank), f"0 0 {-morph.shank / 2}", collide=False, armature=armature))
     else:
         m = morph.shank_mass
         r = TIP_RADIUS
         # The shank ends in a sphere whose lowest point is exactly ``shank`` below the knee.
         parts.append(
-            f'<link name="{side}_shank">{_inertial(m, m * morph.shank**2 / 12 + ARMATURE / 2, m * morph.shank**2 / 12 + ARMATURE, m * w**2 / 6 + ARMATURE / 2, f"0 0 {-morph.shank / 2}")}'
+            f'<link name="{side}_shank">{_inertial(m, m * morph.shank**2 / 12 + armature / 2, m * morph.shank**2 / 12 + armature, m * w**2 / 6 + armature / 2, f"0 0 {-morph.shank / 2}")}'
             f'<visual><origin xyz="0 0 {-morph.shank / 2}"/><geometry><box size="{w} {w} {morph.shank}"/></geometry></visual>'
             f'<collision><origin xyz="0 0 {-(morph.shank - r)}"/><geometry><sphere radius="{r}"/></geometry></collision></link>'
         )
@@ -88,14 +90,19 @@ def _leg(side: str, y: float, morph: Morphology) -> list[str]:
         length = morph.foot_toe + morph.foot_heel
         cx = (morph.foot_toe - morph.foot_heel) / 2
         cz = -(morph.foot_height - SOLE_THICKNESS / 2)
-        parts.append(_box_link(f"{side}_foot", morph.foot_mass, (length, w * 1.5, SOLE_THICKNESS), f"{cx} 0 {cz}", armature=ARMATURE))
+        parts.append(_box_link(f"{side}_foot", morph.foot_mass, (length, w * 1.5, SOLE_THICKNESS), f"{cx} 0 {cz}", armature=armature))
         # Ankle axis -y: positive q3 lifts the toe.
         parts.append(_joint(f"{side}_ankle", "revolute", f"{side}_shank", f"{side}_foot", f"0 0 {-morph.shank}", "0 -1 0", limit=(ankle_l.lower, ankle_l.upper)))
     return parts
 
 
-def rig_urdf(morph: Morphology) -> str:
-    """The rig's URDF text for one morphology (SI units, masses from ``morph``)."""
+def rig_urdf(morph: Morphology, masses: Masses = Masses(), armature: float = ARMATURE) -> str:
+    """The rig's URDF text for one morphology (SI units): masses from ``morph`` times ``masses``' scales,
+    ``armature`` (kg m^2) on every servo-driven link."""
+    morph = replace(
+        morph, body_mass=morph.body_mass * masses.body_scale, beam_mass=morph.beam_mass * masses.beam_scale, thigh_mass=morph.thigh_mass * masses.thigh_scale,
+        shank_mass=morph.shank_mass * masses.shank_scale, foot_mass=morph.foot_mass * masses.foot_scale,
+    )
     lay = layout(morph)
     r = morph.hub_radius
     bx, by, bz = lay.body_size
@@ -111,6 +118,6 @@ def rig_urdf(morph: Morphology) -> str:
         # Body x = beam y (tangent, forward when yaw increases); body y = -beam x (towards the hub).
         _joint("body_mount", "fixed", "beam", "body", f"{r} 0 0", rpy=f"0 0 {math.pi / 2}"),
     ]
-    links += _leg("left", morph.leg_spacing / 2, morph)
-    links += _leg("right", -morph.leg_spacing / 2, morph)
+    links += _leg("left", morph.leg_spacing / 2, morph, armature)
+    links += _leg("right", -morph.leg_spacing / 2, morph, armature)
     return f'<?xml version="1.0"?><robot name="hilgait_{morph.name}">{"".join(links)}</robot>'

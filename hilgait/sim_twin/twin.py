@@ -1,12 +1,22 @@
 """``TwinRobot``: the rig in PyBullet, behind the same ``Robot`` interface as the hardware.
 
-Servos are modelled as AX-18As: position control limited to the AX-18's
-stall torque (1.8 N m), a DC motor's torque-speed line (no-load speed
-10.2 rad/s), goals and readings quantized to the AX's 0.29-degree tick. Physics runs at 240 Hz; the twin's
+Every physical constant comes from a ``TwinPhysics`` (``hilgait.sim_twin.physics``;
+the default is the twin as it always was). Servos are AX-18As under one of
+two laws: ``stiff``, PyBullet's position motor capped at the torque limit
+(1.8 N m), or ``ax18``, the servo's own compliance law as a torque each
+physics step (``AX18Law``). Both have the DC motor's torque-speed line
+(no-load speed 10.2 rad/s, from the joint damping), goals and readings
+quantized to the AX's 0.29-degree tick. Physics runs at 240 Hz; the twin's
 ``clock`` advances physics when the runner sleeps, so a trial runs as fast as
 the CPU allows. Each ``TwinRobot`` owns its own ``BulletClient`` (DIRECT by
 default), so twins in one process never share state; ``reset`` rebuilds the
 world from scratch, which makes every episode bit-for-bit repeatable.
+
+A "reality" physics (``physics.variation`` with spreads) walks each trial
+differently: every ``reset`` is a new trial, numbered, and draws that trial's
+ground friction, hub friction and servo warmth from a stream seeded by
+``(variation.seed, trial)``; reading noise comes from a stream of the same
+pair. The same trial number gives the same draws in any process.
 
 ``write`` sets goals only; ``command`` also sets each servo's torque enable,
 torque limit and speed cap (the registers a bus write sets; the virtual rig
@@ -29,13 +39,9 @@ from types import TracebackType
 
 import numpy as np
 
-from hilgait.morphology import (
-    AX18_MAX_SPEED_RAD_S,
-    AX18_STALL_TORQUE_NM,
-    AX18_TICK_RAD,
-    Morphology,
-)
+from hilgait.morphology import AX18_STALL_TORQUE_NM, AX18_TICK_RAD, Morphology
 from hilgait.robot.interface import HubReading, JointState
+from hilgait.sim_twin.physics import AX18Servo, TwinPhysics
 from hilgait.sim_twin.rig import HUB_JOINTS, rig_urdf
 
 
@@ -64,14 +70,13 @@ with _quiet_stdio():  # PyBullet prints its build time on import
     from pybullet_utils.bullet_client import BulletClient
 
 PHYSICS_HZ = 240.0
-FOOT_FRICTION = 0.9
-HUB_FRICTION_NM = 0.02  # bearing friction at the hub yaw axis
-POSITION_GAIN = 0.3  # PyBullet's dimensionless position gain for the servo model
-VELOCITY_GAIN = 1.0
 # A DC motor's torque falls linearly with speed, tau = tau_stall (1 - w / w0): the same as a
-# stall-torque-limited motor plus viscous damping b = tau_stall / w0 (0.18 N m s/rad). PyBullet's
-# joint damping gives that curve for free, so unloaded servos top out at the AX-18's 10.2 rad/s.
-SERVO_DAMPING = AX18_STALL_TORQUE_NM / AX18_MAX_SPEED_RAD_S
+# stall-torque-limited motor plus viscous damping b = tau_stall / w0 (0.18 N m s/rad, the default
+# ``physics.servo_model.damping_nm_s``). PyBullet's joint damping gives that curve for free, so
+# unloaded servos top out at the AX-18's 10.2 rad/s, under either servo law.
+VARIATION_STREAM = 0x7A1A  # a trial's draws: default_rng([variation.seed, VARIATION_STREAM, trial])
+NOISE_STREAM = 0x7A1B  # its reading noise: default_rng([variation.seed, NOISE_STREAM, trial])
+MAX_WARMTH_DROP = 0.9  # a warm servo keeps at least 10 % of its torque limit
 
 
 def tick_limits(lower: np.ndarray, upper: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -92,6 +97,98 @@ def _per_joint(value: object, n: int, what: str, ok: Callable[[np.ndarray], bool
         raise ValueError(f"{what} must be one value or {n}, one per joint; got {value!r}")
     dtype = bool if a.dtype == bool else float
     return np.full(n, a, dtype=dtype) if a.ndim == 0 else a.astype(dtype)  # a copy: the caller's array may change
+
+
+@dataclass(frozen=True)
+class TrialDraw:
+    """What a trial of a varying rig drew (all 1 for a rig without variation): factors on the nominal physics."""
+
+    trial: int
+    ground_friction: float  # x contact.ground_friction (the ground's side of each contact)
+    hub_friction: float  # x every hub friction (yaw Coulomb and viscous, pitch Coulomb)
+    torque: np.ndarray  # per servo, x the commanded torque limit: 1 - warmth drop
+
+
+def draw_trial(physics: TwinPhysics, trial: int, n_servos: int) -> TrialDraw:
+    """Trial ``trial``'s factors: lognormal exp(s z) for the frictions (positive, median 1, ~s relative
+    1-sigma), 1 - min(s |z|, 0.9) per servo for warmth; z ~ N(0, 1) from ``(variation.seed, trial)``."""
+    v = physics.variation
+    if not (v.ground_friction or v.hub_friction or v.servo_warmth):
+        return TrialDraw(trial, 1.0, 1.0, np.ones(n_servos))
+    z = np.random.default_rng([v.seed, VARIATION_STREAM, trial]).standard_normal(2 + n_servos)
+    return TrialDraw(
+        trial, float(np.exp(v.ground_friction * z[0])), float(np.exp(v.hub_friction * z[1])),
+        1.0 - np.minimum(v.servo_warmth * np.abs(z[2:]), MAX_WARMTH_DROP),
+    )
+
+
+class AX18Law:
+    """The AX-18A's compliance law, as a torque per joint each physics step (``servo = "ax18"``).
+
+    With e the error the servo acts on, in ticks of 0.29 deg (``physics.AX18Servo``):
+      tau = 0                                                        |e| <= margin
+      tau = sign(e) L min(1, punch + (1 - punch) (|e| - margin) / slope)   otherwise
+    L the torque limit (commanded, times the trial's warmth factor). The joint's damping
+    b = tau_stall / w0 stays on, so the net torque is tau - b qd: at full command L (1 - qd / w0) for
+    L = stall, the torque-speed line (a PWM-limited DC motor: a lower limit lowers the no-load speed too).
+
+    The error: e = g - q where
+    * g is the goal as the servo sees it ``latency_s`` after it was written (a short history of
+      (sim time, goal) is kept), moved towards at most ``speed_limit`` rad/s (the moving-speed
+      register as a ramped set point; inf = no ramp);
+    * backlash (a stateless model): the gearbox's gap of ``backlash_deg`` is a dead zone between
+      motor and horn, so the error the motor can act on is reduced by up to half the gap,
+      e_seen = sign(e) max(|e| - backlash / 2, 0). Inside it the horn is free (but for the
+      damping), so it wanders +/- backlash / 2 under a changing load. No hysteresis is modelled:
+      at servo speeds the motor crosses a 1-degree gap in ~1.5 ms, under one physics step.
+    Torque enable and torque limit take effect at once; only goals are late.
+    """
+
+    def __init__(self, servo: AX18Servo, n: int) -> None:
+        self.margin = servo.compliance_margin_ticks
+        self.slope = servo.compliance_slope_ticks
+        self.punch = servo.punch_fraction
+        self.half_gap = math.radians(servo.backlash_deg) / 2.0
+        self.latency = servo.latency_s
+        self.tau = np.zeros(n)  # the torque applied in the last step, N m (what the servo reports as load)
+        self.reset(np.zeros(n))
+
+    def reset(self, goal: np.ndarray) -> None:
+        self._history: list[tuple[float, np.ndarray]] = [(-math.inf, goal.copy())]
+        self.setpoint = goal.copy()
+        self.tau = np.zeros_like(self.tau)
+
+    def commanded(self, t: float, goal: np.ndarray) -> None:
+        """A goal written at sim time ``t``."""
+        if self.latency > 0.0:
+            self._history.append((t, goal.copy()))
+        else:
+            self._history = [(t, goal.copy())]
+
+    def goal_at(self, t: float) -> np.ndarray:
+        """The goal in force at the servo at sim time ``t``: the last one written at or before ``t - latency_s``."""
+        h = self._history
+        cut = t - self.latency + 1e-9
+        k = 0
+        while k + 1 < len(h) and h[k + 1][0] <= cut:
+            k += 1
+        if k:
+            del h[:k]
+        return h[0][1]
+
+    def torque(self, t: float, q: np.ndarray, enabled: np.ndarray, limit: np.ndarray, speed_limit: np.ndarray, dt: float) -> np.ndarray:
+        goal = self.goal_at(t)
+        if np.isinf(speed_limit).all():
+            self.setpoint = goal
+        else:  # the set point ramps from where a limp joint is when its torque comes on
+            step = speed_limit * dt
+            start = np.where(enabled, self.setpoint, q)
+            self.setpoint = start + np.clip(goal - start, -step, step)
+        e = self.setpoint - q
+        seen = np.maximum(np.abs(e) - self.half_gap, 0.0) / AX18_TICK_RAD  # ticks
+        frac = np.where(seen > self.margin, np.minimum(self.punch + (1.0 - self.punch) * (seen - self.margin) / self.slope, 1.0), 0.0)
+        self.tau = np.where(enabled, np.sign(e) * frac * limit, 0.0)
+        return self.tau
 
 
 def connect(gui: bool = False) -> BulletClient:
@@ -147,14 +244,24 @@ class JointCommand:
 
 
 class TwinRobot:
-    """The PyBullet rig as a ``Robot``; torque is on only inside ``with`` (or per servo by ``command``)."""
+    """The PyBullet rig as a ``Robot``; torque is on only inside ``with`` (or per servo by ``command``).
 
-    def __init__(self, morph: Morphology, gui: bool = False, client: BulletClient | None = None) -> None:
+    ``physics``: every constant of the rig (``TwinPhysics()``: the twin as it always was).
+    """
+
+    def __init__(self, morph: Morphology, physics: TwinPhysics = TwinPhysics(), gui: bool = False, client: BulletClient | None = None) -> None:
+        if not isinstance(physics, TwinPhysics):
+            raise TypeError(f"physics must be a TwinPhysics, got {physics!r}")
         self._morph = morph
+        self._physics = physics
         self._gui = gui
         self._p = client if client is not None else connect(gui)
         self._cid = self._p._client  # hot paths call pybullet directly: BulletClient adds ~1.5 us a call
-        self._urdf = rig_urdf(morph)
+        self._urdf = rig_urdf(morph, physics.masses, physics.servo_model.armature_kg_m2)
+        self._stiff = physics.servo == "stiff"
+        self._law = None if self._stiff else AX18Law(physics.ax18, len(morph.joint_names))
+        self._noise_rad = physics.noise.position_ticks * AX18_TICK_RAD
+        self._trial = -1
         self.clock = TwinClock(self)
         self.odometer = TwinOdometer(self)
         self._lower = np.asarray(morph.lower)
@@ -175,12 +282,32 @@ class TwinRobot:
         return self._morph
 
     @property
+    def physics(self) -> TwinPhysics:
+        return self._physics
+
+    @property
+    def trial(self) -> int:
+        """The current trial's number (``reset`` starts the next one)."""
+        return self._trial
+
+    @property
+    def trial_draw(self) -> TrialDraw:
+        """What the current trial drew (factors of 1 on a rig without variation)."""
+        return self._draw
+
+    @property
     def sim_time(self) -> float:
         return self._steps / PHYSICS_HZ
 
-    def reset(self, q0: np.ndarray | None = None) -> None:
+    def reset(self, q0: np.ndarray | None = None, trial: int | None = None) -> None:
         """Rebuild the world with the joints at ``q0`` (rad, default 0) and the beam level, at rest;
-        goals move to ``q0``, torque enables and limits stay as commanded."""
+        goals move to ``q0``, torque enables and limits stay as commanded.
+
+        Each reset is a new trial: number ``trial`` (default: the last one + 1; the world built by
+        the constructor is trial 0), which decides a varying rig's draws and reading noise."""
+        draw = self._start_trial(trial)
+        phys, n = self._physics, len(self._morph.joint_names)
+        friction = phys.contact.ground_friction
         p = self._p
         p.resetSimulation()
         p.setGravity(0.0, 0.0, -9.81)
@@ -188,7 +315,10 @@ class TwinRobot:
         p.setPhysicsEngineParameter(numSolverIterations=50, deterministicOverlappingPairs=1)
         plane = p.createCollisionShape(pybullet.GEOM_PLANE)
         self._ground = p.createMultiBody(0, plane)
-        p.changeDynamics(self._ground, -1, lateralFriction=FOOT_FRICTION)
+        p.changeDynamics(self._ground, -1, lateralFriction=friction * draw.ground_friction)
+        contact = phys.contact
+        if contact.contact_stiffness > 0.0:
+            p.changeDynamics(self._ground, -1, contactStiffness=contact.contact_stiffness, contactDamping=contact.contact_damping)
         fd, path = tempfile.mkstemp(suffix=".urdf", prefix="hilgait_rig_")
         try:
             with os.fdopen(fd, "w") as f:
@@ -200,12 +330,17 @@ class TwinRobot:
         self._hub = [index[n] for n in HUB_JOINTS]
         self._joints = [index[n] for n in self._morph.joint_names]
         for j in range(-1, p.getNumJoints(self._body)):
-            p.changeDynamics(self._body, j, lateralFriction=FOOT_FRICTION, linearDamping=0.0, angularDamping=0.0)
+            p.changeDynamics(self._body, j, lateralFriction=friction, linearDamping=0.0, angularDamping=0.0)
+            if contact.contact_stiffness > 0.0:
+                p.changeDynamics(self._body, j, contactStiffness=contact.contact_stiffness, contactDamping=contact.contact_damping)
         for j in self._joints:
-            p.changeDynamics(self._body, j, jointDamping=SERVO_DAMPING)
+            p.changeDynamics(self._body, j, jointDamping=phys.servo_model.damping_nm_s)
         # The hub axes are free: replace PyBullet's default velocity motors by bearing friction.
-        p.setJointMotorControl2(self._body, self._hub[0], pybullet.VELOCITY_CONTROL, targetVelocity=0.0, force=HUB_FRICTION_NM)
-        p.setJointMotorControl2(self._body, self._hub[1], pybullet.VELOCITY_CONTROL, targetVelocity=0.0, force=0.0)
+        hub, k = phys.hub, draw.hub_friction
+        p.setJointMotorControl2(self._body, self._hub[0], pybullet.VELOCITY_CONTROL, targetVelocity=0.0, force=hub.yaw_coulomb_nm * k)
+        p.setJointMotorControl2(self._body, self._hub[1], pybullet.VELOCITY_CONTROL, targetVelocity=0.0, force=hub.pitch_coulomb_nm * k)
+        if hub.yaw_viscous_nm_s > 0.0:
+            p.changeDynamics(self._body, self._hub[0], jointDamping=hub.yaw_viscous_nm_s * k)
         q0 = np.zeros(len(self._joints)) if q0 is None else np.clip(np.asarray(q0, dtype=float), self._lower, self._upper)
         for j, q in zip(self._joints, q0):
             p.resetJointState(self._body, j, float(q), 0.0)
@@ -214,13 +349,48 @@ class TwinRobot:
         self._goal = quantize_within(q0, *self._ticks)
         self._clamp = np.full(len(self._joints), math.inf)  # the speed cap PyBullet holds per joint: inf on a new world
         self._plan: tuple | None = None
+        if self._law is not None:
+            self._law.reset(self._goal)
+            # Torque control: the position motors PyBullet made for every joint go (force 0), for good.
+            pybullet.setJointMotorControlArray(
+                self._body, self._joints, pybullet.VELOCITY_CONTROL, targetVelocities=[0.0] * n, forces=[0.0] * n, physicsClientId=self._cid
+            )
         self._apply_motors()
 
+    def new_trial(self, trial: int | None = None) -> None:
+        """Start trial ``trial`` (default: the next) in the world as it is, without rebuilding it: a varying
+        rig's new draw of ground friction, hub friction and servo warmth, and a new reading-noise stream
+        (the virtual rig calls it between trials, where the robot walks on instead of being rebuilt)."""
+        draw = self._start_trial(trial)
+        phys, p = self._physics, self._p
+        p.changeDynamics(self._ground, -1, lateralFriction=phys.contact.ground_friction * draw.ground_friction)
+        hub, k = phys.hub, draw.hub_friction
+        p.setJointMotorControl2(self._body, self._hub[0], pybullet.VELOCITY_CONTROL, targetVelocity=0.0, force=hub.yaw_coulomb_nm * k)
+        p.setJointMotorControl2(self._body, self._hub[1], pybullet.VELOCITY_CONTROL, targetVelocity=0.0, force=hub.pitch_coulomb_nm * k)
+        if hub.yaw_viscous_nm_s > 0.0:
+            p.changeDynamics(self._body, self._hub[0], jointDamping=hub.yaw_viscous_nm_s * k)
+        self._plan = None  # the stiff law's forces carry the warmth factor
+        self._apply_motors()
+
+    def _start_trial(self, trial: int | None) -> TrialDraw:
+        k = self._trial + 1 if trial is None else int(trial)
+        if k < 0:
+            raise ValueError(f"trial must be >= 0, got {trial}")
+        self._trial = k
+        phys = self._physics
+        self._draw = draw = draw_trial(phys, k, len(self._morph.joint_names))
+        self._torque_scale = None if (draw.torque == 1.0).all() else draw.torque
+        self._noise = np.random.default_rng([phys.variation.seed, NOISE_STREAM, k]) if self._noise_rad > 0.0 else None
+        self._noise_at = -1
+        return draw
+
     def step_until(self, t: float) -> None:
-        """Advance physics until ``sim_time >= t`` (to the nearest physics step), running the step hooks."""
+        """Advance physics until ``sim_time >= t`` (to the nearest physics step), running the step hooks
+        (and, under the ``ax18`` law, setting each step's servo torques after the hooks' ``before``)."""
         n = math.ceil(t * PHYSICS_HZ - 1e-9) - self._steps
         step, cid = pybullet.stepSimulation, self._cid
-        if not self._hooks:
+        law = self._law
+        if not self._hooks and law is None:
             for _ in range(n):
                 step(physicsClientId=cid)
             self._steps += max(n, 0)
@@ -228,10 +398,19 @@ class TwinRobot:
         for _ in range(n):
             for before in self._before:
                 before(self._steps / PHYSICS_HZ)
+            if law is not None:
+                self._servo_torques(law)
             step(physicsClientId=cid)
             self._steps += 1
             for after in self._after:
                 after(self._steps / PHYSICS_HZ)
+
+    def _servo_torques(self, law: AX18Law) -> None:
+        """One physics step's torques from the ``ax18`` law, applied to every servo (0 where torque is off)."""
+        states = self._sample()[len(HUB_JOINTS) :]
+        q = np.fromiter((s[0] for s in states), float, len(states))
+        tau = law.torque(self._steps / PHYSICS_HZ, q, self._enabled, self._limit(), self._speed_limit, 1.0 / PHYSICS_HZ)
+        pybullet.setJointMotorControlArray(self._body, self._joints, pybullet.TORQUE_CONTROL, forces=tau.tolist(), physicsClientId=self._cid)
 
     def add_step_hook(self, hook: StepHook) -> None:
         """Run ``hook`` around every physics step from now on; ``reset`` keeps it."""
@@ -290,14 +469,24 @@ class TwinRobot:
         return JointCommand(*arrays)
 
     def joint_state(self) -> JointState:
-        """Every joint as physics has it now, unquantized: the truth a servo law or a sampler starts from."""
+        """Every joint as physics has it now, unquantized: the truth a servo law or a sampler starts from
+        (effort: the motor's torque in the last step)."""
         q, qd, _, tau = zip(*self._sample()[len(HUB_JOINTS) :])
-        return JointState(t=self.sim_time, position=np.array(q), velocity=np.array(qd), effort=np.array(tau))
+        effort = np.array(tau) if self._law is None else self._law.tau.copy()
+        return JointState(t=self.sim_time, position=np.array(q), velocity=np.array(qd), effort=effort)
 
     def read(self) -> JointState:
-        """What the servos report: ``joint_state`` with positions on the tick grid."""
+        """What the servos report: ``joint_state`` with positions on the tick grid (after the reading
+        noise of ``physics.noise``, one draw per joint and physics step)."""
         q, qd, _, tau = zip(*self._sample()[len(HUB_JOINTS) :])
-        return JointState(t=self.sim_time, position=np.rint(np.array(q) / AX18_TICK_RAD) * AX18_TICK_RAD, velocity=np.array(qd), effort=np.array(tau))
+        position = np.array(q)
+        if self._noise is not None:
+            if self._noise_at != self._steps:
+                self._noise_draw = self._noise.normal(0.0, self._noise_rad, len(position))
+                self._noise_at = self._steps
+            position = position + self._noise_draw
+        effort = np.array(tau) if self._law is None else self._law.tau.copy()
+        return JointState(t=self.sim_time, position=np.rint(position / AX18_TICK_RAD) * AX18_TICK_RAD, velocity=np.array(qd), effort=effort)
 
     def write(self, targets: np.ndarray) -> None:
         """New goals (rad, clamped to the limits, quantized to ticks); enables and limits stay."""
@@ -337,7 +526,11 @@ class TwinRobot:
 
     def _apply_motors(self) -> None:
         """The command to PyBullet: an array call per control mode, or while any speed cap is (or was) set,
-        a call per joint: the array call takes no cap, and a joint keeps the last cap it was sent."""
+        a call per joint: the array call takes no cap, and a joint keeps the last cap it was sent.
+        Under the ``ax18`` law the goal goes to the law (its torques are set every physics step)."""
+        if self._law is not None:
+            self._law.commanded(self.sim_time, self._goal)
+            return
         if self._plan is None:
             self._plan = self._motor_plan()
         if not self._plan:
@@ -364,17 +557,23 @@ class TwinRobot:
         on = np.flatnonzero(self._enabled)
         joints = np.asarray(self._joints)
         k = len(on)
+        gains = self._physics.stiff
         return (
-            None if k == len(joints) else on, joints[on].tolist(), self._torque_limit[on].tolist(),
-            [POSITION_GAIN] * k, [VELOCITY_GAIN] * k, joints[~self._enabled].tolist(), [0.0] * (len(joints) - k),
+            None if k == len(joints) else on, joints[on].tolist(), self._limit()[on].tolist(),
+            [gains.position_gain] * k, [gains.velocity_gain] * k, joints[~self._enabled].tolist(), [0.0] * (len(joints) - k),
         )
 
+    def _limit(self) -> np.ndarray:
+        """The torque each servo may push: the commanded limit, times this trial's warmth factor."""
+        return self._torque_limit if self._torque_scale is None else self._torque_limit * self._torque_scale
+
     def _apply_per_joint(self) -> None:
-        for j, goal, on, force, vmax in zip(self._joints, self._goal.tolist(), self._enabled, self._torque_limit.tolist(), self._speed_limit.tolist()):
+        gains = self._physics.stiff
+        for j, goal, on, force, vmax in zip(self._joints, self._goal.tolist(), self._enabled, self._limit().tolist(), self._speed_limit.tolist()):
             if on:
                 pybullet.setJointMotorControl2(
                     self._body, j, pybullet.POSITION_CONTROL, targetPosition=goal, force=force,
-                    positionGain=POSITION_GAIN, velocityGain=VELOCITY_GAIN, maxVelocity=vmax, physicsClientId=self._cid,
+                    positionGain=gains.position_gain, velocityGain=gains.velocity_gain, maxVelocity=vmax, physicsClientId=self._cid,
                 )
             else:
                 pybullet.setJointMotorControl2(self._body, j, pybullet.VELOCITY_CONTROL, targetVelocity=0.0, force=0.0, physicsClientId=self._cid)

@@ -16,6 +16,11 @@ arguments. The factory runs in the rig process and returns a ``RigAttachment``;
 ``time.monotonic()`` seconds (the host's ``WallClock``), the hub yaw (unwrapped,
 rad, positive = forward) and the beam pitch (rad). If it has ``describe() ->
 dict`` (e.g. ``{"port": "/dev/pts/7"}``), the handle's ``attachments`` lists it.
+
+``physics`` is the rig's own physics (``--reality FILE``; default: the twin's),
+apart from whatever twin the host's optimizer uses. With per-trial variation
+it draws a new trial at every ``reset`` and ``new_trial()`` (a dry run calls
+it before each trial: the robot walks on, it is not rebuilt).
 """
 
 from __future__ import annotations
@@ -41,6 +46,7 @@ from hilgait.robot import ax18
 from hilgait.robot.interface import HubReading
 from hilgait.robot.jointmap import JointMap, default_joint_map, joint_map_from_dict
 from hilgait.sim_twin.faults import Faults
+from hilgait.sim_twin.physics import TwinPhysics
 from hilgait.sim_twin.twin import PHYSICS_HZ, TwinRobot
 from hilgait.sim_twin.virtual_bus import Silence, VirtualBus, thermal_step
 
@@ -114,6 +120,10 @@ class RigHandle:
         physics waits (the robot is held) until the first servo's torque is enabled."""
         self._ask("reset", None if q0 is None else [float(x) for x in q0])
 
+    def new_trial(self) -> None:
+        """A new trial of the rig's physics where the robot is (a varying rig's next draw of friction and warmth)."""
+        self._ask("new_trial")
+
     def inject(self, **faults: Any) -> None:
         """Change faults now: ``drop=``, ``corrupt=`` (fractions), ``heat=(servo index, C)``, ``silent=seconds``, ``voltage=V``."""
         self._ask("inject", faults)
@@ -160,11 +170,13 @@ def start_rig(
     attachments: Sequence[AttachmentSpec] = (),
     q0: Sequence[float] | None = None,
     timeout_s: float = 60.0,
+    physics: TwinPhysics = TwinPhysics(),
 ) -> RigHandle:
     """Spawn the rig process; return once its bus port and attachments are ready.
 
     ``joint_map`` is the physical mounting of the virtual servos (default: the
     morphology's default map), so a driver with a wrong map sees wrong angles.
+    ``physics``: the rig's own (a reality file), sent to the rig process as data.
     """
     morph = morphology(morphology_name)
     if q0 is None:  # the default gait's start pose: feet on the ground (q = 0 would put them through it)
@@ -175,7 +187,7 @@ def start_rig(
     ctx = multiprocessing.get_context("spawn")
     parent, child = ctx.Pipe()
     process = ctx.Process(
-        target=_serve, args=(child, morph.name, jmap.to_dict(), faults, wire_time, tuple(attachments), None if q0 is None else list(q0)),
+        target=_serve, args=(child, morph.name, jmap.to_dict(), faults, wire_time, tuple(attachments), None if q0 is None else list(q0), physics),
         name="hilgait-virtual-rig", daemon=True,
     )
     process.start()
@@ -197,10 +209,13 @@ def start_rig(
 class _Rig:
     """The rig process's state: twin, bus, thermal model, attachments, pty."""
 
-    def __init__(self, morph_name: str, jmap: JointMap, faults: Faults, wire_time: bool, specs: Sequence[AttachmentSpec], q0: list | None) -> None:
+    def __init__(
+        self, morph_name: str, jmap: JointMap, faults: Faults, wire_time: bool, specs: Sequence[AttachmentSpec], q0: list | None,
+        physics: TwinPhysics = TwinPhysics(),
+    ) -> None:
         self.morph = morphology(morph_name)
         self.jmap = jmap
-        self.twin = TwinRobot(self.morph)
+        self.twin = TwinRobot(self.morph, physics)
         self.bus = VirtualBus(jmap.ids, faults, wire_time)
         self.temps = np.array([float(s.get("present_temperature")) for s in self.bus.servos])
         self.master, self.slave = os.openpty()
@@ -308,9 +323,9 @@ class _Rig:
         for key, value in faults.items():
             if key in ("drop", "corrupt"):
                 bus.faults = replace(bus.faults, **{key: float(value)})
-            elif key == "heat":
             elif key == "usb_latency_ms":  # not a fault: the USB adapter's time per reply
                 bus.faults = replace(bus.faults, usb_latency_ms=float(value))
+            elif key == "heat":
                 i, c = value
                 self.temps[int(i)] = float(c)
             elif key == "silent":
@@ -331,12 +346,15 @@ class _Rig:
         os.close(self.slave)
 
 
-def _serve(conn: Any, morph_name: str, jmap_dict: dict, faults: Faults, wire_time: bool, specs: Sequence[AttachmentSpec], q0: list | None) -> None:
+def _serve(
+    conn: Any, morph_name: str, jmap_dict: dict, faults: Faults, wire_time: bool, specs: Sequence[AttachmentSpec], q0: list | None,
+    physics: TwinPhysics = TwinPhysics(),
+) -> None:
     # The terminal's Ctrl-C goes to the whole foreground process group: the rig must outlive it,
     # so the session can still switch every servo off before the parent ends the rig.
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     try:
-        rig = _Rig(morph_name, joint_map_from_dict(jmap_dict), faults, wire_time, specs, q0)
+        rig = _Rig(morph_name, joint_map_from_dict(jmap_dict), faults, wire_time, specs, q0, physics)
     except Exception as exc:  # report, do not hang the parent
         conn.send(("error", f"{type(exc).__name__}: {exc}"))
         return
@@ -378,6 +396,9 @@ def _serve(conn: Any, morph_name: str, jmap_dict: dict, faults: Faults, wire_tim
                         conn.send(("ok", None))
                     elif kind == "inject":
                         rig.inject(args[0])
+                        conn.send(("ok", None))
+                    elif kind == "new_trial":
+                        rig.twin.new_trial()  # the new draw's torque scale applies to the bus's current registers
                         conn.send(("ok", None))
                     else:
                         conn.send(("error", f"unknown request {kind!r}"))

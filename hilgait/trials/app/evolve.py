@@ -10,6 +10,7 @@ from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, T
 from hilgait.errors import UserError
 from hilgait.optimizer import Optimizer
 from hilgait.trials.app.export import export_session
+from hilgait.trials.app.physics_files import session_physics, with_twin_file
 from hilgait.trials.app.prior import twin_prior
 from hilgait.trials.evaluation.twin import make_evaluator
 from hilgait.trials.session.journal import Journal
@@ -22,7 +23,10 @@ from hilgait.trials.trial.outcome import Outcome
 def evolve(folder: Path, settings: SessionSettings | None, workers: int | None = None, ray: str | None = None, show: bool = True) -> tuple[Journal, Optimizer, dict[str, Path]]:
     """Run (``settings`` given) or resume (``settings`` None) the twin session in ``folder``; export at the end.
 
-    The journal comes back open: the caller closes it.
+    The twin walks the session's own physics (``settings.twin_physics``, stored in the journal), and
+    its trials are numbered by journal attempt, so a resumed session walks exactly what the
+    uninterrupted one would have, with or without the twin file. The journal comes back open: the
+    caller closes it.
     """
     journal: Journal | None = None
     if settings is None:
@@ -30,7 +34,9 @@ def evolve(folder: Path, settings: SessionSettings | None, workers: int | None =
         s = journal.settings
     else:
         s = with_seeds(settings)
-    evaluator = make_evaluator(s.morphology, s.trial_config(), workers, ray)  # a bad --workers: refused before a new session's folder exists
+    physics = session_physics(s, str(folder))
+    first_trial = _walked(journal) + 1 if journal is not None else 1
+    evaluator = make_evaluator(s.morphology, s.trial_config(), workers, ray, physics, first_trial)  # a bad --workers: refused before a new session's folder exists
     if journal is None:
         try:
             meta = {PRIOR: twin_prior(s, workers, ray, show).to_json()} if s.prior == "twin" else None
@@ -86,11 +92,12 @@ def evolve_twin(settings: SessionSettings | None, resume: Path | None, out: Path
 DEMO = SessionSettings(morphology="active", optimizer="ga", pop=24, gens=8, mutation=0.5, seed=1)
 
 
-def demo(out: Path | None, workers: int) -> int:
-    """``hilgait demo``: the main job on its embedded default, the twin: a 1-2 minute GA session."""
+def demo(out: Path | None, workers: int, twin: Path | None = None) -> int:
+    """``hilgait demo``: the main job on its embedded default, the twin: a 1-2 minute GA session (on ``twin``'s physics if given)."""
+    settings = with_twin_file(DEMO, twin)
     folder = out or Path("logs") / f"{time.strftime('%Y%m%d-%H%M%S')}-demo-active-ga-s1"
     print(f"hilgait demo: the paper's GA on the PyBullet twin, active morphology, pop {DEMO.pop} x {DEMO.gens} generations, {workers} workers")
-    journal, _, files = evolve(folder, DEMO, workers=workers)
+    journal, _, files = evolve(folder, settings, workers=workers)
     with journal:
         gens = journal.generations()
         best = journal.best()
@@ -101,6 +108,12 @@ def demo(out: Path | None, workers: int) -> int:
     print(f"plot: {files['fitness.png']}")
     print(f"replay the best gait: hilgait play --morphology active --genome {','.join(f'{g:.4f}' for g in best['genome'])}")
     return 0
+
+
+def _walked(journal: Journal) -> int:
+    """The trials walked so far: every journaled attempt but a failed slot's final row (written, never walked)."""
+    failed = sum(len(journal.failed_slots(g)) for g in range(len(journal.generations()) + 1))
+    return sum(journal.count_trials()) - failed
 
 
 def _describe(done: int, total: int, stats: dict[str, float] | None) -> str:

@@ -19,8 +19,10 @@ from typing import Any
 from hilgait.errors import UserError
 from hilgait.optimizer import Optimizer
 from hilgait.sim_twin.faults import Faults, parse_faults
+from hilgait.sim_twin.physics import TwinPhysics, describe_physics
 from hilgait.trials.app.export import export_session
 from hilgait.trials.app.live import live_view
+from hilgait.trials.app.physics_files import read_physics, reality_meta, session_physics, stored_reality, with_config_twin
 from hilgait.trials.app.prior import twin_prior
 from hilgait.trials.app.rigs import DRY_RUN_FAULTS, Rig, open_dry_run, open_hardware, open_twin
 from hilgait.trials.evaluation.rig import RigEvaluator, SessionStopped
@@ -87,23 +89,26 @@ def run_rig_session(journal: Journal, rig: Rig, cfg: Config, live: bool = True, 
             evaluator.close()  # torque off on every way out
 
 
-def opener_for(cfg: Config, port: str | None = None, dry_run: Faults | None = None, calibration_text: str | None = None) -> RigOpener:
-    """How to open the rig a session runs on: a dry run's virtual rig, the twin, or the hardware."""
+def opener_for(
+    cfg: Config, port: str | None = None, dry_run: Faults | None = None, calibration_text: str | None = None, reality: TwinPhysics | None = None,
+) -> RigOpener:
+    """How to open the rig a session runs on: a dry run's virtual rig (on its ``reality`` physics), the twin (the session's), or the hardware."""
     if dry_run is not None:
-        return lambda c: open_dry_run(c.session.morphology, dry_run, c.safety)
+        return lambda c: open_dry_run(c.session.morphology, dry_run, c.safety, reality=reality or TwinPhysics())
     if cfg.session.robot == "twin":
-        return lambda c: open_twin(c.session.morphology)
+        return lambda c: open_twin(c.session.morphology, physics=session_physics(c.session))
     return lambda c: open_hardware(c, port, calibration_text)
 
 
-def new_session(config: Path | None, given: dict[str, Any], port: str | None, out: Path | None, live: bool) -> int:
-    """``evolve --config`` / ``--robot dynamixel``: a new on-robot session; flags given win over the config file."""
+def new_session(config: Path | None, given: dict[str, Any], port: str | None, out: Path | None, live: bool, twin: Path | None = None) -> int:
+    """``evolve --config`` / ``--robot dynamixel``: a new on-robot session; flags given (``--twin`` too) win over the config file."""
     cfg = load_config(config) if config else Config()
     cfg = _with_flags(cfg, given, port)
+    cfg = with_config_twin(cfg, str(config) if config else "config", twin)
     if cfg.session.robot == "dynamixel" and not cfg.rig.port:
         raise UserError("the robot needs its servo bus", "give --port PORT or [rig].port in --config")
     cal_text = _calibration_text(cfg)
-    cfg = Config(cfg.rig, cfg.safety, with_seeds(cfg.session))
+    cfg = Config(cfg.rig, cfg.safety, with_seeds(cfg.session), cfg.twin)
     s = cfg.session
     folder = out or Path("logs") / f"{time.strftime('%Y%m%d-%H%M%S')}-{s.robot}-{s.morphology}-{s.optimizer}-s{s.seed}"
     _refuse_existing(folder)
@@ -116,21 +121,34 @@ def resume(folder: Path, port: str | None, live: bool) -> int:
         cfg = config_of(journal)
         dry = journal.meta("dry_run")
         cal_text = journal.meta("calibration") or None
-    opener = opener_for(cfg, port, Faults.from_dict(dry) if dry is not None else None, cal_text)
+        reality = stored_reality(journal)
+    opener = opener_for(cfg, port, Faults.from_dict(dry) if dry is not None else None, cal_text, reality)
     return run(folder, cfg, opener, live, create=None)
 
 
-def dry_run(config: Path | None, given: dict[str, Any], faults_text: str, out: Path | None, live: bool) -> int:
-    """``hilgait dry-run``: a short session through the real driver, reader, tracker, filter and runner, on the virtual rig."""
+def dry_run(
+    config: Path | None, given: dict[str, Any], faults_text: str, out: Path | None, live: bool, twin: Path | None = None, reality: Path | None = None,
+) -> int:
+    """``hilgait dry-run``: a short session through the real driver, reader, tracker, filter and runner, on the virtual rig.
+
+    ``reality``: the virtual rig's physics file (stored in the journal, so a resumed dry run faces the same rig);
+    ``twin``: the session's twin (its predictions and a bo prior), as ``[twin] file`` in the config.
+    """
     faults = parse_faults(faults_text, DRY_RUN_FAULTS)
+    rig_physics = read_physics(reality, "--reality", "reality") if reality is not None else None
     cfg = load_config(config, base=DRY_RUN_DEFAULTS) if config else Config(session=DRY_RUN_DEFAULTS)
     cfg = _with_flags(cfg, {**given, "robot": "dynamixel"}, "virtual")
-    cfg = Config(cfg.rig, cfg.safety, with_seeds(cfg.session))
+    cfg = with_config_twin(cfg, str(config) if config else "config", twin)
+    cfg = Config(cfg.rig, cfg.safety, with_seeds(cfg.session), cfg.twin)
     s = cfg.session
     folder = out or Path("logs") / f"{time.strftime('%Y%m%d-%H%M%S')}-dryrun-{s.morphology}"
     _refuse_existing(folder)
-    print(f"dry run: {s.describe()}, {s.periods} scored periods a trial, faults: {faults_text or 'none'}")
-    return run(folder, cfg, opener_for(cfg, dry_run=faults), live, create=lambda: start_session(folder, cfg, dry_run=faults.to_dict()))
+    print(f"dry run: {s.describe()}, {s.periods} scored periods a trial, faults: {faults_text or 'none'}"
+          + (f", reality: {describe_physics(rig_physics)}" if rig_physics is not None else ""))
+    return run(
+        folder, cfg, opener_for(cfg, dry_run=faults, reality=rig_physics), live,
+        create=lambda: start_session(folder, cfg, dry_run=faults.to_dict(), **reality_meta(rig_physics)),
+    )
 
 
 def run(folder: Path, cfg: Config, opener: RigOpener, live: bool, create: Callable[[], Journal] | None) -> int:

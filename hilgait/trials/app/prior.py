@@ -16,6 +16,7 @@ from hilgait.gait.genome import genome_length
 from hilgait.morphology import morphology
 from hilgait.optimizer import Prior
 from hilgait.optimizer.bo import latin_hypercube
+from hilgait.sim_twin.physics import describe_physics, physics_from_setting
 from hilgait.trials.evaluation.twin import make_evaluator
 from hilgait.trials.session.settings import SessionSettings
 
@@ -23,12 +24,14 @@ PRIOR_STREAM = 0x9121  # the candidate set's random stream, apart from the optim
 
 
 def twin_prior(settings: SessionSettings, workers: int | None = None, ray: str | None = None, show: bool = True) -> Prior:
-    """Walk ``prior_candidates`` genomes (and the seed genomes) on the twin with the session's trial settings; their fitness is the prior."""
+    """Walk ``prior_candidates`` genomes (and the seed genomes) on the session's twin (its ``twin_physics``) with the
+    session's trial settings; their fitness is the prior."""
     morph = morphology(settings.morphology)
     rng = np.random.default_rng([settings.seed, PRIOR_STREAM])
     design = latin_hypercube(settings.prior_candidates, genome_length(morph), rng)
     genomes = np.vstack([np.array(settings.seed_genomes, dtype=float).reshape(-1, design.shape[1]), design])
-    evaluator = make_evaluator(morph.name, settings.trial_config(), workers, ray)
+    physics = physics_from_setting(settings.twin_physics)
+    evaluator = make_evaluator(morph.name, settings.trial_config(), workers, ray, physics)
     fitness = np.empty(len(genomes))
     columns = (TextColumn("twin prior"), BarColumn(), MofNCompleteColumn(), TimeRemainingColumn())
     try:
@@ -40,4 +43,4 @@ def twin_prior(settings: SessionSettings, workers: int | None = None, ray: str |
     finally:
         evaluator.close()
     worst = float(np.nanmin(fitness)) if np.isfinite(fitness).any() else 0.0
-    return Prior(genomes, np.where(np.isfinite(fitness), fitness, worst), source=f"twin, {morph.name}, default physics, {len(genomes)} candidates")
+    return Prior(genomes, np.where(np.isfinite(fitness), fitness, worst), source=f"twin, {morph.name}, {'default physics' if not settings.twin_physics else describe_physics(physics)}, {len(genomes)} candidates")

@@ -32,6 +32,7 @@ from hilgait.robot.ports import require_port
 from hilgait.robot.safety import SafetyPolicy
 from hilgait.sim_twin.faults import Faults
 from hilgait.sim_twin.odometry_trial import synthetic_calibration
+from hilgait.sim_twin.physics import TwinPhysics, is_varying
 from hilgait.sim_twin.rehearsal import ENCODER_COUNTS_PER_LAP, encoder_spec
 from hilgait.sim_twin.synthetic_camera import SyntheticCamera
 from hilgait.sim_twin.twin import TwinRobot
@@ -55,7 +56,8 @@ class Rig:
     truth: Odometer | None = None  # the twin's ground truth, in a dry run
     handle: RigHandle | None = None  # the virtual rig process, in a dry run (for fault injection)
     # Before each trial, with the gait's start pose: the twin rebuilds its world there, so every
-    # trial (and every resumed session) is repeatable; real robots move there instead (None).
+    # trial (and every resumed session) is repeatable; real robots move there instead (None); a dry
+    # run on a varying reality starts the rig's next trial (its next draw) and moves there too.
     prepare: Callable[[np.ndarray], None] | None = None
 
 
@@ -71,9 +73,9 @@ def calibrated_joint_map(jmap: JointMap, offsets_rad: tuple[float, ...]) -> Join
 
 
 @contextlib.contextmanager
-def open_twin(morphology_name: str, gui: bool = False) -> Iterator[Rig]:
-    """The PyBullet twin behind the same runner: simulated time, ground-truth odometry."""
-    twin = TwinRobot(morphology(morphology_name), gui=gui)
+def open_twin(morphology_name: str, gui: bool = False, physics: TwinPhysics = TwinPhysics()) -> Iterator[Rig]:
+    """The PyBullet twin (with ``physics``: the session's twin) behind the same runner: simulated time, ground-truth odometry."""
+    twin = TwinRobot(morphology(morphology_name), physics, gui=gui)
     try:
         yield Rig(robot=twin, odometer=twin.odometer, truth=twin.odometer, prepare=twin.reset)
     finally:
@@ -129,11 +131,18 @@ def _camera_feed(source: str, cal: Calibration) -> Iterator[CameraFeed]:
 
 
 @contextlib.contextmanager
-def open_dry_run(morphology_name: str, faults: Faults = DRY_RUN_FAULTS, policy: SafetyPolicy = SafetyPolicy(), camera: bool = True) -> Iterator[Rig]:
-    """The hardware path against the twin: real SDK, reader, tracker and filter; virtual servos, encoder and camera."""
+def open_dry_run(
+    morphology_name: str, faults: Faults = DRY_RUN_FAULTS, policy: SafetyPolicy = SafetyPolicy(), camera: bool = True, reality: TwinPhysics = TwinPhysics(),
+) -> Iterator[Rig]:
+    """The hardware path against the twin: real SDK, reader, tracker and filter; virtual servos, encoder and camera.
+
+    ``reality``: the virtual rig's own physics (``--reality FILE``), whatever twin the session's optimizer uses.
+    """
     morph = morphology(morphology_name)
     with contextlib.ExitStack() as stack:
-        handle = stack.enter_context(start_rig(morph.name, faults=faults, attachments=[encoder_spec(ENCODER_COUNTS_PER_LAP, faults.encoder_dropouts, faults.seed)]))
+        handle = stack.enter_context(
+            start_rig(morph.name, faults=faults, attachments=[encoder_spec(ENCODER_COUNTS_PER_LAP, faults.encoder_dropouts, faults.seed)], physics=reality)
+        )
         encoder = stack.enter_context(HubEncoder(handle.attachments[0]["port"], ENCODER_COUNTS_PER_LAP, morph.hub_radius))
         feed = None
         if camera:
@@ -143,7 +152,8 @@ def open_dry_run(morphology_name: str, faults: Faults = DRY_RUN_FAULTS, policy: 
             stack.callback(feed.stop)
         # A dry run shares 2 cores with physics, the camera and the SDK's busy-waits: allow a late reply.
         robot = DynamixelRobot(handle.port, morph, safety=policy, margin_ms=20.0)
-        yield Rig(robot=robot, odometer=FusedOdometer(encoder=encoder, camera=feed), truth=handle.odometer(), handle=handle)
+        next_trial = (lambda q0: handle.new_trial()) if is_varying(reality) else None
+        yield Rig(robot=robot, odometer=FusedOdometer(encoder=encoder, camera=feed), truth=handle.odometer(), handle=handle, prepare=next_trial)
 
 
 def _paced_truth(handle: RigHandle, fps: float) -> Callable[[], tuple[float, float, float] | None]:

@@ -11,7 +11,9 @@ import numpy as np
 from hilgait.errors import UserError
 from hilgait.gait.genome import genes
 from hilgait.morphology import morphology
+from hilgait.sim_twin.physics import describe_physics, physics_from_setting
 from hilgait.trials.app.evolve import evolve
+from hilgait.trials.app.physics_files import with_twin_file
 from hilgait.trials.app.plots import study_plot
 from hilgait.trials.session.journal import JOURNAL, Journal
 from hilgait.trials.session.settings import SessionSettings
@@ -26,16 +28,28 @@ def run_folder(out: Path, morph: str, p: float, seed: int) -> Path:
     return out / morph / f"p{p}-s{seed}"
 
 
-def run_study(out: Path | None, morphs: list[str], seeds: list[int], pop: int, gens: int, workers: int | None, ray: str | None) -> int:
-    """Run (or resume) every run of the study, then write its table and plot."""
+def run_study(
+    out: Path | None, morphs: list[str], seeds: list[int], pop: int, gens: int, workers: int | None, ray: str | None, twin: Path | None = None,
+) -> int:
+    """Run (or resume) every run of the study on the twin (``twin``: a physics file; default the default twin), then write its table and plot.
+
+    A run folder walked on another twin's physics is another session: refused, not resumed.
+    """
     out = out or Path("logs") / f"{time.strftime('%Y%m%d-%H%M%S')}-study"
+    physics = with_twin_file(SessionSettings(), twin).twin_physics  # read (and checked) once, before any run
     runs = [(m, p, s) for m in morphs for p in MUTATIONS for s in seeds]
     for i, (m, p, s) in enumerate(runs, 1):
         folder = run_folder(out, m, p, s)
-        settings: SessionSettings | None = SessionSettings(morphology=m, optimizer="ga", pop=pop, gens=gens, mutation=p, seed=s)
+        settings: SessionSettings | None = SessionSettings(morphology=m, optimizer="ga", pop=pop, gens=gens, mutation=p, seed=s, twin_physics=physics)
         if (folder / JOURNAL).exists():
             with Journal.open(folder) as journal:
                 stored = journal.settings
+            if settings is not None and stored.twin_physics != settings.twin_physics:
+                ran = describe_physics(physics_from_setting(stored.twin_physics, f"{folder}: twin_physics"))
+                raise UserError(
+                    f"{folder} was run on another twin ({ran}), not the one {'--twin ' + str(twin) if twin else 'of the default twin'} gives",
+                    "give the --twin file it was run with, or use another --out",
+                )
             if stored != settings:
                 raise UserError(f"{folder} was run with other settings ({stored.describe()})", "use another --out")
             settings = None  # resume (a finished run just re-exports)
