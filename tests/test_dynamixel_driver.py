@@ -14,7 +14,7 @@ from hilgait.gait.controller import joint_trajectory
 from hilgait.gait.genome import default_genome, genome_length
 from hilgait.morphology import MORPHOLOGIES, morphology
 from hilgait.robot.dynamixel import Bus, DynamixelRobot, scan
-from hilgait.robot.faults import BusError, ServoFault, ThermalStop
+from hilgait.robot.faults import BusError, LoadStop, ServoFault, ThermalStop
 from hilgait.robot.jointmap import default_joint_map
 from hilgait.robot.latency import latency_advice
 from hilgait.sim_twin.virtual_rig import start_rig
@@ -192,3 +192,45 @@ def test_telemetry_reads_a_servo_past_its_temperature_limit(rig) -> None:
         assert tel.temperature_c[1] >= 75.0
     finally:
         rig.inject(heat=(1, 30.0))
+
+
+@pytest.mark.realtime
+@pytest.mark.usefixtures("robot")  # for its resets; the robot here waits longer for replies
+@pytest.mark.parametrize("reads", [True, False], ids=["walking", "write-only (the move into the start pose)"])
+def test_a_blocked_joint_ends_the_trial_within_2_s_torque_off(rig, reads) -> None:
+    """A joint locked where it is (the rig's ``block``) while its goal moves away: a LoadStop naming it, and
+    torque off on every servo within 2 s of the rig's clock; also when the caller only writes."""
+    pose = joint_trajectory(default_genome(ACTIVE), ACTIVE, np.zeros(1)).q[0]
+    rig.reset(pose)
+    robot = DynamixelRobot(rig.port, ACTIVE, margin_ms=20.0)  # a loaded host can stall the rig process for ms
+    with pytest.raises(LoadStop, match="servo 2 held its torque limit"):
+        with robot:
+            rig.inject(block=1)
+            blocked_at = rig.truth().t
+            for k in range(400):  # 4 s at 100 Hz, far longer than it may take
+                target = pose.copy()
+                target[1] += min(0.4, 0.01 * k)  # the knee's goal runs 0.4 rad away from where it is held
+                robot.write(target)
+                if reads:
+                    robot.read()
+                time.sleep(0.01)
+    truth = rig.truth()
+    assert not any(truth.torque)
+    assert truth.t - blocked_at <= 2.0
+    assert np.abs(np.array(truth.q) - pose)[1] < 0.02  # the block held
+
+
+@pytest.mark.realtime
+@pytest.mark.usefixtures("robot")
+def test_a_servo_with_torque_off_only_cools(rig) -> None:
+    """The thermal model heats a servo by the torque it makes; torque off makes none, whatever the twin last reported."""
+    rig.reset(joint_trajectory(default_genome(ACTIVE), ACTIVE, np.zeros(1)).q[0])
+    rig.inject(heat=(0, 30.0))
+    robot = DynamixelRobot(rig.port, ACTIVE, margin_ms=20.0)
+    with robot:
+        time.sleep(0.5)  # holding the pose against gravity: the servos make torque
+    before = np.array(rig.truth().temperature)
+    time.sleep(1.0)
+    after = np.array(rig.truth().temperature)
+    assert not any(rig.truth().torque)
+    assert (after <= before + 1e-9).all(), f"torque off, yet {np.round(after - before, 4)} K"

@@ -4,8 +4,12 @@ Per control tick: one GroupSyncWrite of all goal positions, then present
 position (and, if asked, speed and load) read servo by servo, since the AX has
 neither sync read nor bulk read (the SDK's GroupSyncRead returns
 COMM_NOT_AVAILABLE on Protocol 1.0 and GroupBulkRead raises TypeError).
-Telemetry (load, voltage, temperature) is read for one servo per tick, round
-robin, and checked against the ``SafetyPolicy`` there, so no caller can skip it.
+Telemetry (present position, load, voltage, temperature: one 8-byte read) is
+read for one servo per tick, round robin, and checked against the
+``SafetyPolicy`` there, so no caller can skip it: on every ``read``, and on a
+``write`` with no ``read`` since the last one (the runner's move into the start
+pose only writes). The blocked-joint watch gets each servo's load, its
+position at the same instant and the goal this driver last sent it.
 
 SDK work-arounds: ``AxPort`` accepts the AX's 200k/250k/400k baud rates that
 ``PortHandler.setBaudRate`` refuses, and replaces the packet timeout (the SDK's
@@ -42,7 +46,7 @@ from hilgait.robot.faults import BusError, ErrorBits, ServoFault
 from hilgait.robot.interface import JointState
 from hilgait.robot.jointmap import JointMap, default_joint_map
 from hilgait.robot.protocol1 import BROADCAST_ID
-from hilgait.robot.safety import SafetyPolicy, Telemetry, check_running, check_start, clamp_targets
+from hilgait.robot.safety import SafetyPolicy, StallWatch, Telemetry, check_running, check_start, clamp_targets
 
 log = logging.getLogger(__name__)
 
@@ -240,7 +244,10 @@ class DynamixelRobot:
         n = len(self._ids)
         self._temp, self._volt, self._load = np.full(n, np.nan), np.full(n, np.nan), np.full(n, np.nan)
         self._next = 0
-        self._stalled = np.full(n, np.nan)
+        self._pos, self._goal_at, self._sampled = np.full(n, np.nan), np.full(n, np.nan), np.full(n, np.nan)  # per health read: ticks, rad, s
+        self._goal = np.full(n, np.nan)  # rad, the goals last sent
+        self._watched = False  # a read ran the watch since the last write
+        self._stalled = StallWatch.idle(n)
         self._signals: dict[int, object] = {}
         self._answered: tuple[int, ...] = ()  # IDs that answered the scan: torque-off confirms these
         self._torque_limit_nm = min(config.torque_limit, 1023) / 1023.0 * AX18_STALL_TORQUE_NM
@@ -302,8 +309,9 @@ class DynamixelRobot:
             cw, ccw = self.joint_map.tick_limits
             hold = np.clip(self._read_positions(), cw, ccw)  # hold where it is (a joint may rest a tick past a limit)
             self.bus.sync_write(REG["goal_position"].address, 2, dict(zip(self._ids, (int(t) for t in hold))))
+            self._goal = self.joint_map.to_rad(hold)
             self.bus.sync_write(REG["torque_enable"].address, 1, {i: 1 for i in self._ids})
-            self._stalled[:] = np.nan
+            self._stalled = StallWatch.idle(len(self._ids))
         except BaseException:
             self._shutdown()
             raise
@@ -371,6 +379,10 @@ class DynamixelRobot:
         """Clamp to the joint limits (rad, then CW/CCW ticks) and send one SYNC_WRITE of goal positions."""
         ticks = self.goal_ticks(targets)
         self.bus.sync_write(REG["goal_position"].address, 2, dict(zip(self._ids, (int(t) for t in ticks))))
+        self._goal = self.joint_map.to_rad(ticks)
+        if not self._watched:  # a tick that only writes (the move into the start pose) is watched too
+            self._telemetry_step(self._clock.now())
+        self._watched = False
 
     def goal_ticks(self, targets: np.ndarray) -> np.ndarray:
         """The goal ticks ``write`` sends for ``targets``: always within the joint and tick limits."""
@@ -391,13 +403,17 @@ class DynamixelRobot:
             ticks = self._read_positions()
             velocity = effort = np.full(n, np.nan)
         self._telemetry_step(t)
+        self._watched = True
         return JointState(t=t, position=self.joint_map.to_rad(ticks), velocity=velocity, effort=effort)
 
     def _read_health(self, k: int, tolerate: int = 0) -> None:
-        raw = self.bus.read_bytes(self._ids[k], REG["present_load"].address, 4, tolerate)  # load (2), voltage, temperature
-        self._load[k] = self._sign[k] * float(ax18.load_raw_to_nm(int.from_bytes(raw[0:2], "little")))
-        self._volt[k] = ax18.voltage_raw_to_v(raw[2])
-        self._temp[k] = ax18.temperature_raw_to_c(raw[3])
+        t = self._clock.now()
+        raw = self.bus.read_bytes(self._ids[k], REG["present_position"].address, 8, tolerate)  # position, speed, load (2 each), voltage, temperature
+        self._pos[k] = int.from_bytes(raw[0:2], "little")  # ticks; rad in the snapshot
+        self._goal_at[k], self._sampled[k] = self._goal[k], t
+        self._load[k] = self._sign[k] * float(ax18.load_raw_to_nm(int.from_bytes(raw[4:6], "little")))
+        self._volt[k] = ax18.voltage_raw_to_v(raw[6])
+        self._temp[k] = ax18.temperature_raw_to_c(raw[7])
 
     def _telemetry_step(self, t: float) -> None:
         """One servo's health per tick, round robin; the safety policy runs on every refresh."""
@@ -408,7 +424,9 @@ class DynamixelRobot:
             self._stalled = check_running(tel, self.safety, self._stalled, self._torque_limit_nm)
 
     def _snapshot(self, t: float) -> Telemetry:
-        return Telemetry(t, self._ids, self._temp.copy(), self._volt.copy(), self._load.copy())
+        return Telemetry(
+            t, self._ids, self._temp.copy(), self._volt.copy(), self._load.copy(), self._sampled.copy(), self.joint_map.to_rad(self._pos), self._goal_at.copy(),
+        )
 
     def telemetry(self) -> Telemetry:
         """Read every servo's temperature (C), voltage (V) and load (N m) now.

@@ -11,7 +11,11 @@ Numbers (AX-18A; DyRET invalidated trials above 70 C and cooled to 50 C):
   shuts down at 75 C);
 * voltage (3S LiPo): refuse to start outside [10.5, 12.8] V, stop outside
   [10.0, 13.0] V;
-* load: stop if a servo holds >= 95 % of its torque limit for 1.5 s (stalled).
+* load: stop a blocked joint: a servo that holds >= 95 % of its torque limit
+  while >= 0.05 rad from its goal, neither moving nor closing on it by more
+  than 0.02 rad, for 1.5 s of its own continuous readings (``blocked_joints``;
+  a joint working hard, in the move-in or in stance, moves or closes in well
+  under a 1 s gait period).
 """
 
 from __future__ import annotations
@@ -33,17 +37,43 @@ class SafetyPolicy:
     run_volts: tuple[float, float] = (10.0, 13.0)
     stall_fraction: float = 0.95
     stall_s: float = 1.5
+    stall_error_rad: float = 0.05  # at least this far from its goal (~3 deg; a real AX-18 needs ~9 deg for full torque)
+    stall_move_rad: float = 0.02  # progress: moved, or closed on its goal, by more than this (~4 ticks: noise, backlash)
+    stall_gap_s: float = 0.75  # readings of one servo further apart than this do not make one stall
 
 
 @dataclass(frozen=True)
 class Telemetry:
-    """Per-servo health in joint order (SI): temperature C, supply V, load N m (signed, joint frame)."""
+    """Per-servo health in joint order (SI): temperature C, supply V, load N m (signed, joint frame).
+
+    For the blocked-joint watch, the driver adds per servo when its load was
+    read (``sampled_t``, s; NaN never), its present position then and the goal
+    it was holding then (rad, joint frame); None where not known.
+    """
 
     t: float
     ids: tuple[int, ...]
     temperature_c: np.ndarray
     voltage_v: np.ndarray
     load_nm: np.ndarray
+    sampled_t: np.ndarray | None = None
+    position_rad: np.ndarray | None = None
+    goal_rad: np.ndarray | None = None
+
+
+@dataclass(frozen=True)
+class StallWatch:
+    """Per servo (NaN: none): its last reading's time, and when, where and how far from its goal its stall began."""
+
+    seen: np.ndarray  # s, time of the servo's latest reading taken into account
+    since: np.ndarray  # s, start of the current stall (NaN: not stalled)
+    position: np.ndarray  # rad, present position at the start of the stall
+    error: np.ndarray  # rad, |goal - present| at the start of the stall
+
+    @classmethod
+    def idle(cls, n: int) -> StallWatch:
+        nan = np.full(n, np.nan)
+        return cls(nan, nan.copy(), nan.copy(), nan.copy())
 
 
 def clamp_targets(targets: np.ndarray, lower: np.ndarray, upper: np.ndarray) -> np.ndarray:
@@ -77,22 +107,59 @@ def cool_enough(tel: Telemetry, policy: SafetyPolicy) -> bool:
     return bool((tel.temperature_c <= policy.cool_c).all())
 
 
-def check_running(tel: Telemetry, policy: SafetyPolicy, stalled_since: np.ndarray, torque_limit_nm: float) -> np.ndarray:
-    """Stop a running trial on heat, voltage or a stalled joint; returns the updated stall timers.
+def blocked_joints(watch: StallWatch, tel: Telemetry, policy: SafetyPolicy, torque_limit_nm: float) -> tuple[StallWatch, np.ndarray]:
+    """Update the stall watch with every servo's new reading; returns it and which servos are blocked.
 
-    ``stalled_since[i]`` is the time servo i first held >= stall_fraction of its
-    torque limit (NaN when it is not stalled).
+    The rule, per servo i, on each of its readings (time t, load L, present p,
+    goal g, error e = |g - p|):
+
+    * straining: |L| >= stall_fraction x torque limit and e >= stall_error_rad;
+    * a stall begins at the first straining reading (t0, p0, e0) and goes on
+      while the servo keeps straining, makes no progress (|p - p0| <=
+      stall_move_rad and e >= e0 - stall_move_rad: not moving, error not
+      shrinking) and its readings are at most stall_gap_s apart; progress
+      starts a new stall at this reading, anything else ends it;
+    * blocked: t - t0 >= stall_s within one stall.
+
+    A servo whose ``sampled_t`` is not newer than ``watch.seen`` is left as it
+    is (no new reading: a stale load is no evidence). Without positions (no
+    ``sampled_t``) nothing is ever blocked.
     """
+    n = len(tel.ids)
+    if tel.sampled_t is None or tel.position_rad is None or tel.goal_rad is None:
+        return watch, np.zeros(n, dtype=bool)
+    t = np.asarray(tel.sampled_t, dtype=float)
+    fresh = np.isfinite(t) & ~(t <= watch.seen)  # NaN seen: any reading is new
+    p, error = np.asarray(tel.position_rad, dtype=float), np.abs(np.asarray(tel.goal_rad, dtype=float) - tel.position_rad)
+    straining = (np.abs(tel.load_nm) >= policy.stall_fraction * torque_limit_nm) & (error >= policy.stall_error_rad)
+    going = ~np.isnan(watch.since) & (t - watch.seen <= policy.stall_gap_s)
+    progress = (np.abs(p - watch.position) > policy.stall_move_rad) | (error < watch.error - policy.stall_move_rad)
+    carry = fresh & straining & going & ~progress  # the same stall goes on
+    begin = fresh & straining & ~carry  # a new stall starts here
+    end = fresh & ~straining
+
+    def pick(old: np.ndarray, new: np.ndarray) -> np.ndarray:
+        return np.where(begin, new, np.where(end, np.nan, old))
+
+    watch = StallWatch(
+        seen=np.where(fresh, t, watch.seen), since=pick(watch.since, t), position=pick(watch.position, p), error=pick(watch.error, error),
+    )
+    return watch, fresh & straining & (t - watch.since >= policy.stall_s)
+
+
+def check_running(tel: Telemetry, policy: SafetyPolicy, watch: StallWatch, torque_limit_nm: float) -> StallWatch:
+    """Stop a running trial on heat, voltage or a blocked joint (``blocked_joints``); returns the updated stall watch."""
     if (tel.temperature_c >= policy.stop_c).any():
         raise ThermalStop(f"stopping: {_hot(tel, policy.stop_c - 1e-9)} (limit {policy.stop_c:.0f} C); rest the robot until it is at {policy.cool_c:.0f} C")
     lo, hi = policy.run_volts
     bad = (tel.voltage_v < lo) | (tel.voltage_v > hi)
     if bad.any():
         raise VoltageStop(f"stopping: supply {float(tel.voltage_v[bad][0]):.1f} V outside {lo}-{hi} V; charge or replace the battery")
-    over = np.abs(tel.load_nm) >= policy.stall_fraction * torque_limit_nm
-    since = np.where(over, np.where(np.isnan(stalled_since), tel.t, stalled_since), np.nan)
-    stuck = over & (tel.t - since >= policy.stall_s)
+    watch, stuck = blocked_joints(watch, tel, policy, torque_limit_nm)
     if stuck.any():
         names = ", ".join(str(i) for i, s in zip(tel.ids, stuck) if s)
-        raise LoadStop(f"stopping: servo {names} held its torque limit for {policy.stall_s} s (a blocked joint): free it and check the gait")
-    return since
+        raise LoadStop(
+            f"stopping: servo {names} held its torque limit for {policy.stall_s} s without moving or closing on its goal "
+            f"(a blocked joint): free it and check the gait"
+        )
+    return watch

@@ -41,9 +41,14 @@ THERMAL_RISE_AT_STALL_K = 110.0  # steady-state rise holding stall torque (AX-18
 THERMAL_TIME_CONSTANT_S = 150.0
 
 
-def thermal_step(temp_c: np.ndarray, torque_nm: np.ndarray, dt: float) -> np.ndarray:
-    """First-order heating by copper loss: dT/dt = (T_amb + K (tau/tau_stall)^2 - T) / tau_th."""
-    target = AMBIENT_C + THERMAL_RISE_AT_STALL_K * (np.asarray(torque_nm) / AX18_STALL_TORQUE_NM) ** 2
+def thermal_step(temp_c: np.ndarray, torque_nm: np.ndarray, dt: float, enabled: np.ndarray | None = None) -> np.ndarray:
+    """First-order heating by copper loss: dT/dt = (T_amb + K (tau/tau_stall)^2 - T) / tau_th.
+
+    ``enabled`` (per servo, default all): a servo with torque off draws no
+    current, so tau = 0 there and it only cools, whatever torque is reported.
+    """
+    tau = np.asarray(torque_nm, dtype=float) if enabled is None else np.where(np.asarray(enabled, dtype=bool), torque_nm, 0.0)
+    target = AMBIENT_C + THERMAL_RISE_AT_STALL_K * (tau / AX18_STALL_TORQUE_NM) ** 2
     return temp_c + (target - temp_c) * (1.0 - np.exp(-dt / THERMAL_TIME_CONSTANT_S))
 
 

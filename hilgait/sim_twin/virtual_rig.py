@@ -125,7 +125,8 @@ class RigHandle:
         self._ask("new_trial")
 
     def inject(self, **faults: Any) -> None:
-        """Change faults now: ``drop=``, ``corrupt=`` (fractions), ``heat=(servo index, C)``, ``silent=seconds``, ``voltage=V``."""
+        """Change faults now: ``drop=``, ``corrupt=`` (fractions), ``heat=(servo index, C)``, ``silent=seconds``, ``voltage=V``,
+        ``block=servo index`` (that joint cannot move until ``reset``)."""
         self._ask("inject", faults)
 
     def odometer(self) -> RigOdometer:
@@ -288,7 +289,7 @@ class _Rig:
             self.t0 = now - before - 1.0 / PHYSICS_HZ
         self.twin.step_until(now - self.t0)
         dt = self.twin.sim_time - before
-        self.temps = thermal_step(self.temps, np.abs(self.twin.read().effort), dt)
+        self.temps = thermal_step(self.temps, np.abs(self.twin.read().effort), dt, self.bus.torque())  # torque off: it only cools
         self._publish()
         yaw, pitch = self.twin.hub_angles()
         for a in self.attachments:
@@ -334,8 +335,17 @@ class _Rig:
             elif key == "voltage":
                 for s in bus.servos:
                     s.set("present_voltage", ax18.v_to_voltage_raw(float(value)))
+            elif key == "block":  # a blocked joint: servo index `value` locked to its parent link where it is, until reset
+                from hilgait.sim_twin.twin import pybullet  # imported quietly there
+
+                tw, j = self.twin, self.twin._joints[int(value)]
+                parent = pybullet.getJointInfo(tw._body, j, physicsClientId=tw._cid)[16]
+                at = (pybullet.getLinkState(tw._body, parent, physicsClientId=tw._cid)[:2] if parent >= 0
+                      else pybullet.getBasePositionAndOrientation(tw._body, physicsClientId=tw._cid))
+                rel = pybullet.multiplyTransforms(*pybullet.invertTransform(*at), *pybullet.getLinkState(tw._body, j, physicsClientId=tw._cid)[:2])
+                pybullet.createConstraint(tw._body, parent, tw._body, j, pybullet.JOINT_FIXED, [0, 0, 0], rel[0], [0, 0, 0], rel[1], physicsClientId=tw._cid)
             else:
-                raise ValueError(f"unknown fault {key!r}: use drop, corrupt, heat, silent or voltage")
+                raise ValueError(f"unknown fault {key!r}: use drop, corrupt, heat, silent, voltage or block")
         self._publish()
 
     def close(self) -> None:
