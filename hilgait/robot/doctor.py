@@ -12,18 +12,15 @@ and the read plan a 100 Hz gait would get (``hilgait.robot.readplan``).
 
 from __future__ import annotations
 
-import statistics
-import time
 from dataclasses import dataclass
 
 from hilgait.errors import UserError
 from hilgait.morphology import morphology
-from hilgait.robot.ax18 import REG
-from hilgait.robot.dynamixel import Bus, scan
+from hilgait.robot.dynamixel import Bus, measure_bus, scan
 from hilgait.robot.faults import RobotError
 from hilgait.robot.jointmap import JointMap, default_joint_map, load_joint_map
 from hilgait.robot.latency import latency_advice
-from hilgait.robot.readplan import BusTiming, BusTooSlow, plan_reads
+from hilgait.robot.readplan import BusTooSlow, plan_reads
 from hilgait.robot.safety import SafetyPolicy
 
 TICK_S = 0.01  # the gait's control tick
@@ -33,23 +30,6 @@ TICK_S = 0.01  # the gait's control tick
 class Finding:
     text: str
     must_fix: bool  # False: the driver takes care of it on start
-
-
-def measure_bus(bus: Bus, servo_ids: list[int], reads: int = 20) -> BusTiming:
-    """Median wall time of one position READ and of one SYNC_WRITE on this bus (adapter, latency timer, return delay).
-
-    The write is of the LED register, off: the same packet shape as the goals, with no effect on the servo.
-    """
-    read_s, write_s = [], []
-    for k in range(reads):
-        i = servo_ids[k % len(servo_ids)]
-        t0 = time.perf_counter()
-        bus.read(i, REG["present_position"].address, 2)
-        read_s.append(time.perf_counter() - t0)
-        t0 = time.perf_counter()
-        bus.sync_write(REG["led"].address, 1, dict.fromkeys(servo_ids, 0))
-        write_s.append(time.perf_counter() - t0)
-    return BusTiming(write_s=statistics.median(write_s), read_s=statistics.median(read_s))
 
 
 def diagnose(port: str, baud: int, morph_name: str, joint_map: str | None) -> tuple[list[Finding], str]:
@@ -71,10 +51,13 @@ def diagnose(port: str, baud: int, morph_name: str, joint_map: str | None) -> tu
         if present:
             timing = measure_bus(bus, present)
             try:
-                plan = plan_reads(timing, len(jmap.ids), TICK_S).describe()
+                plan = plan_reads(timing, len(jmap.ids), TICK_S).describe(policy.stall_s)
             except BusTooSlow as exc:
                 findings.append(Finding(str(exc), must_fix=True))
-            plan = f"bus: a read takes {timing.read_s * 1e3:.2f} ms, a goal write {timing.write_s * 1e3:.2f} ms" + (f"; plan: {plan}" if plan else "")
+            plan = (
+                f"bus: a read takes {timing.read_s * 1e3:.2f} ms, a goal write {timing.write_s * 1e3:.2f} ms "
+                f"(reply timeout {max(2.0 * timing.read_s * 1e3, 2.5):.1f} ms + margin)" + (f"; plan: {plan}" if plan else "")
+            )
     finally:
         bus.close()
     cw, ccw = jmap.tick_limits

@@ -8,7 +8,17 @@ Telemetry (present position, load, voltage, temperature: one 8-byte read) is
 read for one servo per tick, round robin, and checked against the
 ``SafetyPolicy`` there, so no caller can skip it: on every ``read``, and on a
 ``write`` with no ``read`` since the last one (the runner's move into the start
-pose only writes). The blocked-joint watch gets each servo's load, its
+pose only writes). That read is also the servo's position read for the tick.
+
+The gait keeps its clock whatever the bus does (``hilgait.robot.readplan``):
+``torque_on`` measures this bus (``measure``: the median READ round trip and
+goal SYNC_WRITE), derives the reply timeout from it, and plans the reads of a
+tick; a bus too slow for the safety checks or the goals is refused
+(``BusTooSlow``, the fix named). Inside a tick loop ``read`` does the health
+read, then positions round robin while the next one still fits before the
+tick's write; a joint not read has NaN position and read time in the
+``JointState``. A read more than two ticks after the last one (a trial's first)
+reads every servo. The blocked-joint watch gets each servo's load, its
 position at the same instant and the goal this driver last sent it.
 
 SDK work-arounds: ``AxPort`` accepts the AX's 200k/250k/400k baud rates that
@@ -28,6 +38,7 @@ signals, broadcasts torque-off and reads every servo back, retrying until
 from __future__ import annotations
 
 import logging
+import math
 import signal
 import threading
 import time
@@ -46,6 +57,7 @@ from hilgait.robot.faults import BusError, ErrorBits, ServoFault
 from hilgait.robot.interface import JointState
 from hilgait.robot.jointmap import JointMap, default_joint_map
 from hilgait.robot.protocol1 import BROADCAST_ID
+from hilgait.robot.readplan import BusTiming, ReadPlan, ReadSchedule, plan_reads
 from hilgait.robot.safety import SafetyPolicy, StallWatch, Telemetry, check_running, check_start, clamp_targets
 
 log = logging.getLogger(__name__)
@@ -58,6 +70,7 @@ class AxPort(PortHandler):
         super().__init__(port_name)
         self.latency_ms = latency_ms
         self.margin_ms = margin_ms
+        self.reply_ms: float | None = None  # measured: twice the round trip replaces the latency-timer guess
 
     def getCFlagBaud(self, baudrate: int) -> int:  # noqa: N802 (SDK name)
         return baudrate if baudrate in ax18.BAUD_REGISTER else super().getCFlagBaud(baudrate)
@@ -65,8 +78,10 @@ class AxPort(PortHandler):
     def setPacketTimeout(self, packet_length: int) -> None:  # noqa: N802 (SDK name)
         # Reply bytes + an instruction's worth of bytes, the longest return delay (508 us),
         # the adapter's latency timer both ways, and a margin for the host.
+        # Once the bus is measured: twice the measured round trip instead of the latency guess.
         self.packet_start_time = self.getCurrentTime()
-        self.packet_timeout = self.tx_time_per_byte * (packet_length + 8) + 0.508 + 2.0 * self.latency_ms + self.margin_ms
+        wait = 0.508 + 2.0 * self.latency_ms if self.reply_ms is None else self.reply_ms
+        self.packet_timeout = self.tx_time_per_byte * (packet_length + 8) + wait + self.margin_ms
 
 
 _RETRY = (COMM_RX_TIMEOUT, COMM_RX_CORRUPT)
@@ -155,6 +170,10 @@ class Bus:
         finally:
             self.port.is_using = False
 
+    def expect_replies_within(self, read_s: float) -> None:
+        """Wait for a reply twice the measured round trip ``read_s`` (plus the margin), not the latency-timer guess."""
+        self.port.reply_ms = max(2.0 * read_s * 1e3, 2.5)  # never below the 1 ms latency timer's 0.5 + 2 x 1 ms
+
     def sync_write(self, address: int, size: int, values: dict[int, int]) -> None:
         """One SYNC_WRITE packet carrying ``values`` (servo ID -> register value)."""
         group = GroupSyncWrite(self.port, self.packet, address, size)
@@ -196,6 +215,27 @@ class ServoInfo:
     torque_enabled: bool
 
 
+READ_MARGIN_S = 1e-3  # of a tick, kept free after the reads and the write (host jitter)
+
+
+def measure_bus(bus: Bus, servo_ids: list[int], clock: Clock | None = None, reads: int = 12) -> BusTiming:
+    """Median time of one position READ and of one SYNC_WRITE on this bus (adapter, latency timer, return delay), on ``clock``.
+
+    The write is of the LED register, off: the same packet shape as the goals, with no effect on the servo.
+    """
+    now = (clock or WallClock()).now
+    read_s, write_s = [], []
+    for k in range(reads):
+        i = servo_ids[k % len(servo_ids)]
+        t0 = now()
+        bus.read(i, REG["present_position"].address, 2)
+        read_s.append(now() - t0)
+        t0 = now()
+        bus.sync_write(REG["led"].address, 1, dict.fromkeys(servo_ids, 0))
+        write_s.append(now() - t0)
+    return BusTiming(write_s=float(np.median(write_s)), read_s=float(np.median(read_s)))
+
+
 def scan(bus: Bus, ids: range | tuple[int, ...] = range(0, 254), tries: int = 2) -> list[ServoInfo]:
     """Ping ``ids`` (each up to ``tries`` times: one lost reply must not hide a servo) and describe each that answers."""
     found = []
@@ -226,9 +266,10 @@ class DynamixelRobot:
         read_speed_load: bool = False,
         clock: Clock | None = None,
         retries: int = 3,
-        latency_ms: float = 1.0,
+        latency_ms: float = 16.0,
         margin_ms: float = 2.0,
         torque_off_timeout_s: float = 2.0,
+        tick_hz: float = 100.0,
     ) -> None:
         self._morph = morph
         self.joint_map = joint_map or default_joint_map(morph)
@@ -248,6 +289,12 @@ class DynamixelRobot:
         self._goal = np.full(n, np.nan)  # rad, the goals last sent
         self._watched = False  # a read ran the watch since the last write
         self._stalled = StallWatch.idle(n)
+        self.tick_s = 1.0 / tick_hz
+        self.plan = ReadPlan(self.tick_s, n, n, n, 1, 0.0)  # until ``measure``: every servo every tick
+        self._schedule = ReadSchedule(self.plan)
+        self._read_est, self._budget_s = 0.0, self.tick_s  # s: one READ (running estimate), the tick's read budget
+        self._last_read = -math.inf  # s: a read more than two ticks after the last one reads every servo
+        self._tick_start = -math.inf  # s, the current tick's start on the read loop's grid
         self._signals: dict[int, object] = {}
         self._answered: tuple[int, ...] = ()  # IDs that answered the scan: torque-off confirms these
         self._torque_limit_nm = min(config.torque_limit, 1023) / 1023.0 * AX18_STALL_TORQUE_NM
@@ -306,6 +353,7 @@ class DynamixelRobot:
             self.verify()
             self.configure()
             check_start(self.telemetry(), self.safety)
+            self.measure()
             cw, ccw = self.joint_map.tick_limits
             hold = np.clip(self._read_positions(), cw, ccw)  # hold where it is (a joint may rest a tick past a limit)
             self.bus.sync_write(REG["goal_position"].address, 2, dict(zip(self._ids, (int(t) for t in hold))))
@@ -316,6 +364,17 @@ class DynamixelRobot:
             self._shutdown()
             raise
         return self
+
+    def measure(self) -> ReadPlan:
+        """Time this bus, wait for replies as long as it needs, and plan each tick's reads; ``BusTooSlow`` (the fix named) when it cannot keep the tick."""
+        timing = measure_bus(self.bus, list(self._ids), self._clock)
+        self.plan = plan_reads(timing, len(self._ids), self.tick_s, READ_MARGIN_S)
+        self.bus.expect_replies_within(timing.read_s)
+        self._schedule = ReadSchedule(self.plan)
+        self._read_est, self._budget_s = timing.read_s, self.tick_s - timing.write_s - READ_MARGIN_S
+        self._last_read = -math.inf
+        log.info("%s: a read takes %.2f ms, a goal write %.2f ms; %s", self.bus.name, timing.read_s * 1e3, timing.write_s * 1e3, self.plan.describe(self.safety.stall_s))
+        return self.plan
 
     def __exit__(self, exc_type: type[BaseException] | None, exc: BaseException | None, tb: TracebackType | None) -> None:
         confirmed = self._shutdown()
@@ -392,21 +451,46 @@ class DynamixelRobot:
         return np.array([self.bus.read(i, REG["present_position"].address, 2) for i in self._ids])
 
     def read(self) -> JointState:
-        t = self._clock.now()
-        n = len(self._ids)
-        if self.read_speed_load:
-            raw = [self.bus.read_bytes(i, REG["present_position"].address, 6) for i in self._ids]
-            ticks = np.array([int.from_bytes(r[0:2], "little") for r in raw])
-            velocity = self._sign * ax18.speed_raw_to_rad_s(np.array([int.from_bytes(r[2:4], "little") for r in raw]))
-            effort = self._sign * ax18.load_raw_to_nm(np.array([int.from_bytes(r[4:6], "little") for r in raw]))
-        else:
-            ticks = self._read_positions()
-            velocity = effort = np.full(n, np.nan)
-        self._telemetry_step(t)
-        self._watched = True
-        return JointState(t=t, position=self.joint_map.to_rad(ticks), velocity=velocity, effort=effort)
+        """One servo's health (its position too), then positions round robin while each still fits before the tick's write.
 
-    def _read_health(self, k: int, tolerate: int = 0) -> None:
+        Inside a read loop (the last read at most two ticks ago) the plan's reads; otherwise (the start pose, the
+        first read after the move into it, a caller reading now and then) every servo.
+        A joint not read has NaN position, velocity, effort and read time.
+        """
+        clock = self._clock
+        t = clock.now()
+        n = len(self._ids)
+        paced = t - self._last_read <= 2.0 * self.tick_s
+        self._last_read = t
+        positions, health = self._schedule.next_tick()
+        if not paced:
+            positions = [k for k in range(n) if k != health]
+        got: list[tuple[int, float, bytes]] = [(health, t, self._telemetry_step(t, health))]  # raises on heat, voltage, a blocked joint
+        size = 6 if self.read_speed_load else 2
+        # The tick's start on the loop's grid: a read that starts late (the caller's own work, a busy host) has less time.
+        start = self._tick_start + self.tick_s if paced else t
+        start = t if not start - 0.5 * self.tick_s <= t <= start + self.tick_s else start
+        self._tick_start = start
+        deadline = start + self._budget_s
+        for j, k in enumerate(positions):
+            start = clock.now()
+            if paced and start + self._read_est > deadline:
+                self._schedule.unread(positions[j:])  # the bus is slower than measured: they come first next tick
+                break
+            got.append((k, start, self.bus.read_bytes(self._ids[k], REG["present_position"].address, size)))
+            self._read_est += 0.1 * (clock.now() - start - self._read_est)
+        self._watched = True
+        idx = np.array([k for k, _, _ in got])
+        ticks, read_t = np.full(n, np.nan), np.full(n, np.nan)
+        velocity, effort = np.full(n, np.nan), np.full(n, np.nan)
+        ticks[idx] = [int.from_bytes(r[0:2], "little") for _, _, r in got]
+        read_t[idx] = [s for _, s, _ in got]
+        if self.read_speed_load:
+            velocity[idx] = self._sign[idx] * ax18.speed_raw_to_rad_s(np.array([int.from_bytes(r[2:4], "little") for _, _, r in got]))
+            effort[idx] = self._sign[idx] * ax18.load_raw_to_nm(np.array([int.from_bytes(r[4:6], "little") for _, _, r in got]))
+        return JointState(t=t, position=self.joint_map.to_rad(ticks), velocity=velocity, effort=effort, read_t=read_t)
+
+    def _read_health(self, k: int, tolerate: int = 0) -> bytes:
         t = self._clock.now()
         raw = self.bus.read_bytes(self._ids[k], REG["present_position"].address, 8, tolerate)  # position, speed, load (2 each), voltage, temperature
         self._pos[k] = int.from_bytes(raw[0:2], "little")  # ticks; rad in the snapshot
@@ -414,14 +498,15 @@ class DynamixelRobot:
         self._load[k] = self._sign[k] * float(ax18.load_raw_to_nm(int.from_bytes(raw[4:6], "little")))
         self._volt[k] = ax18.voltage_raw_to_v(raw[6])
         self._temp[k] = ax18.temperature_raw_to_c(raw[7])
+        return raw
 
-    def _telemetry_step(self, t: float) -> None:
-        """One servo's health per tick, round robin; the safety policy runs on every refresh."""
-        self._read_health(self._next)
-        self._next = (self._next + 1) % len(self._ids)
+    def _telemetry_step(self, t: float, k: int | None = None) -> bytes:
+        """One servo's health per tick (``k``, or the next in the round robin); the safety policy runs on every refresh. Returns the 8 bytes read."""
+        raw = self._read_health(self._schedule.next_health() if k is None else k)
         tel = self._snapshot(t)
         if np.isfinite(tel.temperature_c).all():
             self._stalled = check_running(tel, self.safety, self._stalled, self._torque_limit_nm)
+        return raw
 
     def _snapshot(self, t: float) -> Telemetry:
         return Telemetry(

@@ -42,7 +42,7 @@ from hilgait.trials.session.config import Config, ConfigError
 
 # A dry run's camera drops 5 % of frames and its USB adapter adds 1 ms to every reply (an FTDI adapter at a 1 ms
 # latency timer) unless told otherwise.
-DRY_RUN_FAULTS = Faults(lost_frames=0.05, usb_latency_ms=0.0)  # 1 ms once the driver schedules its reads (issue 12)
+DRY_RUN_FAULTS = Faults(lost_frames=0.05, usb_latency_ms=1.0)
 
 CAMERA_FPS = 30.0
 
