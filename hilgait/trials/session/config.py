@@ -75,7 +75,8 @@ def check_safety(policy: SafetyPolicy) -> None:
             raise UserError(f"{key}: need [low, high] volts with 0 < low < high, got [{lo}, {hi}]")
     if not 0.0 < policy.stall_fraction <= 1.0:
         raise UserError(f"stall_fraction: a fraction of the torque limit in (0, 1], got {policy.stall_fraction}")
-    _positive("stall_s", policy.stall_s)
+    for key in ("stall_s", "stall_error_rad", "stall_move_rad", "stall_gap_s"):
+        _positive(key, getattr(policy, key))
 
 
 @dataclass(frozen=True)

@@ -118,8 +118,9 @@ def run_session(
         missing = [k for k in range(len(genomes)) if k not in results]
         if missing:
             raise TrialError(
-                f"generation {g}: slots {missing} stayed invalid {MAX_UNCOUNTED} times for reasons that are not the gait's (the host could not keep the tick)",
-                "close other programs and --resume",
+                f"generation {g}: slots {missing} stayed invalid {MAX_UNCOUNTED} times for reasons that are not the gait's"
+                " (the bus, the hub tracking, the battery or a host that could not keep the tick)",
+                "fix the cause (hilgait report lists the reasons) and --resume",
             )
         fitness = np.array([results[k].fitness for k in range(len(genomes))], dtype=float)
         told = fitness.copy()

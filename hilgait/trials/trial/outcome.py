@@ -37,8 +37,13 @@ class Invalid(enum.Enum):
 
     @property
     def counts_as_attempt(self) -> bool:
-        """Whether this counts against the genome's allowed attempts: not for operator actions or host overruns."""
-        return self not in (Invalid.PAUSED, Invalid.SKIPPED, Invalid.ABORTED, Invalid.OVERRUN)
+        """Whether this counts against the genome's allowed attempts: only what the gait itself can cause.
+
+        A blocked joint, an overheated servo or a servo fault count; the operator's actions, a host
+        too loaded to keep the tick, a lost bus or lost tracking and a flat battery say nothing about
+        the gait, so they never use up its attempts (the session stops after ``MAX_UNCOUNTED`` of them).
+        """
+        return self in (Invalid.OVERLOAD, Invalid.OVERHEAT, Invalid.SERVO_FAULT, Invalid.ERROR)
 
     @property
     def limp_after(self) -> bool:
