@@ -140,7 +140,8 @@ class AX18Law:
       motor and horn, so the error the motor can act on is reduced by up to half the gap,
       e_seen = sign(e) max(|e| - backlash / 2, 0). Inside it the horn is free (but for the
       damping), so it wanders +/- backlash / 2 under a changing load. No hysteresis is modelled:
-      at servo speeds the motor crosses a 1-degree gap in ~1.5 ms, under one physics step.
+      at servo speeds the motor crosses a 1-degree gap in ~1.5 ms, under one physics step. (So it
+      acts as a margin wider by backlash / 2: a fit cannot tell the two apart.)
     Torque enable and torque limit take effect at once; only goals are late.
     """
 
