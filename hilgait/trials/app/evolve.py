@@ -36,7 +36,8 @@ def evolve(folder: Path, settings: SessionSettings | None, workers: int | None =
         s = with_seeds(settings)
     physics = session_physics(s, str(folder))
     first_trial = _walked(journal) + 1 if journal is not None else 1
-    evaluator = make_evaluator(s.morphology, s.trial_config(), workers, ray, physics, first_trial)  # a bad --workers: refused before a new session's folder exists
+    # a bad --workers: refused before a new session's folder exists
+    evaluator = make_evaluator(s.morphology, s.trial_config(), workers, ray, physics, first_trial)
     if journal is None:
         try:
             meta = {PRIOR: twin_prior(s, workers, ray, show).to_json()} if s.prior == "twin" else None

@@ -43,4 +43,5 @@ def twin_prior(settings: SessionSettings, workers: int | None = None, ray: str |
     finally:
         evaluator.close()
     worst = float(np.nanmin(fitness)) if np.isfinite(fitness).any() else 0.0
-    return Prior(genomes, np.where(np.isfinite(fitness), fitness, worst), source=f"twin, {morph.name}, {'default physics' if not settings.twin_physics else describe_physics(physics)}, {len(genomes)} candidates")
+    physics_text = "default physics" if not settings.twin_physics else describe_physics(physics)
+    return Prior(genomes, np.where(np.isfinite(fitness), fitness, worst), source=f"twin, {morph.name}, {physics_text}, {len(genomes)} candidates")
