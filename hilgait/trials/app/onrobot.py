@@ -25,13 +25,14 @@ from hilgait.trials.app.live import live_view
 from hilgait.trials.app.physics_files import read_physics, reality_meta, session_physics, stored_reality, with_config_twin
 from hilgait.trials.app.prior import twin_prior
 from hilgait.trials.app.rigs import DRY_RUN_FAULTS, Rig, open_dry_run, open_hardware, open_twin
+from hilgait.trials.evaluation.predict import SpeedPredictor
 from hilgait.trials.evaluation.rig import RigEvaluator, SessionStopped
 from hilgait.trials.evaluation.view import SessionView
 from hilgait.trials.session.config import Config, load_config, parse_config
 from hilgait.trials.session.journal import JOURNAL, Journal
 from hilgait.trials.session.loop import PRIOR, TrialError, run_session
 from hilgait.trials.session.rewalk import rewalk_summary
-from hilgait.trials.session.settings import on_robot_defaults
+from hilgait.trials.session.settings import SessionSettings, on_robot_defaults
 from hilgait.trials.session.warmstart import with_seeds
 
 RigOpener = Callable[[Config], contextlib.AbstractContextManager[Rig]]
@@ -69,9 +70,11 @@ def run_rig_session(journal: Journal, rig: Rig, cfg: Config, live: bool = True, 
         generation=len(journal.generations()),
     )
     commands = commands if commands is not None else queue.Queue()
+    # the twin's prediction of every trial's speed, in a worker process beside the rig (not for a session on the twin itself)
+    predictor = SpeedPredictor(s.morphology, s.trial_config(), session_twin_physics(s)) if s.robot != "twin" else None
     evaluator = RigEvaluator(
         rig.robot, rig.odometer, journal, s.trial_config(), cfg.safety, move_s=s.move_s, reference_every=s.reference_every,
-        reevaluate_elite=s.reevaluate_elite, view=view, commands=commands, prepare=rig.prepare,
+        reevaluate_elite=s.reevaluate_elite, view=view, commands=commands, prepare=rig.prepare, predictor=predictor,
     )
     evaluator.generation = view.generation
     best = journal.best()
@@ -89,6 +92,11 @@ def run_rig_session(journal: Journal, rig: Rig, cfg: Config, live: bool = True, 
             evaluator.close()  # torque off on every way out
 
 
+def session_twin_physics(s: SessionSettings) -> TwinPhysics:
+    """The twin the session's predictions use: its stored twin physics (``--twin``, ``[twin] file``), else the default twin."""
+    return session_physics(s)
+
+
 def opener_for(
     cfg: Config, port: str | None = None, dry_run: Faults | None = None, calibration_text: str | None = None, reality: TwinPhysics | None = None,
 ) -> RigOpener:
@@ -100,15 +108,23 @@ def opener_for(
     return lambda c: open_hardware(c, port, calibration_text)
 
 
-def new_session(config: Path | None, given: dict[str, Any], port: str | None, out: Path | None, live: bool, twin: Path | None = None) -> int:
-    """``evolve --config`` / ``--robot dynamixel``: a new on-robot session; flags given (``--twin`` too) win over the config file."""
+Design = Callable[[SessionSettings], tuple[tuple[float, ...], ...]]  # a fixed design of genomes for the settings (``twin record``)
+
+
+def new_session(
+    config: Path | None, given: dict[str, Any], port: str | None, out: Path | None, live: bool, design: Design | None = None, twin: Path | None = None,
+) -> int:
+    """``evolve --config`` / ``--robot dynamixel``: a new on-robot session; flags given (``--twin`` too) win over the config file.
+
+    ``design``: the genomes the session walks (injected as its first generation's, like a warm start's).
+    """
     cfg = load_config(config) if config else Config()
     cfg = _with_flags(cfg, given, port)
     cfg = with_config_twin(cfg, str(config) if config else "config", twin)
     if cfg.session.robot == "dynamixel" and not cfg.rig.port:
         raise UserError("the robot needs its servo bus", "give --port PORT or [rig].port in --config")
     cal_text = _calibration_text(cfg)
-    cfg = Config(cfg.rig, cfg.safety, with_seeds(cfg.session), cfg.twin)
+    cfg = Config(cfg.rig, cfg.safety, _designed(with_seeds(cfg.session), design), cfg.twin)
     s = cfg.session
     folder = out or Path("logs") / f"{time.strftime('%Y%m%d-%H%M%S')}-{s.robot}-{s.morphology}-{s.optimizer}-s{s.seed}"
     _refuse_existing(folder)
@@ -126,8 +142,13 @@ def resume(folder: Path, port: str | None, live: bool) -> int:
     return run(folder, cfg, opener, live, create=None)
 
 
+def _designed(s: SessionSettings, design: Design | None) -> SessionSettings:
+    return s if design is None else s.with_values(seed_genomes=design(s))
+
+
 def dry_run(
-    config: Path | None, given: dict[str, Any], faults_text: str, out: Path | None, live: bool, twin: Path | None = None, reality: Path | None = None,
+    config: Path | None, given: dict[str, Any], faults_text: str, out: Path | None, live: bool, design: Design | None = None,
+    twin: Path | None = None, reality: Path | None = None,
 ) -> int:
     """``hilgait dry-run``: a short session through the real driver, reader, tracker, filter and runner, on the virtual rig.
 
@@ -139,7 +160,7 @@ def dry_run(
     cfg = load_config(config, base=DRY_RUN_DEFAULTS) if config else Config(session=DRY_RUN_DEFAULTS)
     cfg = _with_flags(cfg, {**given, "robot": "dynamixel"}, "virtual")
     cfg = with_config_twin(cfg, str(config) if config else "config", twin)
-    cfg = Config(cfg.rig, cfg.safety, with_seeds(cfg.session), cfg.twin)
+    cfg = Config(cfg.rig, cfg.safety, _designed(with_seeds(cfg.session), design), cfg.twin)
     s = cfg.session
     folder = out or Path("logs") / f"{time.strftime('%Y%m%d-%H%M%S')}-dryrun-{s.morphology}"
     _refuse_existing(folder)

@@ -3,14 +3,24 @@
 ``hilgait report DIR`` (and the end of every session) writes ``report.png``
 (four panels) plus the exports (CSV, best.json) into the session folder and
 returns the text summary it prints.
+
+Where the trials carry the twin's prediction (``extra["predicted_speed"]``, a
+rig session's predictor), two more panels show measured against predicted
+speed per trial and the running Spearman rank correlation of the two (how far
+the twin's ranking of gaits can be trusted for this robot), ``predictions.csv``
+lists them per trial, and the summary states the correlation as it grew.
 """
 
 from __future__ import annotations
 
+import csv
 import math
+import warnings
 from pathlib import Path
+from typing import Any
 
 import numpy as np
+from scipy.stats import spearmanr
 
 from hilgait.gait.genome import decode, genes
 from hilgait.morphology import morphology
@@ -42,9 +52,14 @@ def write_report(journal: Journal) -> tuple[Path | None, str]:
     gens = journal.generations()
     best = journal.best()
 
-    fig = Figure(figsize=(12, 8), dpi=90)
+    predictions = predicted_rows(rows)
+    fig = Figure(figsize=(12, 12 if predictions else 8), dpi=90)
     FigureCanvasAgg(fig)
-    (a, b), (c, d) = fig.subplots(2, 2)
+    if predictions:
+        (a, b), (c, d), (e, f) = fig.subplots(3, 2)
+        prediction_panels(e, f, predictions)
+    else:
+        (a, b), (c, d) = fig.subplots(2, 2)
     fig.suptitle(f"{journal.folder.name}: {settings.morphology}, {settings.optimizer}, pop {settings.pop}, {session_kind(journal)}")
 
     if gens:
@@ -77,7 +92,8 @@ def write_report(journal: Journal) -> tuple[Path | None, str]:
         c.axhline(70.0, color="red", lw=0.8, label="stop (70 C)")
         c.legend()
     else:
-        c.text(0.5, 0.5, "no servo temperatures (the twin has none)" if settings.robot == "twin" else "no temperatures journaled", ha="center", va="center", transform=c.transAxes)
+        none = "no servo temperatures (the twin has none)" if settings.robot == "twin" else "no temperatures journaled"
+        c.text(0.5, 0.5, none, ha="center", va="center", transform=c.transAxes)
     c.set(title="hottest servo per trial", xlabel="trial", ylabel="peak temperature (C)")
 
     names = [x.name for x in genes(morph)]
@@ -103,19 +119,93 @@ def write_report(journal: Journal) -> tuple[Path | None, str]:
     if reasons:
         lines.append("invalid trials: " + ", ".join(f"{n} {k}" for k, n in sorted(reasons.items())))
     for r in failed:
-        lines.append(f"failed genome: generation {r['generation']} slot {r['slot']}, {r['extra'].get('failed_attempts', '?')} failed attempts, scored as standing ({r['fitness']:.2f})")
+        attempts = r["extra"].get("failed_attempts", "?")
+        lines.append(f"failed genome: generation {r['generation']} slot {r['slot']}, {attempts} failed attempts, scored as standing ({r['fitness']:.2f})")
     if best is not None:
         p = decode(best["genome"], morph)
         lines.append(f"best single trial: fitness {best['fitness']:.2f}, {best['distance']:.3f} m at {best['speed']:.3f} m/s (generation {best['generation']})")
-        lines.append("      " + ", ".join(f"{g.name} {getattr(p, g.name) * (1000 if g.unit == 'mm' else (180 / math.pi if 'deg' in g.unit else 100)):.0f} {g.unit}" for g in genes(morph)))
+        scale = {g.name: 1000 if g.unit == "mm" else (180 / math.pi if "deg" in g.unit else 100) for g in genes(morph)}
+        lines.append("      " + ", ".join(f"{g.name} {getattr(p, g.name) * scale[g.name]:.0f} {g.unit}" for g in genes(morph)))
     for k, c in enumerate(rewalk_summary(journal)):
         label = "best gait, re-walked" if k == 0 else "candidate, re-walked"
-        lines.append(f"{label}: {c['speed_mean']:.3f} +/- {c['speed_std']:.3f} m/s, fitness {c['fitness_mean']:.2f} +/- {c['fitness_std']:.2f} ({c['walks']} walks)")
+        lines.append(
+            f"{label}: {c['speed_mean']:.3f} +/- {c['speed_std']:.3f} m/s, fitness {c['fitness_mean']:.2f} +/- {c['fitness_std']:.2f} ({c['walks']} walks)"
+        )
     refs = [k for k in checks if k["kind"] == "reference" and k["valid"]]
     if len(refs) >= 2:
-        lines.append(f"reference gait: {refs[0]['speed']:.3f} m/s first, {refs[-1]['speed']:.3f} m/s last ({len(refs)} walks): drift {refs[-1]['speed'] - refs[0]['speed']:+.3f} m/s")
+        first, last = refs[0]["speed"], refs[-1]["speed"]
+        lines.append(f"reference gait: {first:.3f} m/s first, {last:.3f} m/s last ({len(refs)} walks): drift {last - first:+.3f} m/s")
+    if predictions:
+        lines.extend(prediction_lines(predictions, write_predictions(journal.folder / "predictions.csv", predictions)))
     lines.append(f"report: {path}")
     return path, "\n".join(lines)
+
+
+def predicted_rows(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
+    """The valid (walked) trials that carry the twin's predicted speed, in trial order."""
+    return [r for r in rows if r["valid"] and not r["failed"] and r["extra"].get("predicted_speed") is not None and r["speed"] is not None]
+
+
+def running_spearman(measured: np.ndarray, predicted: np.ndarray, at_least: int = 5) -> np.ndarray:
+    """Spearman's rho of the first k trials' measured and predicted speeds, for each k (NaN below ``at_least`` trials or without spread)."""
+    out = np.full(len(measured), np.nan)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # a constant input: rho undefined, NaN
+        for k in range(at_least, len(measured) + 1):
+            m, p = measured[:k], predicted[:k]
+            if np.ptp(m) > 0 and np.ptp(p) > 0:
+                out[k - 1] = float(spearmanr(m, p).statistic)
+    return out
+
+
+def prediction_panels(e: Any, f: Any, predictions: list[dict[str, Any]]) -> None:
+    ids = np.array([r["id"] for r in predictions])
+    measured = np.array([r["speed"] for r in predictions], dtype=float)
+    predicted = np.array([r["extra"]["predicted_speed"] for r in predictions], dtype=float)
+    e.plot(ids, measured, ".", label="measured (rig)")
+    e.plot(ids, predicted, "x", label="predicted (twin)")
+    e.set(title="speed per trial: measured and the twin's prediction", xlabel="trial", ylabel="speed (m/s)")
+    e.legend()
+    rho = running_spearman(measured, predicted)
+    f.plot(ids, rho, "-")
+    f.axhline(0.0, color="grey", lw=0.8)
+    f.set_ylim(-1.05, 1.05)
+    f.set(title="Spearman rank correlation, measured vs predicted (running)", xlabel="trial", ylabel="Spearman rho")
+
+
+def write_predictions(path: Path, predictions: list[dict[str, Any]]) -> Path:
+    """predictions.csv: per trial, measured and predicted speed (m/s) and the running Spearman rho."""
+    measured = np.array([r["speed"] for r in predictions], dtype=float)
+    predicted = np.array([r["extra"]["predicted_speed"] for r in predictions], dtype=float)
+    rho = running_spearman(measured, predicted)
+    with open(path, "w", newline="") as fh:
+        w = csv.writer(fh)
+        w.writerow(["trial", "generation", "slot", "measured_speed", "predicted_speed", "measured_minus_predicted", "running_spearman"])
+        for r, m, p, s in zip(predictions, measured, predicted, rho):
+            w.writerow([r["id"], r["generation"], r["slot"], f"{m:.4f}", f"{p:.4f}", f"{m - p:+.4f}", "" if math.isnan(s) else f"{s:.3f}"])
+    return path
+
+
+def prediction_lines(predictions: list[dict[str, Any]], csv_path: Path) -> list[str]:
+    """The summary's lines on the reality gap: error, rank correlation (final and as it grew), the last trials."""
+    measured = np.array([r["speed"] for r in predictions], dtype=float)
+    predicted = np.array([r["extra"]["predicted_speed"] for r in predictions], dtype=float)
+    rho = running_spearman(measured, predicted)
+    n = len(predictions)
+    final = "n/a (fewer than 5 trials)" if math.isnan(rho[-1]) else f"{rho[-1]:.2f}"
+    lines = [
+        f"twin predictions: {n} trials, median |measured - predicted| {np.median(np.abs(measured - predicted)):.3f} m/s, "
+        f"measured - predicted {np.mean(measured - predicted):+.3f} m/s on average; Spearman rho {final}"
+    ]
+    marks = sorted({k for k in (5, 10, 20, 50, 100, 200, 500, 1000) if k < n} | {n})
+    grew = [f"{k}: {rho[k - 1]:.2f}" for k in marks if not math.isnan(rho[k - 1])]
+    if len(grew) > 1:
+        lines.append("  running Spearman rho after trials " + ", ".join(grew))
+    lines.append("  trial  measured  predicted (m/s), the last ones:")
+    for r, m, p in list(zip(predictions, measured, predicted))[-5:]:
+        lines.append(f"  {r['id']:>5}  {m:8.3f}  {p:9.3f}")
+    lines.append(f"  every trial: {csv_path}")
+    return lines
 
 
 def report(folder: Path) -> int:

@@ -11,7 +11,11 @@ through the same runner). Around every trial it:
 * walks the reference gait every ``reference_every`` trials and, once per
   generation, the best genome so far (for optimizers whose population does not
   already re-walk it), journaled as checks the optimizer never sees, to see
-  drift from the battery, wear and heat.
+  drift from the battery, wear and heat;
+* hands the journal the trial's per-tick log (``Outcome.log``, saved as a
+  sidecar file) and, given a ``SpeedPredictor``, the twin's predicted speed for
+  the genome (``extra["predicted_speed"]``), computed in its worker process
+  while the rig walks.
 
 Torque stays on from one trial to the next, so the robot does not drop onto
 its support and stand up again for every trial (and the stall watch does not
@@ -37,6 +41,7 @@ from hilgait.gait.genome import default_genome
 from hilgait.robot.faults import RobotError, SafetyStop
 from hilgait.robot.interface import Odometer, Robot, Telemetered, Torque
 from hilgait.robot.safety import SafetyPolicy, Telemetry, check_start, cool_enough, needs_rest
+from hilgait.trials.evaluation.predict import SpeedPredictor
 from hilgait.trials.evaluation.view import SessionView
 from hilgait.trials.session.journal import Journal
 from hilgait.trials.trial.outcome import Outcome
@@ -71,6 +76,7 @@ class RigEvaluator:
         bus_wait_s: float = 10.0,
         sleep: Callable[[float], None] = time.sleep,
         prepare: Callable[[np.ndarray], None] | None = None,
+        predictor: SpeedPredictor | None = None,
     ) -> None:
         self.robot, self.journal, self.policy = robot, journal, policy
         self.commands = commands if commands is not None else queue.Queue()
@@ -82,6 +88,7 @@ class RigEvaluator:
         self.rest_poll_s, self.bus_wait_s, self._sleep = rest_poll_s, bus_wait_s, sleep
         self.generation = 0
         self.prepare = prepare
+        self.predictor = predictor
         self._timing = config.timing
         self._torque = False
 
@@ -94,8 +101,12 @@ class RigEvaluator:
             yield self.trial(genome)
 
     def close(self) -> None:
-        """Torque off (the caller owns the robot and the odometer and closes them)."""
-        self.torque_off()
+        """Torque off (the caller owns the robot and the odometer and closes them); stop the predictor."""
+        try:
+            self.torque_off()
+        finally:
+            if self.predictor is not None:
+                self.predictor.close()
 
     def torque_on(self) -> None:
         if not self._torque:
@@ -132,6 +143,7 @@ class RigEvaluator:
     def trial(self, genome: np.ndarray) -> Outcome:
         """One trial, after the operator's commands and a thermal rest; torque stays on unless the robot stopped it."""
         self._between_trials()
+        predicted = self.predictor.submit(genome) if self.predictor is not None else None
         if self.prepare is not None:
             self.prepare(joint_trajectory(genome, self.robot.morphology, np.zeros(1), self._timing).q[0])
         view = self.view
@@ -164,7 +176,10 @@ class RigEvaluator:
         view.status = "between trials"
         if self.runner.aborted:
             raise SessionStopped("aborted by the operator")
-        return replace(outcome, extra=log.summary())
+        extra = log.summary()
+        if predicted is not None and self.predictor is not None:
+            extra.update(self.predictor.extra(predicted))
+        return replace(outcome, extra=extra, log=log.record)
 
     def _torque_off_or_stop(self) -> None:
         try:

@@ -1,0 +1,81 @@
+"""``hilgait twin record | fit | export-logs``: identify the twin from the rig's trial logs (docs/twin.md, docs/trial-logs.md)."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+from hilgait.commands import check_workers
+from hilgait.errors import UserError
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("twin", help="identify the twin from trial logs: record a design on the rig, fit twin.toml, export logs")
+    tsub = p.add_subparsers(dest="twin_command", required=True, metavar="ACTION")
+
+    f = tsub.add_parser("fit", help="fit the twin's physics to trial logs with CMA-ES and validate it on held-out gaits")
+    f.add_argument("logs", nargs="+", type=Path, help="session folders, exported log folders, or log files (.npz, or .json with its .csv)")
+    f.add_argument("--out", type=Path, required=True, help="the twin file to write (twin.toml)")
+    f.add_argument("--params", default=None, help="comma-separated dotted keys to fit (default: the servo law's constants, masses.body_scale, "
+                   "contact.ground_friction, hub.yaw_coulomb_nm)")
+    f.add_argument("--servo", choices=["stiff", "ax18", "both"], default="ax18", help="the servo law to fit; both: fit each, keep the better (default ax18)")
+    f.add_argument("--evaluations", type=int, default=None, help="candidate twins per law (CMA-ES evaluations; default 240)")
+    f.add_argument("--periods", type=int, default=None, help="scored periods replayed per training trial (default 4; validation replays all)")
+    f.add_argument("--holdout", type=float, default=None, help="fraction of the gaits held out for validation (default 0.3, at least 3)")
+    f.add_argument("--seed", type=int, default=None, help="CMA-ES and split seed (default 1)")
+    f.add_argument("--from", dest="base", type=Path, default=None, metavar="TWIN", help="start from this twin file (default: the default twin)")
+    f.add_argument("--workers", type=int, default=None, help="worker processes (default 2)")
+    f.add_argument("--quiet", action="store_true", help="no progress bar")
+    f.set_defaults(func=run_fit)
+
+    r = tsub.add_parser("record", help="walk a Latin-hypercube design of gaits on the rig (journaled and logged) to fit the twin from")
+    r.add_argument("--config", type=Path, default=None, help="the rig config (rig.toml); needed unless --dry-run")
+    r.add_argument("--port", default=None, help="servo bus port (overrides [rig].port)")
+    r.add_argument("--gaits", type=int, default=30, help="gaits in the design (default 30)")
+    r.add_argument("--rewalk", type=int, default=10, help="the best N gaits walk once more, for the rig's repeatability (default 10; 0 = none)")
+    r.add_argument("--seed", type=int, default=None, help="the design's seed (default 1)")
+    r.add_argument("--periods", type=int, default=None, help="scored periods per trial (default: the config's, 12)")
+    r.add_argument("--warmup", type=int, default=None, help="warm-up periods (default: the config's, 2)")
+    r.add_argument("--out", type=Path, default=None, help="session folder (default logs/<time>-...)")
+    r.add_argument("--dry-run", action="store_true", help="rehearse on the virtual rig (the twin behind the real driver), not the robot")
+    r.add_argument("--twin", type=Path, default=None, metavar="FILE", help="the twin predicting each trial's speed (default: [twin] file, or the default)")
+    r.add_argument("--reality", type=Path, default=None, metavar="FILE", help="--dry-run: the virtual rig's own physics (default: the default twin's)")
+    r.add_argument("--no-live", action="store_true", help="plain output instead of the live operator view")
+    r.set_defaults(func=run_record)
+
+    e = tsub.add_parser("export-logs", help="write a session's trial logs in the exchange format (a CSV and a JSON header per trial)")
+    e.add_argument("session", type=Path, help="a session folder")
+    e.add_argument("--out", type=Path, required=True, help="folder for the exported logs")
+    e.set_defaults(func=run_export)
+
+
+def run_fit(args: argparse.Namespace) -> int:
+    from hilgait.sim_twin.fit import FitSpec
+    from hilgait.sim_twin.physics import TwinPhysics, load_physics
+    from hilgait.trials.app.identify import fit_twin
+
+    check_workers(args.workers)
+    given = {k: getattr(args, k) for k in ("evaluations", "periods", "holdout", "seed", "workers") if getattr(args, k) is not None}
+    params = None
+    if args.params is not None:
+        params = tuple(p.strip() for p in args.params.split(",") if p.strip())
+        if not params:
+            raise UserError("--params: give at least one dotted key, e.g. ax18.latency_s,contact.ground_friction")
+    spec = FitSpec(servo=args.servo, params=params, **given)
+    base = load_physics(args.base) if args.base is not None else TwinPhysics()
+    return fit_twin(args.logs, args.out, spec, base, quiet=args.quiet)
+
+
+def run_record(args: argparse.Namespace) -> int:
+    from hilgait.trials.app.identify import record
+
+    given = {k: v for k, v in (("periods", args.periods), ("warmup_periods", args.warmup)) if v is not None}
+    if args.reality is not None and not args.dry_run:
+        raise UserError("--reality is the virtual rig's physics: only with --dry-run")
+    return record(args.config, args.gaits, args.rewalk, args.seed, args.port, args.out, not args.no_live, args.dry_run, given, args.twin, args.reality)
+
+
+def run_export(args: argparse.Namespace) -> int:
+    from hilgait.trials.app.identify import export_logs
+
+    return export_logs(args.session, args.out)

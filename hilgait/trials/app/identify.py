@@ -1,0 +1,124 @@
+"""``hilgait twin record | fit | export-logs``: collect trial logs on the rig, fit the twin to them, share them.
+
+* ``record``: a session that walks a fixed, space-filling design of gaits (a
+  seeded Latin hypercube over the genome, default 30) through the normal
+  on-robot path (``onrobot.new_session``: random search whose first and only
+  generation is the design, injected as a warm start is), so every trial is
+  journaled and logged; then the best ``rewalk`` gaits walk once more, which
+  gives the fit the rig's own repeatability. ``--dry-run`` rehearses it on the
+  virtual rig.
+* ``fit``: ``hilgait.sim_twin.fit`` on the logs given, with a progress bar;
+  the twin file is written (atomically) only when the fit has finished.
+* ``export-logs``: a session's sidecar logs in the exchange format (CSV + JSON
+  header per trial, docs/trial-logs.md).
+"""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from rich.progress import BarColumn, MofNCompleteColumn, Progress, TaskID, TextColumn, TimeElapsedColumn, TimeRemainingColumn
+
+from hilgait.errors import UserError
+from hilgait.gait.genome import genome_length
+from hilgait.morphology import morphology
+from hilgait.optimizer.bo import latin_hypercube
+from hilgait.sim_twin.fit import FitError, FitSpec, collect_logs, fit, format_report, load_logs
+from hilgait.sim_twin.physics import TwinPhysics, save_physics
+from hilgait.trials.app import onrobot
+from hilgait.trials.session.journal import Journal
+from hilgait.trials.session.settings import SessionSettings
+from hilgait.trials.trial.log import export_record, load_npz
+
+RECORD_GAITS = 30
+RECORD_REWALK = 10
+
+
+def design(gaits: int, seed: int) -> onrobot.Design:
+    """The record session's genomes: a Latin hypercube of ``gaits`` points over the morphology's genome, seeded."""
+
+    def genomes(s: SessionSettings) -> tuple[tuple[float, ...], ...]:
+        x = latin_hypercube(gaits, genome_length(morphology(s.morphology)), np.random.default_rng(seed))
+        return tuple(tuple(float(v) for v in row) for row in x)
+
+    return genomes
+
+
+def record(
+    config: Path | None, gaits: int, rewalk: int, seed: int | None, port: str | None, out: Path | None, live: bool, dry_run: bool, given: dict[str, Any],
+    twin: Path | None = None, reality: Path | None = None,
+) -> int:
+    """Walk the design on the rig (or, ``dry_run``, the virtual rig), journaled and logged like any session."""
+    if gaits < 2:
+        raise UserError(f"--gaits must be >= 2, got {gaits}")
+    if not 0 <= rewalk <= gaits:
+        raise UserError(f"--rewalk must be in 0 .. --gaits ({gaits}), got {rewalk}")
+    flags = {**given, "optimizer": "random", "pop": gaits, "gens": 1, "rewalk": 1 if rewalk else 0, "rewalk_top": max(rewalk, 1)}
+    if seed is not None:
+        flags["seed"] = seed
+    lhs = design(gaits, 1 if seed is None else seed)
+    if dry_run:
+        return onrobot.dry_run(config, flags, "", out, live, design=lhs, twin=twin, reality=reality)
+    if config is None:
+        raise UserError("twin record walks the robot: give --config rig.toml", "or rehearse it on the virtual rig with --dry-run")
+    return onrobot.new_session(config, {**flags, "robot": "dynamixel"}, port, out, live, design=lhs, twin=twin)
+
+
+def export_logs(session: Path, out: Path) -> int:
+    """Write every logged trial of ``session`` as ``<out>/<name>.csv`` + ``.json`` (the exchange format)."""
+    with Journal.open(session) as journal:
+        paths = journal.log_paths(valid_only=False)
+    if not paths:
+        raise UserError(f"{session}: no trial logs (sessions log rig, dry-run and reality trials; twin sessions do not)")
+    total = 0
+    for p in paths:
+        rec = load_npz(p)
+        for f in export_record(rec, out, p.stem):
+            total += f.stat().st_size
+    print(f"{len(paths)} trial logs of {session} written to {out} ({total / 1e6:.1f} MB: a .csv and a .json per trial; docs/trial-logs.md)")
+    return 0
+
+
+class _Bar:
+    """The fit's rich progress bar, one task per stage."""
+
+    def __init__(self, progress: Progress) -> None:
+        self.progress = progress
+        self.task: TaskID | None = None
+
+    def start(self, what: str, total: int) -> None:
+        if self.task is not None:
+            self.progress.update(self.task, visible=False)
+        self.task = self.progress.add_task(what, total=total)
+
+    def advance(self, n: int = 1) -> None:
+        if self.task is not None:
+            self.progress.advance(self.task, n)
+
+
+def fit_twin(logs: list[Path], out: Path, spec: FitSpec, base: TwinPhysics = TwinPhysics(), quiet: bool = False) -> int:
+    """``hilgait twin fit``: load and check every log (refused before any work), fit, print, then write ``out``."""
+    paths = collect_logs(logs)
+    records, used, notes = load_logs(paths)
+    if out.suffix != ".toml":
+        raise UserError(f"--out {out}: the twin file must end in .toml")
+    if not out.parent.is_dir():
+        raise UserError(f"--out {out}: the folder {out.parent} does not exist")
+    started = time.monotonic()
+    try:
+        with Progress(TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(), TimeRemainingColumn(), disable=quiet) as bar:
+            report = fit(records, [str(p) for p in used], spec, base, _Bar(bar))
+    except KeyboardInterrupt:
+        print(f"interrupted after {time.monotonic() - started:.0f} s: nothing written ({out} is as it was)")
+        raise
+    report.notes.extend(notes)
+    print(format_report(report))
+    try:
+        save_physics(report.physics, out)
+    except OSError as exc:
+        raise FitError(f"--out {out}: cannot write it ({exc.strerror})") from None
+    print(f"twin written to {out} (servo {report.physics.servo}); use it with --twin {out}, or [twin] file = \"{out}\" in the rig config")
+    return 0

@@ -1,0 +1,74 @@
+"""The twin's predicted speed for every rig trial, computed beside the rig, never in its way.
+
+``SpeedPredictor`` starts one worker process with the session (spawned, at a
+lower CPU priority, holding its own twin with the session's twin physics).
+The rig evaluator submits each genome as its trial starts and collects the
+prediction when the trial ends (a twin trial takes well under a second; a rig
+trial ~17 s), so the journal row gets ``extra["predicted_speed"]`` (m/s) at no
+cost to the rig's tick. A prediction not ready within ``wait_s`` after the
+trial, or one that failed, is left out of the row (``predicted_speed`` absent,
+``prediction_error`` says why): the rig never waits on the twin for long.
+"""
+
+from __future__ import annotations
+
+import concurrent.futures
+import json
+import multiprocessing
+import os
+from concurrent.futures import Future
+
+import numpy as np
+
+from hilgait.gait.controller import joint_trajectory
+from hilgait.morphology import morphology
+from hilgait.sim_twin.fit import make_twin
+from hilgait.sim_twin.physics import TwinPhysics
+from hilgait.sim_twin.twin import TwinRobot
+from hilgait.trials.trial.loop import run_trial
+from hilgait.trials.trial.plan import TrialConfig
+
+_TWINS: dict[tuple[str, str], TwinRobot] = {}  # per worker process: (morphology, physics as JSON) -> its twin
+
+
+def twin_speed(morphology_name: str, config: TrialConfig, physics: TwinPhysics, genome: np.ndarray) -> float:
+    """The twin's speed (m/s) for ``genome``: a trial from rest in the gait's start pose, as ``TwinEvaluator`` walks it."""
+    key = (morphology_name, json.dumps(physics.to_dict(), sort_keys=True, default=str))
+    if key not in _TWINS:
+        _TWINS[key] = make_twin(morphology(morphology_name), physics)
+    twin = _TWINS[key]
+    start = joint_trajectory(genome, twin.morphology, np.zeros(1), config.timing).q[0]
+    twin.reset(start)
+    with twin:
+        return float(run_trial(twin, twin.odometer, genome, config).speed)
+
+
+def _lower_priority() -> None:
+    try:
+        os.nice(10)  # the rig's processes (bus, camera, runner) come first
+    except OSError:
+        pass
+
+
+class SpeedPredictor:
+    """``submit(genome)`` returns a future of the twin's speed; ``speed(future)`` its value, or None with the reason."""
+
+    def __init__(self, morphology_name: str, config: TrialConfig, physics: TwinPhysics = TwinPhysics(), wait_s: float = 10.0) -> None:
+        self.morphology_name, self.config, self.physics, self.wait_s = morphology_name, config, physics, wait_s
+        self._pool = concurrent.futures.ProcessPoolExecutor(1, mp_context=multiprocessing.get_context("spawn"), initializer=_lower_priority)
+
+    def submit(self, genome: np.ndarray) -> Future:
+        return self._pool.submit(twin_speed, self.morphology_name, self.config, self.physics, np.asarray(genome, dtype=float))
+
+    def extra(self, future: Future) -> dict[str, float | str]:
+        """The journal's extra for a submitted prediction: ``predicted_speed``, or ``prediction_error``."""
+        try:
+            return {"predicted_speed": float(future.result(timeout=self.wait_s))}
+        except concurrent.futures.TimeoutError:
+            future.cancel()
+            return {"prediction_error": f"the twin took more than {self.wait_s:g} s"}
+        except Exception as exc:  # a broken worker must not stop the rig session
+            return {"prediction_error": f"{type(exc).__name__}: {exc}"}
+
+    def close(self) -> None:
+        self._pool.shutdown(wait=False, cancel_futures=True)

@@ -1,0 +1,107 @@
+"""``twin fit``: the twin identified from the logs of a rig with known, perturbed physics predicts held-out gaits better than the default twin."""
+
+from __future__ import annotations
+
+import tomllib
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from hilgait.cli import main
+from hilgait.gait.genome import genome_length
+from hilgait.morphology import morphology
+from hilgait.optimizer.bo import latin_hypercube
+from hilgait.sim_twin.fit import FitError, FitSpec, LoggedReality, fit, format_report, make_twin, replay, split_by_genome
+from hilgait.sim_twin.physics import TwinPhysics, load_physics
+from hilgait.trials.trial.log import TrialRecord, save_npz
+from hilgait.trials.trial.plan import TrialConfig
+
+TINY = TrialConfig(periods=2, warmup_periods=1)
+# A rig unlike the default twin: slippery ground, a stiff hub bearing (the CI case: the benchmark fits the servo law too)
+REALITY = TwinPhysics().with_values(**{"contact.ground_friction": 0.35, "hub.yaw_coulomb_nm": 0.15})
+PARAMS = ("contact.ground_friction", "hub.yaw_coulomb_nm")
+
+
+def _logs(n: int, morph: str = "nofoot", physics: TwinPhysics = REALITY, seed: int = 2, config: TrialConfig = TINY) -> list[TrialRecord]:
+    genomes = latin_hypercube(n, genome_length(morphology(morph)), np.random.default_rng(seed))
+    rig = LoggedReality(morph, config, physics)
+    try:
+        return [rig.walk(g).log for g in genomes]  # type: ignore[misc]
+    finally:
+        rig.close()
+
+
+@pytest.fixture(scope="module")
+def logs() -> list[TrialRecord]:
+    return _logs(12)
+
+
+def test_replaying_a_log_on_the_rig_that_walked_it_reproduces_it(logs: list[TrialRecord]) -> None:
+    twin = make_twin(morphology("nofoot"), REALITY)
+    try:
+        r = replay(twin, logs[0])
+    finally:
+        twin.close()
+    assert np.degrees(r.q_rms) < 0.5 and r.d_rms < 0.005  # the same physics: only the start pose's read-back (a tick) differs
+
+
+def test_a_fit_beats_the_default_twin_on_held_out_gaits_and_is_deterministic(logs: list[TrialRecord]) -> None:
+    spec = FitSpec(servo="stiff", params=PARAMS, evaluations=16, periods=1, workers=1, seed=3)
+    report = fit(logs, [f"log{i}" for i in range(len(logs))], spec)
+    print(format_report(report))
+    before, after = report.default, report.laws[0].validation
+    assert after["median_abs_speed_error_m_s"] < 0.5 * before["median_abs_speed_error_m_s"]  # clearly better, with a margin
+    assert after["joint_rms_deg"] < 0.7 * before["joint_rms_deg"]
+    assert after["loss"] < 0.5 * before["loss"]
+    assert set(report.test).isdisjoint(report.train) and len(report.test) >= 3
+    fitted = report.physics
+    assert fitted.servo == "stiff" and fitted.fit["params"].keys() == set(PARAMS)
+    assert fitted.fit["fitted"]["median_abs_speed_error_m_s"] == pytest.approx(after["median_abs_speed_error_m_s"])
+    # the same seed, the same fit, on any number of workers
+    again = fit(logs, [f"log{i}" for i in range(len(logs))], FitSpec(servo="stiff", params=PARAMS, evaluations=16, periods=1, workers=2, seed=3))
+    assert again.laws[0].physics.to_dict() | {"fit": {}} == report.laws[0].physics.to_dict() | {"fit": {}}
+    assert again.laws[0].train_loss == report.laws[0].train_loss
+
+
+def test_the_split_keeps_every_walk_of_a_genome_on_one_side(logs: list[TrialRecord]) -> None:
+    records = logs + [logs[0], logs[1]]  # two genomes walked twice
+    train, test = split_by_genome(records, 0.3, seed=5)
+    assert sorted(train + test) == list(range(len(records)))
+    for a, b in ((0, 12), (1, 13)):
+        assert (a in test) == (b in test)
+
+
+def test_twin_fit_writes_a_validated_twin_file_with_its_provenance(tmp_path: Path, logs: list[TrialRecord], capsys: pytest.CaptureFixture[str]) -> None:
+    folder = tmp_path / "logs"
+    for i, r in enumerate(logs):
+        save_npz(r, folder / f"trial-{i + 1}.npz")
+    out = tmp_path / "twin.toml"
+    args = ["twin", "fit", str(folder), "--out", str(out), "--params", ",".join(PARAMS), "--evaluations", "6", "--periods", "1", "--workers", "1", "--quiet"]
+    assert main([*args, "--servo", "both"]) == 0
+    printed = capsys.readouterr().out
+    assert "held-out gaits" in printed and "fits the held-out logs better" in printed and f"twin written to {out}" in printed
+    twin = load_physics(out)
+    table = tomllib.loads(out.read_text())["fit"]
+    assert table["trials"] == 12 and len(table["logs"]) == 12 and "rms_q / 2 deg" in table["loss"]
+    assert set(table["laws"]) == {"stiff", "ax18"} and table["servo"] == twin.servo
+    assert {"default", "fitted", "repeatability", "budget"} <= set(table)
+
+
+def test_twin_fit_refuses_what_it_cannot_fit_and_writes_nothing(tmp_path: Path, logs: list[TrialRecord], capsys: pytest.CaptureFixture[str]) -> None:
+    folder = tmp_path / "few"
+    for i, r in enumerate(logs[:5]):
+        save_npz(r, folder / f"trial-{i + 1}.npz")
+    out = tmp_path / "twin.toml"
+    assert main(["twin", "fit", str(folder), "--out", str(out), "--quiet", "--workers", "1"]) == 2
+    assert "5 gaits logged (5 trials): fitting 8 parameters needs at least 19 different gaits" in capsys.readouterr().err
+    (folder / "trial-3.npz").write_bytes(b"\x00" * 100)
+    assert main(["twin", "fit", str(folder), "--out", str(out), "--params", "contact.ground_friction", "--quiet"]) == 2
+    assert "trial-3.npz: corrupt or truncated" in capsys.readouterr().err
+    save_npz(_logs(1, "static")[0], folder / "trial-3.npz")
+    assert main(["twin", "fit", str(folder), "--out", str(out), "--params", "contact.ground_friction", "--quiet"]) == 2
+    assert "trial-3.npz: a static robot's log among nofoot logs" in capsys.readouterr().err
+    assert main(["twin", "fit", str(folder), "--out", str(out), "--params", "ax18.bogus", "--quiet"]) == 2
+    assert not out.exists()
+    with pytest.raises(FitError, match="none of stiff.position_gain acts on the ax18"):
+        fit(logs, [], FitSpec(servo="ax18", params=("stiff.position_gain",)))
