@@ -105,3 +105,22 @@ def test_twin_fit_refuses_what_it_cannot_fit_and_writes_nothing(tmp_path: Path, 
     assert not out.exists()
     with pytest.raises(FitError, match="none of stiff.position_gain acts on the ax18"):
         fit(logs, [], FitSpec(servo="ax18", params=("stiff.position_gain",)))
+
+
+def test_an_interrupted_fit_leaves_the_twin_file_as_it_was(
+    tmp_path: Path, logs: list[TrialRecord], monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str],
+) -> None:
+    from hilgait.trials.app import identify
+
+    folder = tmp_path / "logs"
+    for i, r in enumerate(logs):
+        save_npz(r, folder / f"trial-{i + 1}.npz")
+    out = tmp_path / "twin.toml"
+    out.write_text("version = 1\n")
+
+    def ctrl_c(*args: object, **kwargs: object) -> None:
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(identify, "fit", ctrl_c)
+    assert main(["twin", "fit", str(folder), "--out", str(out), "--params", "contact.ground_friction", "--quiet"]) == 130
+    assert "nothing written" in capsys.readouterr().out and out.read_text() == "version = 1\n"
