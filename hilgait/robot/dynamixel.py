@@ -17,8 +17,8 @@ tick; a bus too slow for the safety checks or the goals is refused
 (``BusTooSlow``, the fix named). Inside a tick loop ``read`` does the health
 read, then positions round robin while the next one still fits before the
 tick's write; a joint not read has NaN position and read time in the
-``JointState``. A read more than two ticks after the last one (a trial's first)
-reads every servo. The blocked-joint watch gets each servo's load, its
+``JointState``. A read more than ``PAUSE_S`` after the last one (a trial's
+first), or before ``measure``, reads every servo. The blocked-joint watch gets each servo's load, its
 position at the same instant and the goal this driver last sent it.
 
 SDK work-arounds: ``AxPort`` accepts the AX's 200k/250k/400k baud rates that
@@ -216,6 +216,7 @@ class ServoInfo:
 
 
 READ_MARGIN_S = 1e-3  # of a tick, kept free after the reads and the write (host jitter)
+PAUSE_S = 0.25  # a read this long after the last one is not in a tick loop (a late loop never gets here): it reads every servo
 
 
 def measure_bus(bus: Bus, servo_ids: list[int], clock: Clock | None = None, reads: int = 12) -> BusTiming:
@@ -293,7 +294,8 @@ class DynamixelRobot:
         self.plan = ReadPlan(self.tick_s, n, n, n, 1, 0.0)  # until ``measure``: every servo every tick
         self._schedule = ReadSchedule(self.plan)
         self._read_est, self._budget_s = 0.0, self.tick_s  # s: one READ (running estimate), the tick's read budget
-        self._last_read = -math.inf  # s: a read more than two ticks after the last one reads every servo
+        self._last_read = -math.inf  # s: a read more than PAUSE_S after the last one reads every servo
+        self._measured = False
         self._tick_start = -math.inf  # s, the current tick's start on the read loop's grid
         self._signals: dict[int, object] = {}
         self._answered: tuple[int, ...] = ()  # IDs that answered the scan: torque-off confirms these
@@ -372,7 +374,7 @@ class DynamixelRobot:
         self.bus.expect_replies_within(timing.read_s)
         self._schedule = ReadSchedule(self.plan)
         self._read_est, self._budget_s = timing.read_s, self.tick_s - timing.write_s - READ_MARGIN_S
-        self._last_read = -math.inf
+        self._last_read, self._measured = -math.inf, True
         log.info("%s: a read takes %.2f ms, a goal write %.2f ms; %s", self.bus.name, timing.read_s * 1e3, timing.write_s * 1e3, self.plan.describe(self.safety.stall_s))
         return self.plan
 
@@ -453,14 +455,14 @@ class DynamixelRobot:
     def read(self) -> JointState:
         """One servo's health (its position too), then positions round robin while each still fits before the tick's write.
 
-        Inside a read loop (the last read at most two ticks ago) the plan's reads; otherwise (the start pose, the
-        first read after the move into it, a caller reading now and then) every servo.
+        Inside a read loop (measured, and the last read less than ``PAUSE_S`` ago, however late) the plan's reads;
+        otherwise (the start pose, the first read after the move into it, calibration) every servo.
         A joint not read has NaN position, velocity, effort and read time.
         """
         clock = self._clock
         t = clock.now()
         n = len(self._ids)
-        paced = t - self._last_read <= 2.0 * self.tick_s
+        paced = self._measured and t - self._last_read <= PAUSE_S
         self._last_read = t
         positions, health = self._schedule.next_tick()
         if not paced:
