@@ -241,7 +241,12 @@ class TrialRunner:
 
         # 1. Smooth move from wherever the joints are into the gait's start pose.
         log.phase = "move"
-        here = (await clock.io(robot.read)).position
+        here = np.full(traj.q.shape[1], np.nan)
+        for _ in range(4 * len(here)):  # a driver on a slow bus reads the joints round robin: until every one is known
+            q = (await clock.io(robot.read)).position
+            here = np.where(np.isfinite(q), q, here)
+            if np.isfinite(here).all():
+                break
         moves = smooth_move(here, traj.q[0], max(1, round(self.move_s * cfg.tick_hz)))
         t0 = clock.now()
         for k, q in enumerate(moves[1:]):
