@@ -85,6 +85,7 @@ class RigEvaluator:
         self.reference_every = reference_every
         self.reevaluate_elite = reevaluate_elite
         self.view = view or SessionView(joint_names=robot.morphology.joint_names)
+        self._plan: object = None  # the bus plan last shown
         self.rest_poll_s, self.bus_wait_s, self._sleep = rest_poll_s, bus_wait_s, sleep
         self.generation = 0
         self.prepare = prepare
@@ -110,8 +111,12 @@ class RigEvaluator:
 
     def torque_on(self) -> None:
         if not self._torque:
-            self.robot.torque_on()  # the driver cleans up after itself when this raises
+            self.robot.torque_on()  # the driver cleans up after itself when this raises (a bus too slow for the tick: BusTooSlow)
             self._torque = True
+            plan = getattr(self.robot, "plan", None)  # a bus driver measures its bus on torque on and plans each tick's reads
+            if plan is not None and plan != self._plan:
+                self._plan = plan
+                self.view.event(f"bus: {plan.describe()}")
 
     def torque_off(self) -> None:
         """Every servo limp; raises (the driver's ``BusError``) if that could not be confirmed."""
