@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import json
 from dataclasses import dataclass
+from functools import cached_property
 from pathlib import Path
 
 import numpy as np
@@ -25,6 +26,12 @@ from hilgait.morphology import AX18_TICK_RAD, Morphology
 from hilgait.robot.ax18 import CENTRE_TICK, MAX_TICK
 
 FORMAT_VERSION = 1
+
+
+def _read_only(a: np.ndarray) -> np.ndarray:
+    """A cached per-joint array (computed once per joint map, on the driver's every-tick path): nobody may change it."""
+    a.flags.writeable = False
+    return a
 
 
 class JointMapError(UserError):
@@ -76,28 +83,28 @@ class JointMap:
     def names(self) -> tuple[str, ...]:
         return tuple(j.name for j in self.joints)
 
-    @property
+    @cached_property
     def lower(self) -> np.ndarray:
-        return np.array([j.lower for j in self.joints])
+        return _read_only(np.array([j.lower for j in self.joints]))
 
-    @property
+    @cached_property
     def upper(self) -> np.ndarray:
-        return np.array([j.upper for j in self.joints])
+        return _read_only(np.array([j.upper for j in self.joints]))
 
-    @property
+    @cached_property
     def _dir(self) -> np.ndarray:
-        return np.array([j.direction for j in self.joints])
+        return _read_only(np.array([j.direction for j in self.joints]))
 
-    @property
+    @cached_property
     def _off(self) -> np.ndarray:
-        return np.array([j.zero_offset_ticks for j in self.joints])
+        return _read_only(np.array([j.zero_offset_ticks for j in self.joints]))
 
-    @property
+    @cached_property
     def tick_limits(self) -> tuple[np.ndarray, np.ndarray]:
         """(CW, CCW) limits in ticks: the innermost ticks whose angles are within [lower, upper]."""
         a = CENTRE_TICK + self._off + self._dir * self.lower / AX18_TICK_RAD
         b = CENTRE_TICK + self._off + self._dir * self.upper / AX18_TICK_RAD
-        return np.ceil(np.minimum(a, b) - 1e-9).astype(int), np.floor(np.maximum(a, b) + 1e-9).astype(int)
+        return _read_only(np.ceil(np.minimum(a, b) - 1e-9).astype(int)), _read_only(np.floor(np.maximum(a, b) + 1e-9).astype(int))
 
     def to_ticks(self, q: np.ndarray, clamp: bool = True) -> np.ndarray:
         """Joint angles (rad) -> ticks, clamped to the CW/CCW tick limits (or, unclamped, to 0..1023)."""
