@@ -20,10 +20,9 @@ from pathlib import Path
 
 import numpy as np
 
-from hilgait.trials.session.config import parse_config
-from hilgait.trials.app.onrobot import start_session
-from hilgait.trials.app.onrobot import run_rig_session
+from hilgait.trials.app.onrobot import run_rig_session, start_session
 from hilgait.trials.app.rigs import open_dry_run
+from hilgait.trials.session.config import parse_config
 
 
 def main() -> None:

@@ -38,13 +38,13 @@ def main() -> None:
     ap.add_argument("--morphology", default="active")
     args = ap.parse_args()
     config = TrialConfig()
-    print("load average (1, 5, 15 min) before: %.2f %.2f %.2f on %d cores" % (*os.getloadavg(), os.cpu_count()))
+    print("load average (1, 5, 15 min) before: {:.2f} {:.2f} {:.2f} on {} cores".format(*os.getloadavg(), os.cpu_count()))
     genomes = np.random.default_rng(0).random((args.evals, genome_length(morphology(args.morphology))))
     r1, a = measure("serial (1)", lambda: SerialEvaluator(args.morphology, config), genomes)
     r2, b = measure("pool (2)", lambda: PoolEvaluator(args.morphology, config, workers=2), genomes)
     r3, c = measure("ray (2)", lambda: RayEvaluator(args.morphology, config, workers=2), genomes)
     print(f"scaling pool 2 / serial: {r2 / r1:.2f}x   ray 2 / serial: {r3 / r1:.2f}x   identical results: {a == b == c}")
-    print("load average (1, 5, 15 min) after: %.2f %.2f %.2f" % os.getloadavg())
+    print("load average (1, 5, 15 min) after: {:.2f} {:.2f} {:.2f}".format(*os.getloadavg()))
 
 
 if __name__ == "__main__":

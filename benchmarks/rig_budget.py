@@ -20,8 +20,8 @@ from pathlib import Path
 
 import numpy as np
 
-from hilgait.trials.session.journal import Journal
 from hilgait.trials.evaluation.twin import make_evaluator
+from hilgait.trials.session.journal import Journal
 from hilgait.trials.session.loop import run_session
 from hilgait.trials.session.settings import SessionSettings
 

@@ -10,7 +10,15 @@ import pytest
 import tomli_w
 
 from hilgait.calibration.file import (
-    Calibration, CalibrationError, CameraCal, HubCal, JointsCal, MarkerCal, load_calibration, save_calibration, update_calibration,
+    Calibration,
+    CalibrationError,
+    CameraCal,
+    HubCal,
+    JointsCal,
+    MarkerCal,
+    load_calibration,
+    save_calibration,
+    update_calibration,
 )
 from hilgait.calibration.hub import counts_per_lap, fit_circle, marker_observations
 from hilgait.calibration.intrinsics import calibrate_camera

@@ -20,14 +20,13 @@ import pytest
 
 from hilgait.calibration.file import Calibration, HubCal, save_calibration
 from hilgait.robot.safety import SafetyPolicy
+from hilgait.sim_twin.faults import Faults
 from hilgait.sim_twin.virtual_rig import AttachmentSpec, start_rig
+from hilgait.trials.app.onrobot import run_rig_session, start_session
+from hilgait.trials.app.rigs import ENCODER_COUNTS_PER_LAP, open_dry_run
+from hilgait.trials.evaluation.rig import SessionStopped
 from hilgait.trials.session.config import parse_config
 from hilgait.trials.session.journal import Journal
-from hilgait.trials.app.onrobot import start_session
-from hilgait.trials.app.onrobot import run_rig_session
-from hilgait.trials.evaluation.rig import SessionStopped
-from hilgait.sim_twin.faults import Faults
-from hilgait.trials.app.rigs import ENCODER_COUNTS_PER_LAP, open_dry_run
 from hilgait.trials.trial.outcome import Invalid
 
 pytestmark = pytest.mark.realtime  # whole sessions on the virtual rig, in real time

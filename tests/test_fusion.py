@@ -7,8 +7,8 @@ import math
 import numpy as np
 import pytest
 
-from hilgait.robot.fusion import CAMERA, ENCODER, FusedOdometer, HubFilter, Measurement, wrap
 from hilgait.robot.encoder import EncoderSample, StaleOdometry
+from hilgait.robot.fusion import CAMERA, ENCODER, FusedOdometer, HubFilter, Measurement, wrap
 
 CPL = 2400.0
 Q_ENC = 2 * math.pi / CPL

@@ -8,8 +8,7 @@ import numpy as np
 import pytest
 
 from hilgait.errors import UserError
-from hilgait.optimizer import OPTIMIZERS, CMAES, make_optimizer, restore
-
+from hilgait.optimizer import CMAES, OPTIMIZERS, make_optimizer, restore
 
 # Bayesian optimization fits a Gaussian process per generation: minutes for these runs, so `make test-fast` skips it.
 KINDS = [pytest.param(k, marks=[pytest.mark.realtime] if k == "bo" else []) for k in OPTIMIZERS]

@@ -6,9 +6,8 @@ import numpy as np
 import pytest
 
 from hilgait.errors import UserError
-
-from hilgait.trials.session.journal import Journal
 from hilgait.trials.evaluation.twin import PoolEvaluator, RayEvaluator, SerialEvaluator, make_evaluator
+from hilgait.trials.session.journal import Journal
 from hilgait.trials.session.loop import run_session
 from hilgait.trials.session.settings import SessionSettings
 

@@ -11,8 +11,19 @@ from hilgait.morphology import AX18_TICK_RAD
 from hilgait.robot import ax18
 from hilgait.robot.faults import ErrorBits, ServoFault
 from hilgait.robot.protocol1 import (
-    ACTION, BROADCAST_ID, PING, READ, REG_WRITE, RESET, SYNC_WRITE, WRITE,
-    PacketParser, check_status, decode, encode, sync_write_params,
+    ACTION,
+    BROADCAST_ID,
+    PING,
+    READ,
+    REG_WRITE,
+    RESET,
+    SYNC_WRITE,
+    WRITE,
+    PacketParser,
+    check_status,
+    decode,
+    encode,
+    sync_write_params,
 )
 
 H = bytes.fromhex

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import csv
 import json
 from collections.abc import Iterator, Sequence
@@ -251,7 +252,7 @@ def test_a_bo_session_with_a_prior_resumes_exactly_and_tells_failed_genomes_as_i
     s = SessionSettings(morphology="nofoot", optimizer="bo", pop=3, gens=4, budget=12, seed=2, max_attempts=1)
 
     def run(folder, interrupt):
-        with Journal.create(folder, s, {PRIOR: prior.to_json()}) as journal, pytest.raises(KeyboardInterrupt) if interrupt else _nothing():
+        with Journal.create(folder, s, {PRIOR: prior.to_json()}) as journal, pytest.raises(KeyboardInterrupt) if interrupt else contextlib.nullcontext():
             return run_session(journal, Blocky(interrupt_after=interrupt))
 
     whole = run(tmp_path / "whole", None)
@@ -265,11 +266,3 @@ def test_a_bo_session_with_a_prior_resumes_exactly_and_tells_failed_genomes_as_i
         failed = sum(r["failed"] for r in journal.trial_rows())
     assert failed > 0  # the test exercises failed genomes
     assert len(state["X_infeasible"]) == failed and len(state["y"]) == 12 - failed  # told as infeasible, never as a fitness
-
-
-class _nothing:
-    def __enter__(self):
-        return self
-
-    def __exit__(self, *exc):
-        return False
