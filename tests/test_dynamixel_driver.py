@@ -165,7 +165,8 @@ def test_no_goal_ever_leaves_the_limits(name, data) -> None:
 @pytest.mark.realtime
 def test_a_whole_trial_never_trips_the_servos_angle_limit(rig) -> None:
     """The virtual servos log every goal they receive: all inside the EEPROM limits they were given."""
-    from hilgait.trials.trial import TrialConfig, run_trial
+    from hilgait.trials.trial.loop import run_trial
+    from hilgait.trials.trial.plan import TrialConfig
 
     genome = np.clip(default_genome(ACTIVE) + 0.4, 0, 1)
     rig.reset(joint_trajectory(genome, ACTIVE, np.zeros(1)).q[0])

@@ -40,6 +40,7 @@ from __future__ import annotations
 import logging
 import math
 import signal
+import termios
 import threading
 import time
 from dataclasses import dataclass
@@ -349,6 +350,16 @@ class DynamixelRobot:
                 self.bus.write(i, r.address, r.size, value)
 
     def __enter__(self) -> DynamixelRobot:
+        self.torque_on()
+        return self
+
+    def __exit__(self, exc_type: type[BaseException] | None, exc: BaseException | None, tb: TracebackType | None) -> None:
+        confirmed = self._shutdown()
+        if not confirmed and exc_type is None:
+            raise BusError(f"{self.bus.name}: could not confirm torque off on every servo within {self.torque_off_timeout_s} s: cut the servo power")
+
+    def torque_on(self) -> None:
+        """Open the port, verify and configure the servos, check the start window, hold the joints, torque on."""
         self._install_signals()
         try:
             self.bus.open()
@@ -365,7 +376,6 @@ class DynamixelRobot:
         except BaseException:
             self._shutdown()
             raise
-        return self
 
     def measure(self) -> ReadPlan:
         """Time this bus, wait for replies as long as it needs, and plan each tick's reads; ``BusTooSlow`` (the fix named) when it cannot keep the tick."""
@@ -378,22 +388,21 @@ class DynamixelRobot:
         log.info("%s: a read takes %.2f ms, a goal write %.2f ms; %s", self.bus.name, timing.read_s * 1e3, timing.write_s * 1e3, self.plan.describe(self.safety.stall_s))
         return self.plan
 
-    def __exit__(self, exc_type: type[BaseException] | None, exc: BaseException | None, tb: TracebackType | None) -> None:
-        confirmed = self._shutdown()
-        if not confirmed and exc_type is None:
-            raise BusError(f"{self.bus.name}: could not confirm torque off on every servo within {self.torque_off_timeout_s} s: cut the servo power")
+    def torque_off(self) -> None:
+        """Torque off on every servo and close the port; ``BusError`` if that could not be confirmed."""
+        self.__exit__(None, None, None)
 
     def _shutdown(self) -> bool:
         """Torque off (signals blocked: nothing interrupts it), close the port, restore signal handlers."""
         old = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT, signal.SIGTERM})
         try:
-            return self.torque_off() if self.bus.port.is_open else not self._answered
+            return self._broadcast_torque_off() if self.bus.port.is_open else not self._answered
         finally:
             self.bus.close()
             signal.pthread_sigmask(signal.SIG_SETMASK, old)
             self._restore_signals()
 
-    def torque_off(self) -> bool:
+    def _broadcast_torque_off(self) -> bool:
         """Broadcast torque-off and read back every servo that answered the scan, until all confirm or the timeout passes."""
         deadline = time.monotonic() + self.torque_off_timeout_s
         pending = list(self._answered)
@@ -410,8 +419,8 @@ class DynamixelRobot:
                     except BusError:
                         still.append(i)
                 pending = still
-            except BusError:
-                pass
+            except (BusError, OSError, termios.error, serial.SerialException):
+                pass  # a port that vanished (a pty whose rig ended, an unplugged adapter): keep trying until the deadline, then say so
             if not pending:
                 return True
             if time.monotonic() > deadline:

@@ -19,7 +19,7 @@ import os
 import threading
 import time
 import tty
-from typing import Callable, Sequence
+from collections.abc import Callable, Sequence
 
 import numpy as np
 

@@ -47,7 +47,7 @@ from hilgait.robot.interface import HubReading
 from hilgait.robot.jointmap import JointMap, default_joint_map, joint_map_from_dict
 from hilgait.sim_twin.faults import Faults
 from hilgait.sim_twin.physics import TwinPhysics
-from hilgait.sim_twin.twin import PHYSICS_HZ, TwinRobot
+from hilgait.sim_twin.twin import PHYSICS_HZ, TwinRobot, pybullet  # pybullet imported quietly there
 from hilgait.sim_twin.virtual_bus import Silence, VirtualBus, thermal_step
 
 SPIN_S = 0.0  # wait for due replies in select (spinning starves the host on a 2-core machine)
@@ -336,8 +336,6 @@ class _Rig:
                 for s in bus.servos:
                     s.set("present_voltage", ax18.v_to_voltage_raw(float(value)))
             elif key == "block":  # a blocked joint: servo index `value` locked to its parent link where it is, until reset
-                from hilgait.sim_twin.twin import pybullet  # imported quietly there
-
                 tw, j = self.twin, self.twin._joints[int(value)]
                 parent = pybullet.getJointInfo(tw._body, j, physicsClientId=tw._cid)[16]
                 at = (pybullet.getLinkState(tw._body, parent, physicsClientId=tw._cid)[:2] if parent >= 0
