@@ -1,13 +1,13 @@
-# Two jobs, each from a fresh machine: `make demo` and `make test`.
+# Two jobs, each from a fresh machine: `make demo` and `make test`; `make lint` checks style and types.
 PYTHON ?= python3
 VENV ?= .venv
 BIN := $(VENV)/bin
 
-.PHONY: demo test test-fast bench clean
+.PHONY: demo test test-fast lint bench clean
 
 $(BIN)/.installed: pyproject.toml
 	$(PYTHON) -m venv $(VENV)
-	$(BIN)/python -m pip install --quiet -e '.[test]'
+	$(BIN)/python -m pip install --quiet -e '.[test,lint]'
 	touch $@
 
 demo: $(BIN)/.installed
@@ -20,8 +20,12 @@ test: $(BIN)/.installed
 test-fast: $(BIN)/.installed
 	$(BIN)/python -m pytest -q -m "not realtime"
 
+lint: $(BIN)/.installed
+	$(BIN)/ruff check hilgait tests benchmarks
+	$(BIN)/mypy
+
 bench: $(BIN)/.installed
 	$(BIN)/hilgait bench twin
 
 clean:
-	rm -rf $(VENV) build *.egg-info
+	rm -rf $(VENV) .venv-pypot build *.egg-info

@@ -111,7 +111,10 @@ def main() -> None:
                     )
                     if delay == 0:
                         drv, bare = cycle_ratio(robot, args.cycles)
-                        ratio_line = f"at 0 ms: driver read()+write() {drv:.0f} cycles/s, bare SDK loop {bare:.0f} cycles/s: ratio {drv / bare:.2f} (load avg {os.getloadavg()[0]:.2f})"
+                        ratio_line = (
+                            f"at 0 ms: driver read()+write() {drv:.0f} cycles/s, bare SDK loop {bare:.0f} cycles/s: ratio {drv / bare:.2f}"
+                            f" (load avg {os.getloadavg()[0]:.2f})"
+                        )
             except BusTooSlow as exc:
                 print(f"{delay:6.0f} | refused: {exc}")
     print(ratio_line)

@@ -28,7 +28,10 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--seed-from", type=Path, default=None, metavar="DIR", help="warm start: the best genomes of an earlier session are walked first")
     p.add_argument("--config", type=Path, default=None, help="take [safety] and [session] (and [rig].morphology) from this config; flags given win")
     p.add_argument("--faults", default="", help="e.g. drop=0.01,corrupt=0.01,heat=2:66,silent=20:2,encoder_dropout=5:0.3,lost_frames=0.05")
-    p.add_argument("--usb-latency-ms", type=float, default=None, metavar="MS", help="every bus reply MS later, as a USB adapter does (default 1: a 1 ms latency timer; 0 = none)")
+    p.add_argument(
+        "--usb-latency-ms", type=float, default=None, metavar="MS",
+        help="every bus reply MS later, as a USB adapter does (default 1: a 1 ms latency timer; 0 = none)",
+    )
     p.add_argument("--out", type=Path, default=None, help="session folder (default logs/<time>-dryrun-<morphology>)")
     p.add_argument("--no-live", action="store_true", help="plain output instead of the live operator view")
     add_bo_flags(p)

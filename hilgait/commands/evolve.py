@@ -13,10 +13,16 @@ from hilgait.optimizer import OPTIMIZERS
 
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("evolve", help="evolve a gait on the twin or on the robot (the paper's GA, CMA-ES or random search)")
-    p.add_argument("--robot", choices=["twin", "dynamixel"], default=None, help="twin (default; parallel, faster than real time) or dynamixel (the rig, one trial at a time)")
+    p.add_argument(
+        "--robot", choices=["twin", "dynamixel"], default=None,
+        help="twin (default; parallel, faster than real time) or dynamixel (the rig, one trial at a time)",
+    )
     p.add_argument("--config", type=Path, default=None, help="rig and session config (TOML, docs/config.md); needed for --robot dynamixel")
     p.add_argument("--port", default=None, help="servo bus port (overrides [rig].port)")
-    p.add_argument("--seed-from", type=Path, default=None, metavar="DIR", help="warm start: the best genomes of an earlier session (usually the twin's) are walked first, in generation 0")
+    p.add_argument(
+        "--seed-from", type=Path, default=None, metavar="DIR",
+        help="warm start: the best genomes of an earlier session (usually the twin's) are walked first, in generation 0",
+    )
     p.add_argument("--no-live", action="store_true", help="on the robot: plain log lines instead of the live operator view")
     p.add_argument("--morphology", choices=MORPHOLOGIES, default=None, help="default active")
     p.add_argument("--optimizer", choices=OPTIMIZERS, default=None, help="default ga")

@@ -15,8 +15,14 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--morphology", choices=MORPHOLOGIES, default="active")
     p.add_argument("--faults", default="", help="e.g. drop=0.05,corrupt=0.01,heat=2:72,silent=10:2,voltage=11.1,seed=1")
     p.add_argument("--wire-time", action="store_true", help="delay replies by their wire time at the servos' baud")
-    p.add_argument("--usb-latency-ms", type=float, default=0.0, metavar="MS", help="delay every reply by MS more, as a USB adapter does (1-2 at a 1 ms latency timer, 16 at the FTDI default; default 0)")
-    p.add_argument("--link", type=Path, default=None, metavar="DIR", help="make DIR/servos and DIR/encoder links to the ptys and DIR/calibration.toml (see examples/virtual-rig.toml)")
+    p.add_argument(
+        "--usb-latency-ms", type=float, default=0.0, metavar="MS",
+        help="delay every reply by MS more, as a USB adapter does (1-2 at a 1 ms latency timer, 16 at the FTDI default; default 0)",
+    )
+    p.add_argument(
+        "--link", type=Path, default=None, metavar="DIR",
+        help="make DIR/servos and DIR/encoder links to the ptys and DIR/calibration.toml (see examples/virtual-rig.toml)",
+    )
     add_reality_flag(p)
     p.set_defaults(func=run)
 

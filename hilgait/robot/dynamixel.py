@@ -339,7 +339,11 @@ class DynamixelRobot:
         cw, ccw = self.joint_map.tick_limits
         for k, i in enumerate(self._ids):
             self.bus.write(i, REG["torque_enable"].address, 1, 0)
-            for name, value in (("return_delay_time", c.return_delay), ("cw_angle_limit", int(cw[k])), ("ccw_angle_limit", int(ccw[k])), ("status_return_level", c.status_return_level)):
+            settings = (
+                ("return_delay_time", c.return_delay), ("cw_angle_limit", int(cw[k])), ("ccw_angle_limit", int(ccw[k])), ("status_return_level",
+                c.status_return_level),
+            )
+            for name, value in settings:
                 r = REG[name]
                 if self.bus.read(i, r.address, r.size) != value:
                     self.bus.write(i, r.address, r.size, value)
@@ -385,7 +389,10 @@ class DynamixelRobot:
         self._schedule = ReadSchedule(self.plan)
         self._read_est, self._budget_s = timing.read_s, self.tick_s - timing.write_s - READ_MARGIN_S
         self._last_read, self._measured = -math.inf, True
-        log.info("%s: a read takes %.2f ms, a goal write %.2f ms; %s", self.bus.name, timing.read_s * 1e3, timing.write_s * 1e3, self.plan.describe(self.safety.stall_s))
+        log.info(
+            "%s: a read takes %.2f ms, a goal write %.2f ms; %s", self.bus.name, timing.read_s * 1e3, timing.write_s * 1e3,
+            self.plan.describe(self.safety.stall_s),
+        )
         return self.plan
 
     def torque_off(self) -> None:

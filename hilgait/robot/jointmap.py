@@ -149,7 +149,9 @@ def default_joint_map(morph: Morphology) -> JointMap:
     return JointMap(morph.name, tuple(joints))
 
 
-_FIELDS: dict[str, type | tuple[type, ...]] = {"name": str, "id": int, "direction": int, "zero_offset_ticks": int, "lower_rad": (int, float), "upper_rad": (int, float)}
+_FIELDS: dict[str, type | tuple[type, ...]] = {
+    "name": str, "id": int, "direction": int, "zero_offset_ticks": int, "lower_rad": (int, float), "upper_rad": (int, float),
+}
 
 
 def joint_map_from_dict(data: object) -> JointMap:

@@ -36,7 +36,6 @@ to g after that).
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
 from hilgait.errors import UserError

@@ -91,7 +91,9 @@ def _hot(tel: Telemetry, limit: float) -> str:
 def check_start(tel: Telemetry, policy: SafetyPolicy) -> None:
     """Refuse to start a trial when a servo is too hot or the supply is outside the start window."""
     if (tel.temperature_c > policy.start_max_c).any():
-        raise ThermalStop(f"refusing to start: {_hot(tel, policy.start_max_c)} (above {policy.start_max_c:.0f} C); let the servos cool to {policy.cool_c:.0f} C")
+        raise ThermalStop(
+            f"refusing to start: {_hot(tel, policy.start_max_c)} (above {policy.start_max_c:.0f} C); let the servos cool to {policy.cool_c:.0f} C"
+        )
     lo, hi = policy.start_volts
     v = float(np.min(tel.voltage_v)), float(np.max(tel.voltage_v))
     if v[0] < lo or v[1] > hi:

@@ -55,7 +55,8 @@ def _box_link(name: str, mass: float, size: tuple[float, float, float], xyz: str
     sx, sy, sz = size
     geom = f'<geometry><box size="{sx} {sy} {sz}"/></geometry>'
     # The armature is a rotor disc about y: I_y = J, I_x = I_z = J / 2 (keeps the tensor physical).
-    inertia = _inertial(mass, mass * (sy**2 + sz**2) / 12 + armature / 2, mass * (sx**2 + sz**2) / 12 + armature, mass * (sx**2 + sy**2) / 12 + armature / 2, xyz)
+    ixx, iyy, izz = mass * (sy**2 + sz**2) / 12 + armature / 2, mass * (sx**2 + sz**2) / 12 + armature, mass * (sx**2 + sy**2) / 12 + armature / 2
+    inertia = _inertial(mass, ixx, iyy, izz, xyz)
     collision = f'<collision><origin xyz="{xyz}"/>{geom}</collision>' if collide else ""
     return f'<link name="{name}">{inertia}<visual><origin xyz="{xyz}"/>{geom}</visual>{collision}</link>'
 
@@ -79,8 +80,10 @@ def _leg(side: str, y: float, morph: Morphology, armature: float) -> list[str]:
         m = morph.shank_mass
         r = TIP_RADIUS
         # The shank ends in a sphere whose lowest point is exactly ``shank`` below the knee.
+        ixx, iyy, izz = m * morph.shank**2 / 12 + armature / 2, m * morph.shank**2 / 12 + armature, m * w**2 / 6 + armature / 2
+        inertial = _inertial(m, ixx, iyy, izz, f"0 0 {-morph.shank / 2}")
         parts.append(
-            f'<link name="{side}_shank">{_inertial(m, m * morph.shank**2 / 12 + armature / 2, m * morph.shank**2 / 12 + armature, m * w**2 / 6 + armature / 2, f"0 0 {-morph.shank / 2}")}'
+            f'<link name="{side}_shank">{inertial}'
             f'<visual><origin xyz="0 0 {-morph.shank / 2}"/><geometry><box size="{w} {w} {morph.shank}"/></geometry></visual>'
             f'<collision><origin xyz="0 0 {-(morph.shank - r)}"/><geometry><sphere radius="{r}"/></geometry></collision></link>'
         )
@@ -92,7 +95,8 @@ def _leg(side: str, y: float, morph: Morphology, armature: float) -> list[str]:
         cz = -(morph.foot_height - SOLE_THICKNESS / 2)
         parts.append(_box_link(f"{side}_foot", morph.foot_mass, (length, w * 1.5, SOLE_THICKNESS), f"{cx} 0 {cz}", armature=armature))
         # Ankle axis -y: positive q3 lifts the toe.
-        parts.append(_joint(f"{side}_ankle", "revolute", f"{side}_shank", f"{side}_foot", f"0 0 {-morph.shank}", "0 -1 0", limit=(ankle_l.lower, ankle_l.upper)))
+        ankle = _joint(f"{side}_ankle", "revolute", f"{side}_shank", f"{side}_foot", f"0 0 {-morph.shank}", "0 -1 0", limit=(ankle_l.lower, ankle_l.upper))
+        parts.append(ankle)
     return parts
 
 

@@ -31,10 +31,20 @@ import numpy as np
 from hilgait.morphology import AX18_STALL_TORQUE_NM
 from hilgait.robot.ax18 import CONTROL_TABLE, REG, TABLE_SIZE, baud_from_register
 from hilgait.robot.faults import ErrorBits
-from hilgait.sim_twin.faults import Faults
 from hilgait.robot.protocol1 import (
-    ACTION, BROADCAST_ID, PING, READ, REG_WRITE, RESET, SYNC_WRITE, WRITE, Packet, PacketParser, encode,
+    ACTION,
+    BROADCAST_ID,
+    PING,
+    READ,
+    REG_WRITE,
+    RESET,
+    SYNC_WRITE,
+    WRITE,
+    Packet,
+    PacketParser,
+    encode,
 )
+from hilgait.sim_twin.faults import Faults
 
 AMBIENT_C = 25.0
 THERMAL_RISE_AT_STALL_K = 110.0  # steady-state rise holding stall torque (AX-18A: ~1.8 N m)
@@ -166,10 +176,10 @@ class VirtualBus:
 
     def set_present(self, position: np.ndarray, speed: np.ndarray, load: np.ndarray, temperature: np.ndarray) -> None:
         """Feed physics back (raw register values); enforce the overheat shutdown."""
-        for s, p, v, l, t in zip(self.servos, position, speed, load, temperature):
+        for s, p, v, f, t in zip(self.servos, position, speed, load, temperature):
             s.set("present_position", int(p))
             s.set("present_speed", int(v))
-            s.set("present_load", int(l))
+            s.set("present_load", int(f))
             s.set("present_temperature", int(np.clip(round(t), 0, 255)))
             margin = max(s.get("cw_compliance_margin"), 1)
             s.set("moving", int(abs(s.get("goal_position") - int(p)) > margin))

@@ -322,8 +322,10 @@ class _Rig:
     def inject(self, faults: dict) -> None:
         bus = self.bus
         for key, value in faults.items():
-            if key in ("drop", "corrupt"):
-                bus.faults = replace(bus.faults, **{key: float(value)})
+            if key == "drop":
+                bus.faults = replace(bus.faults, drop=float(value))
+            elif key == "corrupt":
+                bus.faults = replace(bus.faults, corrupt=float(value))
             elif key == "usb_latency_ms":  # not a fault: the USB adapter's time per reply
                 bus.faults = replace(bus.faults, usb_latency_ms=float(value))
             elif key == "heat":

@@ -20,7 +20,9 @@ from hilgait.trials.session.warmstart import with_seeds
 from hilgait.trials.trial.outcome import Outcome
 
 
-def evolve(folder: Path, settings: SessionSettings | None, workers: int | None = None, ray: str | None = None, show: bool = True) -> tuple[Journal, Optimizer, dict[str, Path]]:
+def evolve(
+    folder: Path, settings: SessionSettings | None, workers: int | None = None, ray: str | None = None, show: bool = True,
+) -> tuple[Journal, Optimizer, dict[str, Path]]:
     """Run (``settings`` given) or resume (``settings`` None) the twin session in ``folder``; export at the end.
 
     The twin walks the session's own physics (``settings.twin_physics``, stored in the journal), and
@@ -103,7 +105,8 @@ def demo(out: Path | None, workers: int, twin: Path | None = None) -> int:
         gens = journal.generations()
         best = journal.best()
     assert best is not None  # a finished session has valid trials
-    print(f"generation 1 mean {gens[0]['mean']:.2f}, best {gens[0]['best']:.2f}; generation {len(gens)} mean {gens[-1]['mean']:.2f}, best {gens[-1]['best']:.2f}")
+    first, last = gens[0], gens[-1]
+    print(f"generation 1 mean {first['mean']:.2f}, best {first['best']:.2f}; generation {len(gens)} mean {last['mean']:.2f}, best {last['best']:.2f}")
     print(f"best gait: fitness {best['fitness']:.2f}, {best['distance']:.2f} m at {best['speed']:.3f} m/s")
     print(f"log: {folder}  (evaluations.csv, generations.csv, best.json, journal.sqlite)")
     print(f"plot: {files['fitness.png']}")

@@ -60,7 +60,8 @@ class _Tracking:
         slipped = span > 1.2 * (len(t) - 1) / tick_hz
         return (
             f"timing: tick lateness p50 {np.percentile(late, 50):.1f} ms, p99 {np.percentile(late, 99):.1f} ms; "
-            f"position reads per servo {hz.min():.0f}-{hz.max():.0f} Hz" + ("; the gait's timing SLIPPED (the bus or host is too slow: run `hilgait doctor`)" if slipped else "")
+            f"position reads per servo {hz.min():.0f}-{hz.max():.0f} Hz"
+            + ("; the gait's timing SLIPPED (the bus or host is too slow: run `hilgait doctor`)" if slipped else "")
         )
 
     def write(self, targets: np.ndarray) -> None:
@@ -76,7 +77,7 @@ def play(
     morphology_name: str, genome_text: str | None, periods: int, warmup: int, robot: str = "twin",
     port: str | None = None, baud: int = 1_000_000, joint_map: str | None = None, gui: bool = False, physics: TwinPhysics = TwinPhysics(),
 ) -> int:
-    """``hilgait play``: walk one gait (the default gait, or ``genome_text``) on the twin (with ``physics``: ``--twin FILE``) or the robot and print the result."""
+    """``hilgait play``: walk one gait (the default, or ``genome_text``) on the twin (``physics``: ``--twin FILE``) or the robot; print the result."""
     morph = morphology(morphology_name)
     genome = parse_genome(genome_text, morph) if genome_text else default_genome(morph)
     config = TrialConfig(periods=periods, warmup_periods=warmup)

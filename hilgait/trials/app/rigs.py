@@ -112,7 +112,9 @@ def open_hardware(cfg: Config, port: str | None = None, calibration_text: str | 
         encoder = camera = None
         if rig.encoder_port:
             if cal.hub.counts_per_lap is None:
-                raise ConfigError(f"{rig.calibration or 'calibration'}: [hub] counts_per_lap is unknown: run `hilgait calibrate hub --encoder {rig.encoder_port}`")
+                raise ConfigError(
+                    f"{rig.calibration or 'calibration'}: [hub] counts_per_lap is unknown: run `hilgait calibrate hub --encoder {rig.encoder_port}`"
+                )
             encoder = stack.enter_context(HubEncoder(rig.encoder_port, cal.hub.counts_per_lap, cal.hub.path_radius))
         if rig.camera:
             camera = stack.enter_context(_camera_feed(rig.camera, cal))
@@ -147,7 +149,8 @@ def open_dry_run(
         feed = None
         if camera:
             cam_cal, marker_cal = synthetic_calibration()
-            feed = CameraFeed(MarkerTracker(cam_cal, marker_cal), SyntheticCamera(_paced_truth(handle, CAMERA_FPS), drop=faults.lost_frames, seed=faults.seed), morph.hub_radius)
+            frames = SyntheticCamera(_paced_truth(handle, CAMERA_FPS), drop=faults.lost_frames, seed=faults.seed)
+            feed = CameraFeed(MarkerTracker(cam_cal, marker_cal), frames, morph.hub_radius)
             feed.start()
             stack.callback(feed.stop)
         # A dry run shares 2 cores with physics, the camera and the SDK's busy-waits: allow a late reply.

@@ -90,4 +90,6 @@ def standing_result(config: TrialConfig, morph: Morphology, genome: np.ndarray) 
     q = joint_trajectory(genome, morph, np.arange(total + 1) / config.tick_hz, config.timing).q
     zeros = np.zeros(total + 1)
     dpos, travel, angle = score_ticks(config, q, zeros, zeros)
-    return TrialResult(fitness=fitness(dpos, travel, angle), distance=0.0, speed=0.0, joint_travel=float(travel.sum()), clamped=0, period_distance=tuple(0.0 for _ in dpos))
+    return TrialResult(
+        fitness=fitness(dpos, travel, angle), distance=0.0, speed=0.0, joint_travel=float(travel.sum()), clamped=0, period_distance=tuple(0.0 for _ in dpos),
+    )
