@@ -113,7 +113,7 @@ def test_virtual_bus_serves_a_bus_until_sigterm(capsys) -> None:
         assert proc.stdout is not None
         port = proc.stdout.readline().strip()
         assert port.startswith("/dev/pts/"), (port, proc.stderr.read() if proc.poll() is not None else "")
-        assert proc.stdout.readline().startswith(f"virtual bus: static, 6 AX-18As; try `hilgait scan --port {port}")
+        assert proc.stdout.readline().startswith(f"virtual rig: static, 6 AX-18As on {port}, hub encoder on /dev/pts/")
         assert main(["scan", "--port", port, "--ids", "1-6"]) == 0
         assert len(capsys.readouterr().out.splitlines()) == 7
     finally:

@@ -16,6 +16,7 @@ import concurrent.futures
 import json
 import multiprocessing
 import os
+import signal
 from concurrent.futures import Future
 
 import numpy as np
@@ -44,6 +45,8 @@ def twin_speed(morphology_name: str, config: TrialConfig, physics: TwinPhysics, 
 
 
 def _lower_priority() -> None:
+    # Ctrl-C reaches the whole foreground process group: the session ends this worker itself.
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
     try:
         os.nice(10)  # the rig's processes (bus, camera, runner) come first
     except OSError:
