@@ -19,7 +19,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     f.add_argument("--params", default=None, help="comma-separated dotted keys to fit (default: the servo law's constants, masses.body_scale, "
                    "contact.ground_friction, hub.yaw_coulomb_nm)")
     f.add_argument("--servo", choices=["stiff", "ax18", "both"], default="ax18", help="the servo law to fit; both: fit each, keep the better (default ax18)")
-    f.add_argument("--evaluations", type=int, default=None, help="candidate twins per law (CMA-ES evaluations; default 240)")
+    f.add_argument("--evaluations", type=int, default=None, help="candidate twins per law (CMA-ES evaluations; default 120)")
     f.add_argument("--periods", type=int, default=None, help="scored periods replayed per training trial (default 4; validation replays all)")
     f.add_argument("--holdout", type=float, default=None, help="fraction of the gaits held out for validation (default 0.3, at least 3)")
     f.add_argument("--seed", type=int, default=None, help="CMA-ES and split seed (default 1)")

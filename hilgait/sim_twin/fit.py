@@ -453,7 +453,7 @@ class FitSpec:
 
     servo: str = "ax18"  # "stiff" | "ax18" | "both" (each fitted, the better one on held-out trials kept)
     params: tuple[str, ...] | None = None  # None: the law's default subset (``params_for``)
-    evaluations: int = 240  # candidate twins per law (CMA-ES evaluations)
+    evaluations: int = 120  # candidate twins per law (CMA-ES evaluations): 50 trials fit in ~3-4 min on 2 cores (docs/benchmarks.md)
     periods: int = 4  # scored periods replayed per training trial (validation replays all)
     holdout: float = 0.3  # fraction of genomes held out for validation
     seed: int = 1
