@@ -510,7 +510,7 @@ class Progress(Protocol):
 
 
 def _cma(x0: np.ndarray, sigma0: float, seed: int, popsize: int | None, evaluations: int) -> Any:
-    import cma  # an optional heavy import, only when fitting
+    import cma  # a heavy import (~1 s), only when fitting (as optimizer/cmaes.py does)
 
     rng = np.random.default_rng(seed)
     opts: dict[str, Any] = {

@@ -23,7 +23,6 @@ import numpy as np
 
 from hilgait.gait.controller import joint_trajectory
 from hilgait.morphology import morphology
-from hilgait.sim_twin.fit import make_twin
 from hilgait.sim_twin.physics import TwinPhysics
 from hilgait.sim_twin.twin import TwinRobot
 from hilgait.trials.trial.loop import run_trial
@@ -36,7 +35,7 @@ def twin_speed(morphology_name: str, config: TrialConfig, physics: TwinPhysics, 
     """The twin's speed (m/s) for ``genome``: a trial from rest in the gait's start pose, as ``TwinEvaluator`` walks it."""
     key = (morphology_name, json.dumps(physics.to_dict(), sort_keys=True, default=str))
     if key not in _TWINS:
-        _TWINS[key] = make_twin(morphology(morphology_name), physics)
+        _TWINS[key] = TwinRobot(morphology(morphology_name), physics)
     twin = _TWINS[key]
     start = joint_trajectory(genome, twin.morphology, np.zeros(1), config.timing).q[0]
     twin.reset(start)
