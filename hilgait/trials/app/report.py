@@ -194,7 +194,7 @@ def prediction_lines(predictions: list[dict[str, Any]], csv_path: Path) -> list[
     n = len(predictions)
     final = "n/a (fewer than 5 trials)" if math.isnan(rho[-1]) else f"{rho[-1]:.2f}"
     lines = [
-        f"twin predictions: {n} trials, median |measured - predicted| {np.median(np.abs(measured - predicted)):.3f} m/s, "
+        f"twin predictions: {n} trial{'s' if n != 1 else ''}, median |measured - predicted| {np.median(np.abs(measured - predicted)):.3f} m/s, "
         f"measured - predicted {np.mean(measured - predicted):+.3f} m/s on average; Spearman rho {final}"
     ]
     marks = sorted({k for k in (5, 10, 20, 50, 100, 200, 500, 1000) if k < n} | {n})
