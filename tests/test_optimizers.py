@@ -10,8 +10,9 @@ import pytest
 from hilgait.errors import UserError
 from hilgait.optimizer import CMAES, OPTIMIZERS, make_optimizer, restore
 
-# Bayesian optimization fits a Gaussian process per generation: minutes for these runs, so `make test-fast` skips it.
-KINDS = [pytest.param(k, marks=[pytest.mark.realtime] if k == "bo" else []) for k in OPTIMIZERS]
+# Bayesian optimization fits a Gaussian process per generation: minutes for these runs, so `make test-fast` skips it;
+# optuna-tpe's resume at every generation replays ~500 TPE samples (~6 s; tests/test_optuna.py resumes it fast).
+KINDS = [pytest.param(k, marks=[pytest.mark.realtime] if k in ("bo", "optuna-tpe") else []) for k in OPTIMIZERS]
 
 
 def sphere(x: np.ndarray) -> np.ndarray:

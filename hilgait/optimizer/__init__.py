@@ -1,4 +1,4 @@
-"""Ask/tell optimizers: the paper's GA, CMA-ES (pycma), random search and Bayesian optimization.
+"""Ask/tell optimizers: the paper's GA, CMA-ES (pycma), random search, Bayesian optimization and Optuna's TPE and CMA-ES (optional).
 
 ``make_optimizer(kind, dim, seed, ...)`` builds one from settings;
 ``restore(state)`` rebuilds any of them exactly from its JSON ``state()``.
@@ -15,11 +15,15 @@ from hilgait.optimizer.base import Optimizer
 from hilgait.optimizer.bo import BayesOpt
 from hilgait.optimizer.cmaes import CMAES
 from hilgait.optimizer.ga import PaperGA
+from hilgait.optimizer.optuna_samplers import KINDS as OPTUNA_KINDS
+from hilgait.optimizer.optuna_samplers import OptunaOptimizer
 from hilgait.optimizer.prior import Prior
 from hilgait.optimizer.random_search import RandomSearch
 
-OPTIMIZERS = ("ga", "cmaes", "random", "bo")
-_CLASSES: dict[str, type[PaperGA] | type[CMAES] | type[RandomSearch] | type[BayesOpt]] = {"ga": PaperGA, "cmaes": CMAES, "random": RandomSearch, "bo": BayesOpt}
+OPTIMIZERS = ("ga", "cmaes", "random", "bo", *OPTUNA_KINDS)  # optuna-*: only with the optuna extra installed (else a UserError)
+_CLASSES: dict[str, type[PaperGA] | type[CMAES] | type[RandomSearch] | type[BayesOpt] | type[OptunaOptimizer]] = {
+    "ga": PaperGA, "cmaes": CMAES, "random": RandomSearch, "bo": BayesOpt, **dict.fromkeys(OPTUNA_KINDS, OptunaOptimizer),
+}
 
 
 def make_optimizer(
@@ -57,6 +61,8 @@ def make_optimizer(
             return CMAES(dim, rng, pop=pop, generations=generations, sigma0=sigma0)
         if kind == "random":
             return RandomSearch(dim, rng, pop=pop, generations=generations)
+        if kind in OPTUNA_KINDS:  # Optuna missing: a UserError naming the install line
+            return OptunaOptimizer(kind, dim, rng, pop=pop, generations=generations)
     except ValueError as exc:
         raise UserError(str(exc), "choose a larger --pop (pop in a config's [session])") from None
     raise ValueError(f"unknown optimizer {kind!r}: choose one of {', '.join(OPTIMIZERS)}")  # settings check the kind first: a caller's bug
@@ -80,4 +86,4 @@ def restore(state: dict[str, Any], prior: Prior | None = None) -> Optimizer:
     return _CLASSES[kind].from_state(state)
 
 
-__all__ = ["CMAES", "OPTIMIZERS", "BayesOpt", "Optimizer", "PaperGA", "Prior", "RandomSearch", "make_optimizer", "restore"]
+__all__ = ["CMAES", "OPTIMIZERS", "BayesOpt", "Optimizer", "OptunaOptimizer", "PaperGA", "Prior", "RandomSearch", "make_optimizer", "restore"]

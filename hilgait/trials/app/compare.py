@@ -74,7 +74,7 @@ from hilgait.trials.session.settings import SessionSettings
 GROUP_KEYS = ("morphology", "optimizer", "seed", "twin")
 MORPHOLOGY_ORDER = ("active", "static", "nofoot")  # the paper's column order
 TRIAL_SETTINGS = ("periods", "warmup_periods", "tick_hz", "gait_period", "duty")
-POPULATION_OPTIMIZERS = ("ga", "cmaes", "random")  # a generation is a population; others: the last pop trials
+POPULATION_OPTIMIZERS = ("ga", "cmaes", "random", "optuna-cmaes")  # a generation is a population (optuna-cmaes: popsize = pop); others: the last pop trials
 BOOTSTRAP_SEED = 14
 N_RESAMPLES = 9999
 ALPHA = 0.05
