@@ -45,10 +45,10 @@ def reality(name: str) -> TwinPhysics:
     return load_physics(REALITY_FILES / f"{name}.toml", "reality")
 
 
-def record(rig: str, morph: str, gaits: int, rewalk: int, seed: int, config: TrialConfig) -> list[TrialRecord]:
-    """The record design on the reality rig: ``gaits`` LHS genomes, then the ``rewalk`` fastest again."""
+def record(rig: str, morph: str, gaits: int, rewalk: int, seed: int, config: TrialConfig, first_trial: int = 1) -> list[TrialRecord]:
+    """The record design on the reality rig: ``gaits`` LHS genomes, then the ``rewalk`` fastest again (trials numbered from ``first_trial``)."""
     genomes = latin_hypercube(gaits, genome_length(morphology(morph)), np.random.default_rng(seed))
-    walker = LoggedReality(morph, config, reality(rig))
+    walker = LoggedReality(morph, config, reality(rig), first_trial)
     try:
         logs = [walker.walk(g).log for g in genomes]
         fastest = np.argsort([-r.measured_speed for r in logs])[:rewalk]  # type: ignore[union-attr]

@@ -47,14 +47,19 @@ def study_plot(curves: Mapping[str, tuple[np.ndarray, np.ndarray]], path: str | 
     return Path(path)
 
 
-def sample_efficiency_plot(curves: Mapping[str, tuple[np.ndarray, np.ndarray, np.ndarray]], path: str | Path, title: str = "") -> Path:
-    """Best fitness so far against evaluations (log x): label -> (evaluations, mean, std over seeds)."""
+def sample_efficiency_plot(
+    curves: Mapping[str, tuple[np.ndarray, np.ndarray, np.ndarray]], path: str | Path, title: str = "",
+    ylabel: str = "best fitness so far", target: float | None = None, xlabel: str = "evaluations",
+) -> Path:
+    """A score against evaluations (log x): label -> (evaluations, mean, std over seeds); ``target``: a dashed line."""
     fig, ax = _figure()
     for name, (n, mean, std) in curves.items():
         ax.fill_between(n, mean - std, mean + std, alpha=0.2)
         ax.plot(n, mean, label=name)
+    if target is not None:
+        ax.axhline(target, color="black", linestyle="--", linewidth=0.8, label="target")
     ax.set_xscale("log")
-    ax.set(xlabel="evaluations", ylabel="best fitness so far", title=title)
+    ax.set(xlabel=xlabel, ylabel=ylabel, title=title)
     ax.legend()
     ax.grid(alpha=0.3)
     fig.savefig(path)
