@@ -2,13 +2,46 @@
 
 from __future__ import annotations
 
+from collections.abc import Iterator, Sequence
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from hilgait.cli import main
+from hilgait.gait.genome import genome_length
+from hilgait.morphology import morphology
+from hilgait.optimizer import BayesOpt
+from hilgait.trials.app.report import write_report
 from hilgait.trials.session.journal import Journal
-from hilgait.trials.session.loop import PRIOR
+from hilgait.trials.session.loop import PRIOR, last_optimizer, run_session
+from hilgait.trials.session.rewalk import CANDIDATES, candidates, model_best
+from hilgait.trials.session.settings import SessionSettings
+from hilgait.trials.trial.outcome import Outcome
+from hilgait.trials.trial.result import TrialResult
+
+
+def walk(fitness: float) -> Outcome:
+    return Outcome(TrialResult(fitness=fitness, distance=fitness / 100, speed=fitness / 1200, joint_travel=1.0, clamped=0, period_distance=(0.0, 0.0)))
+
+
+class LuckyPeak:
+    """A noisy peak (sd 5 on a height of 100) whose ``lucky``-th walk gets +80: the luckiest walk, not the best gait."""
+
+    def __init__(self, lucky: int) -> None:
+        self.rng, self.calls, self.lucky = np.random.default_rng(0), 0, lucky
+
+    def evaluate(self, genomes: Sequence[np.ndarray]) -> Iterator[Outcome]:
+        for g in genomes:
+            self.calls += 1
+            yield walk(true_fitness(g) + 5.0 * self.rng.standard_normal() + (80.0 if self.calls == self.lucky else 0.0))
+
+    def close(self) -> None:
+        pass
+
+
+def true_fitness(x: Sequence[float]) -> float:
+    return float(100.0 * np.exp(-4.0 * ((np.asarray(x) - 0.7) ** 2).sum()))
 
 
 def test_bo_on_the_twin_with_a_twin_prior(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
@@ -20,7 +53,12 @@ def test_bo_on_the_twin_with_a_twin_prior(tmp_path: Path, capsys: pytest.Capture
         assert len(journal.meta(PRIOR)["genomes"]) == 24
         assert journal.count_trials() == (6, 0)
         assert "genomes" not in journal.last_state()[1].get("prior", {})  # the candidate set is stored once
-    assert "best fitness" in capsys.readouterr().out
+        top = model_best(last_optimizer(journal))
+        _, summary = write_report(journal)
+    printed = capsys.readouterr().out
+    assert top is not None and "best fitness" in printed  # the best single trial, and beside it the posterior-mean best
+    assert f"best by the GP posterior mean: fitness {top.mean:.2f} expected, learned trial noise std {top.noise_std:.2f}" in printed
+    assert "best single trial" in summary and top.describe() in summary
 
 
 def test_bo_refuses_an_impossible_budget_and_writes_nothing(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
@@ -41,3 +79,47 @@ def test_a_dry_run_with_bo_and_a_twin_prior(tmp_path: Path) -> None:
     with Journal.open(out) as journal:
         assert journal.settings.optimizer == "bo" and journal.meta(PRIOR) is not None
         assert journal.count_trials()[0] == 2
+
+
+def test_rewalk_candidates_of_a_bo_session_are_the_posterior_mean_best_not_the_luckiest_walk(tmp_path: Path) -> None:
+    """Two tight clusters of genomes: A walks 20 +/- 0.5 every time; B walks 0 four times and 50 once (luck)."""
+    s = SessionSettings(morphology="nofoot", optimizer="bo", pop=10, gens=1, seed=1, rewalk=1, rewalk_top=2)
+    n = genome_length(morphology("nofoot"))
+    jitter = 0.001 * np.random.default_rng(0).standard_normal((10, n))  # far closer than the GP's shortest length scale (0.02)
+    genomes = np.clip(np.vstack([np.full((5, n), 0.3), np.full((5, n), 0.7)]) + jitter, 0.0, 1.0)
+    fitness = np.array([20.0, 20.5, 19.5, 20.3, 19.7, 0.0, 0.0, 50.0, 0.0, 0.0])
+    opt = BayesOpt(n, np.random.default_rng(1), pop=10, generations=1, initial=10)
+    opt.inject(genomes)
+    opt.tell(opt.ask(), fitness)
+    with Journal.create(tmp_path / "s", s) as journal:
+        for slot, (g, f) in enumerate(zip(genomes, fitness)):
+            journal.add_trial(0, slot, g, walk(float(f)))
+        by_walks = candidates(journal, 2)  # ga, cmaes and random: the mean over each genome's walks
+        by_model = candidates(journal, 2, opt)
+    luckiest = tuple(genomes[7])
+    assert by_walks[0] == luckiest
+    assert luckiest not in by_model and by_model == [tuple(genomes[i]) for i in _top_by(opt, genomes, 2)]
+    assert by_model[0] == tuple(opt.best()[0])
+    assert all(np.linalg.norm(np.array(g) - 0.3) < 0.02 for g in by_model)  # both from cluster A
+
+
+def _top_by(opt: BayesOpt, genomes: np.ndarray, k: int) -> list[int]:
+    mean, _ = opt.predict(genomes)
+    return [int(i) for i in np.argsort(-mean, kind="stable")[:k]]
+
+
+def test_a_bo_session_rewalks_its_posterior_best_and_a_resumed_phase_the_same_genomes(tmp_path: Path) -> None:
+    s = SessionSettings(morphology="nofoot", optimizer="bo", pop=3, gens=4, seed=0, rewalk=1, rewalk_top=2)
+    with Journal.create(tmp_path / "s", s) as journal:
+        opt = run_session(journal, LuckyPeak(lucky=2))
+        chosen = [tuple(g) for g in journal.meta(CANDIDATES)]
+        luckiest = journal.best()
+        walked = [tuple(g) for _, _, g, r in journal.trial_results() if r is not None]
+        assert candidates(journal, 2, last_optimizer(journal)) == chosen  # what a resume after the last tell would fix
+    assert luckiest is not None and luckiest["fitness"] > 80.0
+    assert tuple(luckiest["genome"]) not in chosen  # the lucky walk is not re-walked as the best
+    top = model_best(opt)
+    assert top is not None and chosen[0] == top.genome
+    distinct = np.array(list(dict.fromkeys(walked)))
+    assert chosen == [tuple(distinct[i]) for i in _top_by(opt, distinct, 2)]
+    assert true_fitness(chosen[0]) > true_fitness(luckiest["genome"])  # and it is the better gait

@@ -13,6 +13,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from journal_probe import sigkill_after
 
 from hilgait.trials.session.journal import Journal
 
@@ -88,6 +89,35 @@ def test_sigkill_an_on_robot_session_on_the_twin_then_resume(tmp_path: Path) -> 
     assert killed >= 2  # several kills, each at a random moment (a short remainder may finish first)
     assert json.dumps(_final_state(cut), sort_keys=True) == json.dumps(_final_state(whole), sort_keys=True)
     _check_journal(cut, 6, 4)
+
+
+def _walks(folder: Path) -> list[tuple]:
+    """The valid trials as (generation, slot, genome, fitness), in (generation, slot) order."""
+    with Journal.open(folder) as journal:
+        return sorted((g, s, tuple(genome), r.fitness) for g, s, genome, r in journal.trial_results() if r is not None)
+
+
+@pytest.mark.realtime
+def test_a_bo_session_sigkilled_after_a_tell_resumes_to_the_uninterrupted_state(tmp_path: Path) -> None:
+    """bo through the CLI: killed in generation 1 (after the first tell, whose fit the next ask depends on), resumed once."""
+    pop, gens = 3, 5
+    flags = ["--robot", "twin", "--morphology", "nofoot", "--optimizer", "bo", "--pop", str(pop), "--gens", str(gens), "--initial", str(pop),
+             "--periods", "3", "--warmup", "0", "--seed", "4", "--workers", "1"]
+    whole = tmp_path / "whole"
+    subprocess.run(_hilgait("evolve", *flags, "--out", str(whole)), check=True, capture_output=True, timeout=300)
+
+    cut = tmp_path / "cut"
+    sigkill_after(_hilgait("evolve", *flags, "--out", str(cut)), cut, generation=1, trials=1)
+    with Journal.open(cut) as journal:
+        told = len(journal.generations())
+        state = journal.last_state()
+    assert 1 <= told < gens and state is not None and state[1]["theta"] is not None  # killed after a tell with a fitted GP, before the end
+
+    resumed = subprocess.run(_hilgait("evolve", "--resume", str(cut), "--workers", "1"), capture_output=True, text=True, timeout=300)
+    assert resumed.returncode == 0, resumed.stderr
+    assert json.dumps(_final_state(cut), sort_keys=True) == json.dumps(_final_state(whole), sort_keys=True)
+    assert _walks(cut) == _walks(whole)
+    _check_journal(cut, pop, gens)
 
 
 @pytest.mark.parametrize(

@@ -5,15 +5,12 @@ session SIGKILLed in the middle of generation 0 resumes to the uninterrupted run
 from __future__ import annotations
 
 import json
-import os
-import signal
-import sqlite3
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import pytest
+from journal_probe import sigkill_after
 
 from hilgait.cli import main
 from hilgait.trials.session.journal import Journal
@@ -97,18 +94,6 @@ def test_dry_run_seeded_from_a_twin_session_walks_its_best_genomes_first(earlier
     assert all(valid[slot][1].distance > 0 for slot in range(4)), rows  # the twin's good gaits walk forward on the rig too
 
 
-def _gen0_walked(folder: Path) -> int:
-    """Trials of generation 0 journaled so far (read-only, beside the running writer; 0 before the journal exists)."""
-    path = folder / "journal.sqlite"
-    if not path.exists():
-        return 0
-    try:
-        with sqlite3.connect(f"file:{path}?mode=ro", uri=True, timeout=1.0) as db:
-            return int(db.execute("SELECT count(*) FROM trials WHERE generation = 0").fetchone()[0])
-    except sqlite3.OperationalError:  # the journal is being renamed into place
-        return 0
-
-
 @pytest.mark.realtime
 def test_a_seeded_session_killed_in_generation_0_resumes_to_the_uninterrupted_state(earlier: Path, tmp_path: Path) -> None:
     pop = 6
@@ -117,15 +102,7 @@ def test_a_seeded_session_killed_in_generation_0_resumes_to_the_uninterrupted_st
     subprocess.run(_hilgait("evolve", *flags, "--out", str(whole)), check=True, capture_output=True, timeout=300)
 
     cut = tmp_path / "cut"
-    env = {**os.environ, "PYTHONUNBUFFERED": "1"}
-    proc = subprocess.Popen(_hilgait("evolve", *flags, "--out", str(cut)), stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, env=env)
-    try:
-        deadline = time.monotonic() + 120
-        while _gen0_walked(cut) < 2 and proc.poll() is None and time.monotonic() < deadline:
-            time.sleep(0.01)
-        proc.send_signal(signal.SIGKILL)
-    finally:
-        proc.wait(timeout=30)
+    sigkill_after(_hilgait("evolve", *flags, "--out", str(cut)), cut, generation=0, trials=2)
     with Journal.open(cut) as journal:
         walked = journal.count_trials()[0]
         assert journal.generations() == []

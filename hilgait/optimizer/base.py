@@ -59,15 +59,20 @@ def to_list(a: np.ndarray) -> list:
     return np.asarray(a, dtype=float).tolist()
 
 
-def check_tell(expected: np.ndarray, genomes: np.ndarray, fitnesses: np.ndarray) -> np.ndarray:
-    """Validate a tell against the asked population; returns fitnesses as float64."""
+def check_tell(expected: np.ndarray, genomes: np.ndarray, fitnesses: np.ndarray, *, infeasible_ok: bool = False) -> np.ndarray:
+    """Validate a tell against the asked population; returns fitnesses as float64.
+
+    ``infeasible_ok``: NaN marks an infeasible genome (bo); an infinite fitness is never valid.
+    """
     genomes = np.asarray(genomes, dtype=float)
     f = np.asarray(fitnesses, dtype=float)
     if genomes.shape != expected.shape or not np.array_equal(genomes, expected):
         raise ValueError(f"tell() needs exactly the {expected.shape[0]} genomes ask() returned, in order")
     if f.shape != (expected.shape[0],):
         raise ValueError(f"tell() needs one fitness per genome: {expected.shape[0]}, got shape {f.shape}")
-    if not np.isfinite(f).all():
+    if infeasible_ok and np.isinf(f).any():
+        raise ValueError("tell() got an infinite fitness: NaN marks an infeasible genome, inf is never valid")
+    if not infeasible_ok and not np.isfinite(f).all():
         raise ValueError("tell() got a NaN/inf fitness: re-run invalid trials before telling")
     return f
 

@@ -58,10 +58,11 @@ batch. Injected genomes take the first slots of the next ask (at the start:
 the initial design's first points).
 
 **Failed trials.** ``tell`` takes NaN as "this genome failed for reasons of
-its own" (infeasible; ``accepts_infeasible = True``; the other optimizers
-refuse NaN, see ``base.check_tell``). Such genomes never reach the GP: they
-are kept in the state and no later candidate within ``infeasible_radius``
-(Euclidean, genome units) of one is asked. They count against the budget.
+its own" (infeasible; ``accepts_infeasible = True``; every optimizer checks a
+tell with ``base.check_tell``, bo with ``infeasible_ok=True``, the others
+refuse NaN). Such genomes never reach the GP: they are kept in the state and
+no later candidate within ``infeasible_radius`` (Euclidean, genome units) of
+one is asked. They count against the budget.
 
 **Exact resume.** ``state()`` holds the observations (X, y), the infeasible
 genomes, the initial design, pending injections, the fitted hyperparameters
@@ -86,7 +87,7 @@ from typing import Any
 
 import numpy as np
 
-from hilgait.optimizer.base import budget_stop, check_inject, check_state, rng_from_state, rng_state, to_list
+from hilgait.optimizer.base import budget_stop, check_inject, check_state, check_tell, rng_from_state, rng_state, to_list
 from hilgait.optimizer.prior import Prior, sq_dist
 
 AMPLITUDE_BOUNDS = (0.05, 20.0)  # c, in units of the standardized target's variance
@@ -281,15 +282,8 @@ class BayesOpt:
 
     def tell(self, genomes: np.ndarray, fitnesses: np.ndarray) -> None:
         """The asked genomes and one fitness each; NaN marks an infeasible genome (never shown to the GP)."""
-        asked = self.ask()
-        g = np.asarray(genomes, dtype=float)
-        f = np.asarray(fitnesses, dtype=float)
-        if g.shape != asked.shape or not np.array_equal(g, asked):
-            raise ValueError(f"tell() needs exactly the {asked.shape[0]} genomes ask() returned, in order")
-        if f.shape != (asked.shape[0],):
-            raise ValueError(f"tell() needs one fitness per genome: {asked.shape[0]}, got shape {f.shape}")
-        if np.isinf(f).any():
-            raise ValueError("tell() got an infinite fitness: NaN marks an infeasible genome, inf is never valid")
+        g = self.ask()
+        f = check_tell(g, genomes, fitnesses, infeasible_ok=True)
         ok = np.isfinite(f)
         self.X = np.vstack([self.X, g[ok]])
         self.y = np.concatenate([self.y, f[ok]])

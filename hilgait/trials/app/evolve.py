@@ -15,6 +15,7 @@ from hilgait.trials.app.prior import twin_prior
 from hilgait.trials.evaluation.twin import make_evaluator
 from hilgait.trials.session.journal import Journal
 from hilgait.trials.session.loop import PRIOR, TrialError, run_session
+from hilgait.trials.session.rewalk import model_best
 from hilgait.trials.session.settings import SessionSettings
 from hilgait.trials.session.warmstart import with_seeds
 from hilgait.trials.trial.outcome import Outcome
@@ -86,6 +87,9 @@ def evolve_twin(settings: SessionSettings | None, resume: Path | None, out: Path
     print(f"stopped: {'; '.join(opt.stop())}")
     if best is not None:
         print(f"best fitness {best['fitness']:.2f} (distance {best['distance']:.3f} m, speed {best['speed']:.3f} m/s) at generation {best['generation']}")
+    top = model_best(opt)  # bo: not the luckiest trial
+    if top is not None:
+        print(top.describe())
     print(f"session folder: {folder}")
     print(f"plot: {files['fitness.png']}")
     print(f"best genome: {files['best.json']}")

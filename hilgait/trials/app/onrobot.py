@@ -31,7 +31,7 @@ from hilgait.trials.evaluation.view import SessionView
 from hilgait.trials.session.config import Config, load_config, parse_config
 from hilgait.trials.session.journal import JOURNAL, Journal
 from hilgait.trials.session.loop import PRIOR, TrialError, run_session
-from hilgait.trials.session.rewalk import rewalk_summary
+from hilgait.trials.session.rewalk import model_best, rewalk_summary
 from hilgait.trials.session.settings import SessionSettings, on_robot_defaults
 from hilgait.trials.session.warmstart import with_seeds
 
@@ -202,6 +202,9 @@ def run(folder: Path, cfg: Config, opener: RigOpener, live: bool, create: Callab
             f"best single trial: fitness {best['fitness']:.2f} (distance {best['distance']:.3f} m, speed {best['speed']:.3f} m/s)"
             f" at generation {best['generation']}"
         )
+    top = model_best(opt)  # bo: not the luckiest trial
+    if top is not None:
+        print(top.describe())
     for k, c in enumerate(rewalked):
         label = "best gait (re-walked)" if k == 0 else "candidate"
         print(

@@ -16,6 +16,7 @@ from __future__ import annotations
 import csv
 import math
 import warnings
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
@@ -23,10 +24,11 @@ import numpy as np
 from scipy.stats import spearmanr
 
 from hilgait.gait.genome import decode, genes
-from hilgait.morphology import morphology
+from hilgait.morphology import Morphology, morphology
 from hilgait.trials.app.export import export_session
 from hilgait.trials.session.journal import Journal
-from hilgait.trials.session.rewalk import rewalk_summary
+from hilgait.trials.session.loop import last_optimizer
+from hilgait.trials.session.rewalk import model_best, rewalk_summary
 
 
 def session_kind(journal: Journal) -> str:
@@ -122,10 +124,11 @@ def write_report(journal: Journal) -> tuple[Path | None, str]:
         attempts = r["extra"].get("failed_attempts", "?")
         lines.append(f"failed genome: generation {r['generation']} slot {r['slot']}, {attempts} failed attempts, scored as standing ({r['fitness']:.2f})")
     if best is not None:
-        p = decode(best["genome"], morph)
         lines.append(f"best single trial: fitness {best['fitness']:.2f}, {best['distance']:.3f} m at {best['speed']:.3f} m/s (generation {best['generation']})")
-        scale = {g.name: 1000 if g.unit == "mm" else (180 / math.pi if "deg" in g.unit else 100) for g in genes(morph)}
-        lines.append("      " + ", ".join(f"{g.name} {getattr(p, g.name) * scale[g.name]:.0f} {g.unit}" for g in genes(morph)))
+        lines.append(genes_line(best["genome"], morph))
+    top = model_best(last_optimizer(journal)) if settings.optimizer == "bo" else None  # bo: not the luckiest trial
+    if top is not None:
+        lines.extend([top.describe(), genes_line(top.genome, morph)])
     for k, c in enumerate(rewalk_summary(journal)):
         label = "best gait, re-walked" if k == 0 else "candidate, re-walked"
         lines.append(
@@ -139,6 +142,13 @@ def write_report(journal: Journal) -> tuple[Path | None, str]:
         lines.extend(prediction_lines(predictions, write_predictions(journal.folder / "predictions.csv", predictions)))
     lines.append(f"report: {path}")
     return path, "\n".join(lines)
+
+
+def genes_line(genome: Sequence[float], morph: Morphology) -> str:
+    """A genome's parameters in Table 1's units, indented under its summary line."""
+    p = decode(genome, morph)
+    scale = {g.name: 1000 if g.unit == "mm" else (180 / math.pi if "deg" in g.unit else 100) for g in genes(morph)}
+    return "      " + ", ".join(f"{g.name} {getattr(p, g.name) * scale[g.name]:.0f} {g.unit}" for g in genes(morph))
 
 
 def predicted_rows(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:

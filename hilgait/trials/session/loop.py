@@ -48,18 +48,25 @@ def optimizer_state(opt: Optimizer, prior: Prior | None) -> dict[str, Any]:
     return opt.state(prior_arrays=False) if prior is not None and isinstance(opt, BayesOpt) else opt.state()
 
 
-def open_optimizer(journal: Journal) -> Optimizer:
-    """The optimizer at the journal's last stored state (or a fresh one, stored as state 0)."""
-    prior = session_prior(journal)
+def last_optimizer(journal: Journal) -> Optimizer | None:
+    """The optimizer at the journal's last stored state (None before state 0); writes nothing."""
     last = journal.last_state()
     if last is None:
-        opt = journal.settings.new_optimizer(prior)  # with the warm start's genomes injected: part of state 0
-        journal.save_state(0, optimizer_state(opt, prior))
-        return opt
+        return None
     generation, state = last
-    opt = restore(state, prior)
+    opt = restore(state, session_prior(journal))
     if opt.generation != generation:
         raise JournalError(f"journal state {generation} holds an optimizer at generation {opt.generation}")
+    return opt
+
+
+def open_optimizer(journal: Journal) -> Optimizer:
+    """The optimizer at the journal's last stored state (or a fresh one, stored as state 0)."""
+    opt = last_optimizer(journal)
+    if opt is None:
+        prior = session_prior(journal)
+        opt = journal.settings.new_optimizer(prior)  # with the warm start's genomes injected: part of state 0
+        journal.save_state(0, optimizer_state(opt, prior))
     return opt
 
 
@@ -130,7 +137,7 @@ def run_session(
         stats = journal.finish_generation(g, fitness, optimizer_state(opt, prior))
         if on_generation is not None:
             on_generation(g, stats)
-    rewalk_phase(journal, evaluator)  # the top candidates walked again (rig sessions; twin sessions do not, by default)
+    rewalk_phase(journal, evaluator, opt)  # the top candidates walked again (rig sessions; twin sessions do not, by default)
     return opt
 
 

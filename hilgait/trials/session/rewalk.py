@@ -3,19 +3,23 @@
 A real robot walks the same gait differently each time (QuadraTot's champion,
 re-walked 11 times: 26 +/- 13 body lengths a minute), so the single best trial
 of a session is biased upward. After the optimizer stops, the ``rewalk_top``
-genomes with the best mean fitness over all their walks so far are each
-walked ``rewalk`` more times, journaled as checks of kind ``rewalk`` (the
-optimizer never sees them). The candidates are fixed when the phase starts
-(stored in the journal's meta), so a resumed phase walks the same genomes.
+genomes with the best estimated mean are each walked ``rewalk`` more times,
+journaled as checks of kind ``rewalk`` (the optimizer never sees them). The
+estimate is a bo session's GP posterior mean at the walked genomes (it pools
+the neighbours' walks and knows the noise), else the mean fitness over each
+genome's walks so far. The candidates are fixed when the phase starts (stored
+in the journal's meta), so a resumed phase walks the same genomes.
 """
 
 from __future__ import annotations
 
 from collections.abc import Callable
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 
+from hilgait.optimizer import BayesOpt, Optimizer
 from hilgait.trials.session.journal import Journal
 from hilgait.trials.trial.outcome import Evaluator, Outcome
 
@@ -35,21 +39,63 @@ def walks_by_genome(journal: Journal) -> dict[tuple[float, ...], list[dict[str, 
     return walks
 
 
-def candidates(journal: Journal, top: int) -> list[tuple[float, ...]]:
-    """The ``top`` genomes by mean fitness over their walks (ties: the first walked)."""
+@dataclass(frozen=True)
+class ModelBest:
+    """A bo session's best gait by the model: the observed genome with the best GP posterior mean."""
+
+    genome: tuple[float, ...]
+    mean: float  # the posterior mean there (fitness units): the fitness expected of another walk
+    noise_std: float  # the learned trial-to-trial noise (fitness units)
+
+    def describe(self) -> str:
+        """One line for the session's summary, beside its best single trial."""
+        return f"best by the GP posterior mean: fitness {self.mean:.2f} expected, learned trial noise std {self.noise_std:.2f}"
+
+
+def fitted_bo(opt: Optimizer | None) -> BayesOpt | None:
+    """``opt`` if it is a bo optimizer with a posterior (a feasible trial told), else None."""
+    return opt if isinstance(opt, BayesOpt) and opt.noise_std is not None else None
+
+
+def model_best(opt: Optimizer | None) -> ModelBest | None:
+    """A bo optimizer's posterior-mean best; None for the other optimizers and before a feasible trial."""
+    bo = fitted_bo(opt)
+    if bo is None or bo.noise_std is None:
+        return None
+    genome, mean = bo.best()
+    return ModelBest(tuple(float(x) for x in genome), mean, bo.noise_std)
+
+
+def candidates(journal: Journal, top: int, opt: Optimizer | None = None) -> list[tuple[float, ...]]:
+    """The ``top`` walked genomes by estimated mean (ties: the first walked).
+
+    The estimate: ``opt``'s posterior mean when it is a bo optimizer (the session's last state), else
+    the mean fitness over each genome's walks.
+    """
     walks = walks_by_genome(journal)
-    order = sorted(walks, key=lambda g: -float(np.mean([w["fitness"] for w in walks[g]])))
-    return order[:top]
+    genomes = list(walks)
+    bo = fitted_bo(opt)
+    if bo is not None and genomes:
+        score = [float(m) for m in bo.predict(np.array(genomes, dtype=float))[0]]
+    else:
+        score = [float(np.mean([w["fitness"] for w in walks[g]])) for g in genomes]
+    order = sorted(range(len(genomes)), key=lambda i: -score[i])
+    return [genomes[i] for i in order[:top]]
 
 
-def rewalk_phase(journal: Journal, evaluator: Evaluator, on_walk: Callable[[int, Outcome], None] | None = None) -> list[dict[str, Any]]:
-    """Walk each candidate until it has ``rewalk`` valid re-walks (each invalid walk re-run up to ``max_attempts`` times); return the summary."""
+def rewalk_phase(
+    journal: Journal, evaluator: Evaluator, opt: Optimizer | None = None, on_walk: Callable[[int, Outcome], None] | None = None,
+) -> list[dict[str, Any]]:
+    """Walk each candidate until it has ``rewalk`` valid re-walks (each invalid walk re-run up to ``max_attempts`` times); return the summary.
+
+    ``opt``: the session's optimizer after its last tell (a bo one ranks the candidates by its posterior mean).
+    """
     s = journal.settings
     if s.rewalk == 0:
         return []
     chosen = journal.meta(CANDIDATES)
     if chosen is None:  # fixed once, before the first re-walk: a resumed phase walks the same genomes
-        chosen = [list(g) for g in candidates(journal, s.rewalk_top)]
+        chosen = [list(g) for g in candidates(journal, s.rewalk_top, opt)]
         journal.put_meta(CANDIDATES, chosen)
     for k, genome in enumerate(chosen):
         failures = 0
