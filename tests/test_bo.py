@@ -102,7 +102,21 @@ def test_a_prior_equal_to_the_truth_minus_a_constant_finds_the_optimum_in_12_eva
         assert bo.trials == 12 and bo.initial == 4
         assert peak(bo.best()[0])[0] >= 0.85 * best_candidate
         assert peak(bo.best()[0])[0] > peak(plain.best()[0])[0]
-        assert all(any(np.array_equal(g, c) for c in genomes) for g in bo.X)  # acquisition searches the prior's set
+
+
+def test_with_a_prior_bo_refines_past_the_best_candidate():
+    """The prior's set alone would cap BO at its best candidate: local samples around the best posterior means go past it."""
+    for seed in range(2):
+        genomes = np.random.default_rng(60 + seed).random((300, 6))  # sparse: the peak lies between candidates
+        prior = Prior(genomes, peak(genomes) - 3.0)
+        noise = np.random.default_rng(200 + seed)
+        bo = BayesOpt(6, np.random.default_rng(seed), pop=4, budget=32, prior=prior)
+        while not bo.stop():
+            x = bo.ask()
+            bo.tell(x, peak(x) + 0.02 * noise.standard_normal(len(x)))
+        off_set = [g for g in bo.X if not any(np.array_equal(g, c) for c in genomes)]
+        assert off_set, "every ask was a candidate"
+        assert peak(bo.best()[0])[0] > peak(genomes).max() + 0.02
 
 
 def test_infeasible_genomes_never_reach_the_gp_and_are_not_asked_again():

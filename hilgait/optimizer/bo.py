@@ -26,16 +26,19 @@ is all initial design.
 (m genomes and the twin's predicted fitness of each), the GP models the
 residual ``r(x) = y(x) - prior(x)`` and the posterior mean is
 ``prior(x) + mu_r(x)``: far from any trial the twin's ranking decides, near
-trials the robot's. Acquisition then searches the prior's candidates only,
-with no local refinement: off the set there is no prior value (the session
-never waits on the twin). A genome observed off the set (an injected one) is
-given the prior of its nearest candidate; the session should put injected
-genomes in the candidate set. Without a prior the candidates of each ask are
-``candidates`` uniform samples of the cube plus ``local`` Gaussian
-perturbations (sigma 0.01, 0.03, 0.1 per gene) of the three observed genomes
-with the best posterior mean: 2,000 uniform points leave the incumbent's
-neighbourhood empty in 9-d (the nearest is ~0.4 away), and once the model is
-good that is where the expected improvement is.
+trials the robot's. The session never waits on the twin, so off the set the
+prior is its nearest candidate's value (piecewise constant: near a walked
+genome the GP's residual, learned from the robot, decides). The candidates
+of each ask are the prior's set (without a prior: ``candidates`` uniform
+samples of the cube) plus ``local`` Gaussian perturbations (sigma 0.01, 0.03,
+0.1 per gene) of the three observed genomes with the best posterior mean:
+2,000 points leave the incumbent's neighbourhood empty in 9-d (the nearest is
+~0.4 away), and once the model is good that is where the expected improvement
+is. With a prior the set alone caps BO at the best candidate the robot can
+walk: on the soft reality rig every prior run claimed the same candidate
+(0.785 m/s re-walked) for 400 trials while BO without a prior refined past it
+(docs/benchmarks.md, "Few-trial optimization"). The session should put
+injected genomes in the candidate set.
 
 **Acquisition: expected improvement** over the candidates,
 ``EI(x) = (mu - f*) Phi(z) + sigma phi(z)``, ``z = (mu - f*) / sigma``, with
@@ -365,17 +368,21 @@ class BayesOpt:
         return np.vstack([fixed_arr, self._acquire(fixed_arr, k - len(fixed_arr))])
 
     def _candidate_set(self) -> tuple[np.ndarray, np.ndarray]:
-        """(candidates, their prior mean): the prior's set, or uniform + local samples drawn from ``ask_seed``."""
-        if self.prior is not None:
-            return self.prior.genomes, self.prior.mean
+        """(candidates, their prior mean): the prior's set (else uniform samples), plus local samples around
+        the best posterior means once there is a model, drawn from ``ask_seed``."""
         rng = np.random.default_rng(self.ask_seed)
-        C = rng.random((self.candidates, self.dim))
+        if self.prior is not None:
+            C, prior_c = self.prior.genomes, self.prior.mean
+        else:
+            C = rng.random((self.candidates, self.dim))
+            prior_c = np.zeros(len(C))
         if self._model is not None and self.local:
             top = self.X[np.argsort(-self._model.mean_at_obs, kind="stable")[:3]]
             centres = top[np.arange(self.local) % len(top)]
             sigma = np.array(LOCAL_SIGMAS)[rng.integers(len(LOCAL_SIGMAS), size=self.local)]
-            C = np.vstack([C, np.clip(centres + sigma[:, None] * rng.standard_normal((self.local, self.dim)), 0.0, 1.0)])
-        return C, np.zeros(len(C))
+            L = np.clip(centres + sigma[:, None] * rng.standard_normal((self.local, self.dim)), 0.0, 1.0)
+            C, prior_c = np.vstack([C, L]), np.concatenate([prior_c, self._prior_at(L)])
+        return C, prior_c
 
     def _allowed(self, C: np.ndarray) -> np.ndarray:
         """Candidates farther than ``infeasible_radius`` from every infeasible genome (all, if none would be left)."""
