@@ -119,6 +119,20 @@ def test_with_a_prior_bo_refines_past_the_best_candidate():
         assert peak(bo.best()[0])[0] > peak(genomes).max() + 0.02
 
 
+def test_a_prior_state_saved_before_local_samples_resumes_as_it_was_asking_from_the_set():
+    """A journal written before local samples joined the prior's set asks what it asked then, so its resume stays exact."""
+    genomes = np.random.default_rng(61).random((300, 6))
+    bo = BayesOpt(6, np.random.default_rng(0), pop=4, budget=24, prior=Prior(genomes, peak(genomes)))
+    for _ in range(2):
+        x = bo.ask()
+        bo.tell(x, peak(x))
+    old = json.loads(json.dumps(bo.state()))
+    del old["local_with_prior"]
+    asked = restore(old).ask()
+    assert all(any(np.array_equal(g, c) for c in genomes) for g in asked)
+    assert np.array_equal(restore(json.loads(json.dumps(bo.state()))).ask(), bo.ask())
+
+
 def test_infeasible_genomes_never_reach_the_gp_and_are_not_asked_again():
     genomes = np.random.default_rng(1).random((500, 6))
     prior = Prior(genomes, peak(genomes))

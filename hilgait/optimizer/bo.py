@@ -37,8 +37,9 @@ samples of the cube) plus ``local`` Gaussian perturbations (sigma 0.01, 0.03,
 is. With a prior the set alone caps BO at the best candidate the robot can
 walk: on the soft reality rig every prior run claimed the same candidate
 (0.785 m/s re-walked) for 400 trials while BO without a prior refined past it
-(docs/benchmarks.md, "Few-trial optimization"). The session should put
-injected genomes in the candidate set.
+(docs/benchmarks.md, "Few-trial optimization"); a state saved before that
+change (no ``local_with_prior`` key) resumes without them, as it was. The
+session should put injected genomes in the candidate set.
 
 **Acquisition: expected improvement** over the candidates,
 ``EI(x) = (mu - f*) Phi(z) + sigma phi(z)``, ``z = (mu - f*) / sigma``, with
@@ -253,6 +254,7 @@ class BayesOpt:
         self.generations = math.ceil(budget / pop)
         self.prior = prior
         self.candidates, self.local, self.restarts, self.infeasible_radius = int(candidates), int(local), int(restarts), float(infeasible_radius)
+        self.local_with_prior = True  # False only for states saved before local samples joined a prior's set (their resume stays exact)
         self.rng = rng
         if prior is None:
             self.design = latin_hypercube(initial, dim, rng)
@@ -376,7 +378,7 @@ class BayesOpt:
         else:
             C = rng.random((self.candidates, self.dim))
             prior_c = np.zeros(len(C))
-        if self._model is not None and self.local:
+        if self._model is not None and self.local and (self.prior is None or self.local_with_prior):
             top = self.X[np.argsort(-self._model.mean_at_obs, kind="stable")[:3]]
             centres = top[np.arange(self.local) % len(top)]
             sigma = np.array(LOCAL_SIGMAS)[rng.integers(len(LOCAL_SIGMAS), size=self.local)]
@@ -433,6 +435,7 @@ class BayesOpt:
             "initial": self.initial,
             "candidates": self.candidates,
             "local": self.local,
+            "local_with_prior": self.local_with_prior,
             "restarts": self.restarts,
             "infeasible_radius": self.infeasible_radius,
             "generation": self.generation,
@@ -456,6 +459,7 @@ class BayesOpt:
         bo.pop, bo.generations, bo.budget, bo.initial = int(state["pop"]), int(state["generations"]), int(state["budget"]), int(state["initial"])
         bo.candidates, bo.local, bo.restarts = int(state["candidates"]), int(state["local"]), int(state["restarts"])
         bo.infeasible_radius = float(state["infeasible_radius"])
+        bo.local_with_prior = bool(state.get("local_with_prior", False))  # absent: a state from before (the prior's set only)
         bo.generation, bo.trials = int(state["generation"]), int(state["trials"])
 
         def rows(key: str) -> np.ndarray:
