@@ -253,19 +253,19 @@ def report(results: dict[str, dict[str, Any]], out: Path, img: Path) -> str:
         hits = [trials_to(r["curve"], target) for r in rs]
         each = ", ".join("-" if math.isinf(h) else f"{h:.0f}" for h in hits)
         median = float(np.median(hits))
-        extra = " (+50 recording)" if METHODS[method][2] == "fitted" else ""
-        gaps = [abs(at(r["curve"], BUDGET, "claimed_fitness") - at(r["curve"], BUDGET, "fitness")) / abs(at(r["curve"], BUDGET, "fitness")) for r in rs]
+        extra = f" (+{RECORD_GAITS + RECORD_REWALK} recording)" if METHODS[method][2] == "fitted" else ""
+        gaps = [abs(c["claimed_fitness"] - c["fitness"]) / abs(c["fitness"]) for c in (r["curve"][-1] for r in rs)]
         invalid = sum(r["invalid"] for r in rs) / sum(r["trials"] for r in rs)
         lines.append(
             f"| {method} | {len(rs)} | " + " | ".join(cells)
-            + f" | {'>400' if math.isinf(median) else f'{median:.0f}'}{extra} ({each}) | {np.median(gaps):.0%} (max {max(gaps):.0%}) "
+            + f" | {f'>{BUDGET}' if math.isinf(median) else f'{median:.0f}'}{extra} ({each}) | {np.median(gaps):.0%} (max {max(gaps):.0%}) "
             + f"| {invalid:.1%} | {np.mean([r['optimizer_s'] for r in rs]):.0f} |"
         )
         n = np.arange(max(r["curve"][0]["trials"] for r in rs), BUDGET + 1)
         per_seed = np.array([[at(r["curve"], k) for k in n] for r in rs])
         curves[method] = (n, np.nanmean(per_seed, axis=0), np.nanstd(per_seed, axis=0))
-    rig, morph = next(iter(results.values()))["rig"], next(iter(results.values()))["morphology"]
-    title = f"claimed best, re-walked {REWALKS} times on the {rig} reality rig ({morph})"
+    first = next(iter(results.values()))
+    title = f"claimed best, re-walked {REWALKS} times on the {first['rig']} reality rig ({first['morphology']})"
     sample_efficiency_plot(curves, img, title, ylabel="rig speed of the claimed best (m/s)", target=target, xlabel="rig trials")
     text = "\n".join(lines)
     (out / "rig_efficiency.md").write_text(text + "\n")

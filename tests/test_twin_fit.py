@@ -13,7 +13,7 @@ from hilgait.gait.genome import genome_length
 from hilgait.morphology import morphology
 from hilgait.optimizer.bo import latin_hypercube
 from hilgait.sim_twin.fit import FitError, FitSpec, LoggedReality, fit, format_report, make_twin, replay, split_by_genome
-from hilgait.sim_twin.physics import TwinPhysics, load_physics
+from hilgait.sim_twin.physics import TwinPhysics, load_physics, save_physics
 from hilgait.trials.trial.log import TrialRecord, save_npz
 from hilgait.trials.trial.plan import TrialConfig
 
@@ -86,6 +86,25 @@ def test_twin_fit_writes_a_validated_twin_file_with_its_provenance(tmp_path: Pat
     assert table["trials"] == 12 and len(table["logs"]) == 12 and "rms_q / 2 deg" in table["loss"]
     assert set(table["laws"]) == {"stiff", "ax18"} and table["servo"] == twin.servo
     assert {"default", "fitted", "repeatability", "budget"} <= set(table)
+
+
+def test_twin_fit_from_an_earlier_twin_keeps_what_it_does_not_fit_and_holds_out_the_fraction_asked(
+    tmp_path: Path, logs: list[TrialRecord], capsys: pytest.CaptureFixture[str]
+) -> None:
+    """A user refining an earlier twin: ``--from`` is the start (its other constants carried over), ``--holdout`` the split."""
+    folder = tmp_path / "logs"
+    for i, r in enumerate(logs):
+        save_npz(r, folder / f"trial-{i + 1}.npz")
+    earlier = tmp_path / "earlier.toml"
+    save_physics(TwinPhysics().with_values(**{"masses.body_scale": 1.3}), earlier)
+    out = tmp_path / "twin.toml"
+    args = ["twin", "fit", str(folder), "--from", str(earlier), "--holdout", "0.5", "--out", str(out), "--params", ",".join(PARAMS),
+            "--evaluations", "4", "--periods", "1", "--workers", "1", "--quiet"]
+    assert main(args) == 0
+    assert f"twin written to {out}" in capsys.readouterr().out
+    assert load_physics(out).masses.body_scale == 1.3
+    table = tomllib.loads(out.read_text())["fit"]
+    assert table["test_trials"] == 6 and table["train_trials"] == 6 and "0.5 of the gaits" in table["split"]
 
 
 def test_twin_fit_refuses_what_it_cannot_fit_and_writes_nothing(tmp_path: Path, logs: list[TrialRecord], capsys: pytest.CaptureFixture[str]) -> None:
