@@ -42,7 +42,6 @@ import math
 import signal
 import termios
 import threading
-import time
 from dataclasses import dataclass
 from types import TracebackType
 
@@ -92,10 +91,15 @@ HEALTH_BITS = int(ErrorBits.OVERHEATING | ErrorBits.INPUT_VOLTAGE | ErrorBits.OV
 class Bus:
     """One Protocol 1.0 bus: typed, retried reads and writes on top of dynamixel-sdk."""
 
-    def __init__(self, port: str, baud: int = 1_000_000, retries: int = 3, latency_ms: float = 1.0, margin_ms: float = 2.0) -> None:
+    def __init__(self, port: str | AxPort, baud: int = 1_000_000, retries: int = 3, latency_ms: float = 1.0, margin_ms: float = 2.0) -> None:
+        """``port``: a serial port's path, or an ``AxPort`` made elsewhere (an in-process loopback); the driver's timeouts apply to either."""
         ax18.baud_register(baud)  # validate: a clear error lists the AX rates
-        self.name, self.baud, self.retries = port, baud, retries
-        self.port = AxPort(port, latency_ms, margin_ms)
+        if isinstance(port, AxPort):
+            self.port = port
+            port.latency_ms, port.margin_ms = latency_ms, margin_ms
+        else:
+            self.port = AxPort(port, latency_ms, margin_ms)
+        self.name, self.baud, self.retries = self.port.getPortName(), baud, retries
         self.packet = PacketHandler(1.0)
 
     def open(self) -> None:
@@ -258,7 +262,7 @@ class DynamixelRobot:
 
     def __init__(
         self,
-        port: str,
+        port: str | AxPort,
         morph: Morphology,
         joint_map: JointMap | None = None,
         *,
@@ -411,7 +415,8 @@ class DynamixelRobot:
 
     def _broadcast_torque_off(self) -> bool:
         """Broadcast torque-off and read back every servo that answered the scan, until all confirm or the timeout passes."""
-        deadline = time.monotonic() + self.torque_off_timeout_s
+        clock = self._clock
+        deadline = clock.now() + self.torque_off_timeout_s
         pending = list(self._answered)
         while True:
             try:
@@ -430,10 +435,10 @@ class DynamixelRobot:
                 pass  # a port that vanished (a pty whose rig ended, an unplugged adapter): keep trying until the deadline, then say so
             if not pending:
                 return True
-            if time.monotonic() > deadline:
+            if clock.now() > deadline:
                 log.error("torque off not confirmed on servos %s", pending)
                 return False
-            time.sleep(0.02)
+            clock.sleep_until(clock.now() + 0.02)
 
     def _install_signals(self) -> None:
         if threading.current_thread() is not threading.main_thread():
