@@ -3,8 +3,13 @@
 Every optimizer is deterministic given its injected ``numpy.random.Generator``:
 ``ask()`` returns the population to evaluate next and does not consume
 randomness (repeated calls return the same genomes until ``tell``), so the
-state stored after a ``tell`` fully decides the next ``ask``. That is the
-resume rule the session journal relies on.
+state stored after a ``tell`` decides the next ``ask``, on this machine.
+
+On another machine a recomputed ``ask`` may differ in its last bits (numpy's
+SIMD kernels and LAPACK are chosen by CPU) or more (an eigenvector's sign).
+So the session journals every batch when it is asked, and on resume hands
+the journaled batch back with ``adopt``: from then on ``ask`` returns it and
+``tell`` takes it. What was walked is what is told, on any machine.
 """
 
 from __future__ import annotations
@@ -33,6 +38,10 @@ class Optimizer(Protocol):
     def inject(self, genomes: Sequence[Sequence[float]]) -> None:
         """A warm start: these genomes take the first slots of the next ``ask`` (kept in ``state``)."""
 
+    def adopt(self, genomes: np.ndarray) -> float:
+        """This generation's batch as journaled replaces the recomputed ``ask`` (the journal wins);
+        returns the largest per-gene difference between the two (0.0 on the machine that asked)."""
+
     def state(self) -> dict[str, Any]:
         """A JSON-able dict from which ``restore`` rebuilds this optimizer exactly."""
 
@@ -57,6 +66,17 @@ def budget_stop(generation: int, generations: int) -> list[str]:
 def to_list(a: np.ndarray) -> list:
     """Floats as JSON numbers (``repr`` round-trips float64 exactly)."""
     return np.asarray(a, dtype=float).tolist()
+
+
+def check_adopt(asked: np.ndarray, genomes: np.ndarray) -> tuple[np.ndarray, float]:
+    """Validate a journaled batch against the recomputed ask: the same shape, genes in [0, 1].
+
+    Returns the batch as float64 and max |batch - asked| (how far this machine's ask drifted).
+    """
+    g = np.array(genomes, dtype=float)
+    if g.shape != asked.shape or not np.isfinite(g).all() or g.min(initial=0.0) < 0.0 or g.max(initial=0.0) > 1.0:
+        raise ValueError(f"a journaled batch must be {asked.shape[0]} genomes of {asked.shape[1]} genes in [0, 1], got shape {g.shape}")
+    return g, float(np.abs(g - asked).max(initial=0.0))
 
 
 def check_tell(expected: np.ndarray, genomes: np.ndarray, fitnesses: np.ndarray, *, infeasible_ok: bool = False) -> np.ndarray:

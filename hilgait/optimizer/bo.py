@@ -91,7 +91,7 @@ from typing import Any
 
 import numpy as np
 
-from hilgait.optimizer.base import budget_stop, check_inject, check_state, check_tell, rng_from_state, rng_state, to_list
+from hilgait.optimizer.base import budget_stop, check_adopt, check_inject, check_state, check_tell, rng_from_state, rng_state, to_list
 from hilgait.optimizer.prior import Prior, sq_dist
 
 AMPLITUDE_BOUNDS = (0.05, 20.0)  # c, in units of the standardized target's variance
@@ -284,6 +284,11 @@ class BayesOpt:
         g = check_inject(genomes, self.dim, self.pop - len(self.injected))
         self.injected = np.vstack([self.injected, g])
         self._pending = None
+
+    def adopt(self, genomes: np.ndarray) -> float:
+        """The journaled batch replaces the recomputed ask until ``tell``; returns the largest per-gene drift."""
+        self._pending, drift = check_adopt(self.ask(), genomes)
+        return drift
 
     def tell(self, genomes: np.ndarray, fitnesses: np.ndarray) -> None:
         """The asked genomes and one fitness each; NaN marks an infeasible genome (never shown to the GP)."""

@@ -3,24 +3,35 @@
 pycma minimizes and keeps its state in Python objects that do not serialize
 to JSON. Exact resume is by seeded replay: pycma draws all its randomness
 through the ``randn`` option, which is bound to the injected Generator; the
-JSON state holds that Generator's initial state, the settings and every
-told fitness vector, plus the genomes injected before each generation's ask
-(a warm start: pycma's ``inject``). ``from_state`` rebuilds a fresh strategy and replays
-ask/tell with the recorded fitnesses, which reproduces the strategy bit for bit
-(pycma's update is deterministic given its samples). Replay costs
-O(generations) cheap linear-algebra updates, milliseconds for hardware budgets.
+JSON state holds that Generator's initial state, the settings, every
+told fitness vector and the genomes told with it (``asked``: the batch as
+journaled), plus the genomes injected before each generation's ask (a warm
+start: pycma's ``inject``). ``from_state`` rebuilds a fresh strategy and
+replays ask/tell: each generation is asked again (so the Generator advances
+as it did) and told the *stored* genomes with their fitnesses. On the machine
+that wrote the state the replay is bit for bit; on another one pycma's
+eigendecomposition may differ in its last bits or flip an eigenvector's sign,
+so the replayed ask may differ, and the stored batch wins: the strategy is
+updated with what was walked (pycma maps a told phenotype it did not send
+back to its genotype through the boundary transform). The drift is logged.
+States saved before ``asked`` existed replay their own asks, as they did.
+Replay costs O(generations) cheap linear-algebra updates, milliseconds for
+hardware budgets; the state grows by ``pop * dim`` floats a generation.
 Genes are kept in [0, 1] with pycma's ``bounds`` (a boundary transformation).
 """
 
 from __future__ import annotations
 
+import logging
 import warnings
 from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
 
-from hilgait.optimizer.base import budget_stop, check_inject, check_state, check_tell, rng_from_state, rng_state, to_list
+from hilgait.optimizer.base import budget_stop, check_adopt, check_inject, check_state, check_tell, rng_from_state, rng_state, to_list
+
+log = logging.getLogger(__name__)
 
 
 class CMAES:
@@ -44,6 +55,7 @@ class CMAES:
         self.rng = rng
         self.x0 = np.full(dim, 0.5) if x0 is None else np.asarray(x0, dtype=float)
         self.history: list[list[float]] = []
+        self.asked: list[list[list[float]]] | None = []  # per told generation: the genomes told (None: a state from before)
         self.injected: dict[int, list[list[float]]] = {}  # generation -> genomes injected before its ask
         self.generation = 0
         self._es = self._new_strategy()
@@ -86,10 +98,18 @@ class CMAES:
             warnings.simplefilter("ignore")
             self._es.inject(list(g), force=True)
 
+    def adopt(self, genomes: np.ndarray) -> float:
+        """The journaled batch replaces the recomputed ask until ``tell``; returns the largest per-gene drift."""
+        self._pending, drift = check_adopt(self.ask(), genomes)
+        return drift
+
     def tell(self, genomes: np.ndarray, fitnesses: np.ndarray) -> None:
-        f = check_tell(self.ask(), genomes, fitnesses)
+        asked = self.ask()
+        f = check_tell(asked, genomes, fitnesses)
         self._tell(f)
         self.history.append(to_list(f))
+        if self.asked is not None:
+            self.asked.append(to_list(asked))
 
     def _tell(self, f: np.ndarray) -> None:
         asked = self.ask()
@@ -119,6 +139,7 @@ class CMAES:
             "x0": to_list(self.x0),
             "rng0": self._rng0,
             "history": [list(h) for h in self.history],
+            **({} if self.asked is None else {"asked": [[list(x) for x in gen] for gen in self.asked]}),
             "generation": self.generation,
         }
         if self.injected:  # absent without a warm start: the same state as before injection existed
@@ -134,11 +155,21 @@ class CMAES:
         )
         injected = {int(g): [[float(x) for x in row] for row in v] for g, v in state.get("injected", {}).items()}
         es.injected = injected
+        asked = state.get("asked")
+        if asked is not None and len(asked) != len(state["history"]):
+            raise ValueError(f"CMA-ES state is inconsistent: {len(asked)} batches asked, {len(state['history'])} told")
+        es.asked = None if asked is None else []
+        drift = 0.0
         for g, f in enumerate(state["history"]):
             if g in injected:
                 es._inject(np.array(injected[g], dtype=float))
+            if asked is not None and es.asked is not None:
+                drift = max(drift, es.adopt(np.array(asked[g], dtype=float)))
+                es.asked.append(to_list(es.ask()))
             es._tell(np.array(f, dtype=float))
             es.history.append([float(v) for v in f])
+        if drift > 0.0:
+            log.warning("CMA-ES replay: this machine's asks differ from the stored batches by up to %.3g per gene; the stored ones were told", drift)
         if es.generation in injected:
             es._inject(np.array(injected[es.generation], dtype=float))
         if es.generation != int(state["generation"]):

@@ -40,7 +40,7 @@ from typing import Any
 
 import numpy as np
 
-from hilgait.optimizer.base import budget_stop, check_inject, check_state, check_tell, rng_from_state, rng_state, to_list
+from hilgait.optimizer.base import budget_stop, check_adopt, check_inject, check_state, check_tell, rng_from_state, rng_state, to_list
 
 ORIGINS = ("random", "elite", "parent", "child", "novelty")
 
@@ -118,6 +118,11 @@ class PaperGA:
         g = check_inject(genomes, self.dim, self.pop)
         self.population[: len(g)] = g
         self.origins[: len(g)] = ["injected"] * len(g)
+
+    def adopt(self, genomes: np.ndarray) -> float:
+        """The journaled batch becomes the population to tell (it is what was walked); returns the drift."""
+        self.population, drift = check_adopt(self.population, genomes)
+        return drift
 
     def tell(self, genomes: np.ndarray, fitnesses: np.ndarray) -> None:
         f = check_tell(self.population, genomes, fitnesses)

@@ -31,9 +31,13 @@ JSON. ``state()`` holds the seed, the settings, Optuna's version and the whole
 history: the genomes asked in each generation, the values told (``None`` for a
 failed trial) and the genomes injected before each generation's ask.
 ``from_state`` replays it on a fresh study with the same seed (inject, ask,
-tell, generation by generation) and checks that every replayed ask equals the
-stored genomes bit for bit; a different Optuna that samples otherwise is a
-``ValueError`` naming both versions. Replay re-runs the sampler, so restoring
+tell, generation by generation); the stored genomes are what was walked, so
+they are told (``adopt``). A replayed ask may differ from them in its last
+bits on another machine (numpy's kernels are chosen by CPU): up to
+``REPLAY_TOLERANCE`` per gene that is logged and the replay goes on (the
+study's trials keep the replayed values, a float's noise from the walked
+ones); beyond it the sampler is not the one that wrote the state (another
+Optuna samples otherwise), a ``ValueError`` naming both versions. Replay re-runs the sampler, so restoring
 costs as much sampler time as the run so far (docs/optimizer.md has the
 numbers); the state grows by ``pop * dim`` floats a generation.
 """
@@ -48,7 +52,7 @@ from typing import Any
 import numpy as np
 
 from hilgait.errors import UserError
-from hilgait.optimizer.base import budget_stop, check_inject, check_state, check_tell, to_list
+from hilgait.optimizer.base import budget_stop, check_adopt, check_inject, check_state, check_tell, to_list
 
 try:  # an optional extra: without it, building one of these is a UserError that says how to install it
     import optuna
@@ -62,6 +66,10 @@ except ImportError:
     cmaes = None
 
 KINDS = ("optuna-tpe", "optuna-cmaes")
+# Largest per-gene difference between a replayed ask and the stored batch that is a float's noise (another CPU's
+# kernels: ~1e-16), not another sampler (another Optuna's samples differ by ~0.1).
+REPLAY_TOLERANCE = 1e-9
+log = logging.getLogger(__name__)
 INSTALL = "pip install 'hilgait[optuna]'"
 
 
@@ -129,6 +137,11 @@ class OptunaOptimizer:
         for row in g:
             self._study.enqueue_trial({name: float(x) for name, x in zip(self._names, row)})
 
+    def adopt(self, genomes: np.ndarray) -> float:
+        """The journaled batch replaces the recomputed ask until ``tell``; returns the largest per-gene drift."""
+        self._pending, drift = check_adopt(self.ask(), genomes)
+        return drift
+
     def tell(self, genomes: np.ndarray, fitnesses: np.ndarray) -> None:
         """The asked genomes and one fitness each (higher is better); NaN marks a failed genome (TrialState.FAIL)."""
         asked = self.ask()
@@ -182,15 +195,17 @@ class OptunaOptimizer:
         for g, (genomes, values) in enumerate(zip(asked, told)):
             if g in injected:
                 opt._enqueue(np.array(injected[g], dtype=float))
-            replayed = opt.ask()
-            if not np.array_equal(replayed, np.array(genomes, dtype=float)):
+            drift = opt.adopt(np.array(genomes, dtype=float))
+            if drift > REPLAY_TOLERANCE:
                 raise ValueError(
-                    f"{kind} state does not replay: Optuna {optuna.__version__} asks other genomes at generation {g} than"
-                    f" Optuna {state.get('optuna', '?')} that wrote the state; resume with that version of Optuna"
+                    f"{kind} state does not replay: Optuna {optuna.__version__} asks other genomes at generation {g} (by up to {drift:.3g}"
+                    f" per gene) than Optuna {state.get('optuna', '?')} that wrote the state; resume with that version of Optuna"
                 )
+            if drift > 0.0:
+                log.warning("%s replay: generation %d asks differ from the stored batch by %.3g per gene; the stored one was told", kind, g, drift)
             told_values = [None if v is None else float(v) for v in values]
+            opt.asked.append(to_list(opt.ask()))
             opt._tell(told_values)
-            opt.asked.append(to_list(replayed))
             opt.told.append(told_values)
         if opt.generation in injected:
             opt._enqueue(np.array(injected[opt.generation], dtype=float))

@@ -7,7 +7,7 @@ from typing import Any
 
 import numpy as np
 
-from hilgait.optimizer.base import budget_stop, check_inject, check_state, check_tell, rng_from_state, rng_state, to_list
+from hilgait.optimizer.base import budget_stop, check_adopt, check_inject, check_state, check_tell, rng_from_state, rng_state, to_list
 
 
 class RandomSearch:
@@ -28,6 +28,11 @@ class RandomSearch:
         """The genomes replace the first of the next random samples."""
         g = check_inject(genomes, self.dim, self.pop)
         self.population[: len(g)] = g
+
+    def adopt(self, genomes: np.ndarray) -> float:
+        """The journaled batch becomes the population to tell (it is what was walked); returns the drift."""
+        self.population, drift = check_adopt(self.population, genomes)
+        return drift
 
     def tell(self, genomes: np.ndarray, fitnesses: np.ndarray) -> None:
         check_tell(self.population, genomes, fitnesses)

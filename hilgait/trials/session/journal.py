@@ -8,6 +8,8 @@ Tables:
 - ``generations``: statistics of each finished generation;
 - ``states``: the optimizer's JSON state after every ``tell`` (row g = state
   with g generations told; row 0 = the initial state);
+- ``batches``: each generation's genomes as the optimizer asked them, written
+  before the first of its trials (what resume walks and tells, on any machine);
 - ``meta``: named JSON documents beside the settings (an on-robot session's
   rig config and calibration);
 - ``checks``: on-robot trials outside the population, which the optimizer
@@ -24,15 +26,18 @@ stays small, its queries as fast (benchmarks/journal_queries.py).
 
 Schema versions (SQLite's ``user_version``): 1 = the first (no ``invalid``
 column; the settings lacked the rig-only session settings, kept in the
-stored config); 2 = now. A version-1 journal is upgraded in place when
-opened, in one transaction; a journal newer than this hilgait is refused.
+stored config); 2 = no ``batches``; 3 = now. Older journals are upgraded in
+place when opened, in one transaction (their generations have no batch: see
+the resume rule); a journal newer than this hilgait is refused.
 
 A generation's statistics and the state after its ``tell`` are written in one
 transaction, so "generation g finished" and "state g + 1 stored" are the same
 fact. Resume rule: restore the optimizer from the last stored state, ask()
-again (deterministic: the same genomes), reuse the valid trials of that
-generation already journaled, evaluate only the missing slots. Nothing is
-pickled; ``export`` writes the human-readable files.
+again and hand it the generation's journaled batch (``Optimizer.adopt``: the
+journal wins over a recomputed ask, which another CPU may compute in other
+last bits), reuse the valid trials of that generation already journaled,
+evaluate only the missing slots. Nothing is pickled; ``export`` writes the
+human-readable files.
 """
 
 from __future__ import annotations
@@ -55,7 +60,7 @@ from hilgait.trials.trial.outcome import Invalid, Outcome
 from hilgait.trials.trial.result import TrialResult
 
 JOURNAL = "journal.sqlite"
-SCHEMA_VERSION = 2
+SCHEMA_VERSION = 3
 RESULT_FIELDS = ("fitness", "distance", "speed", "joint_travel", "clamped", "period_distance")
 
 _SCHEMA = """
@@ -70,6 +75,7 @@ CREATE TABLE IF NOT EXISTS generations (
     generation INTEGER PRIMARY KEY, n INTEGER NOT NULL, best REAL NOT NULL, mean REAL NOT NULL, std REAL NOT NULL,
     min REAL NOT NULL, median REAL NOT NULL, best_slot INTEGER NOT NULL, wall_time REAL NOT NULL);
 CREATE TABLE IF NOT EXISTS states (generation INTEGER PRIMARY KEY, json TEXT NOT NULL);
+CREATE TABLE IF NOT EXISTS batches (generation INTEGER PRIMARY KEY, genomes TEXT NOT NULL);
 CREATE TABLE IF NOT EXISTS meta (key TEXT PRIMARY KEY, json TEXT NOT NULL);
 CREATE TABLE IF NOT EXISTS checks (
     id INTEGER PRIMARY KEY AUTOINCREMENT, generation INTEGER NOT NULL, kind TEXT NOT NULL, after_trial INTEGER NOT NULL,
@@ -341,6 +347,16 @@ class Journal:
             self._db.execute("INSERT INTO states (generation, json) VALUES (?, ?)", (generation + 1, json.dumps(state_after)))
         return stats
 
+    def save_batch(self, generation: int, genomes: np.ndarray) -> None:
+        """Journal the genomes asked for ``generation`` (committed before any of its trials walks)."""
+        with self._db:
+            self._db.execute("INSERT INTO batches (generation, genomes) VALUES (?, ?)", (generation, _genome_json(genomes)))
+
+    def batch(self, generation: int) -> np.ndarray | None:
+        """The journaled batch of ``generation`` (None: not asked yet, or a journal from before batches)."""
+        row = self._db.execute("SELECT genomes FROM batches WHERE generation = ?", (generation,)).fetchone()
+        return None if row is None else np.array(json.loads(row[0]), dtype=float)
+
     def save_state(self, generation: int, state: dict[str, Any]) -> None:
         with self._db:
             self._db.execute("INSERT OR REPLACE INTO states (generation, json) VALUES (?, ?)", (generation, json.dumps(state)))
@@ -417,7 +433,8 @@ def _add_missing_columns(db: sqlite3.Connection) -> None:
 
 
 def _upgrade_from_1(db: sqlite3.Connection) -> None:
-    """Schema 1 -> 2 in one transaction: the ``invalid`` kind column, and the rig-only settings moved into the settings."""
+    """Schema 1 -> 3 in one transaction: the ``invalid`` kind column, and the rig-only settings moved into the settings
+    (``batches``, new in 3, starts empty)."""
     db.executescript(_SCHEMA)  # tables an early journal lacks (created with the new columns)
     db.execute("BEGIN IMMEDIATE")  # explicit: sqlite3 would run the ALTERs outside a transaction
     try:

@@ -3,13 +3,20 @@
 ``run_session`` asks the optimizer for a generation, evaluates the slots not
 yet journaled (each trial is committed as it finishes), re-runs invalid
 trials up to ``max_attempts`` times, tells the optimizer and stores its state
-with the generation's statistics. Resume (``--resume DIR``) is the same call
-on an existing journal: restore the last state, ask() again (the same
-genomes), reuse the journaled trials, evaluate only what is missing.
+with the generation's statistics. Each generation's batch is journaled when
+it is asked, before any of its trials walks. Resume (``--resume DIR``) is the
+same call on an existing journal: restore the last state, ask() again, and
+hand the optimizer the journaled batch (``adopt``): the journal wins, so a
+journal copied to another computer, whose CPU computes the ask in other last
+bits (or flips an eigenvector's sign), resumes without walking anything twice
+or losing anything; the drift is logged, never refused. Journals written
+before batches existed (schema 1, 2) can only be checked against a re-ask:
+their journaled trials must match it within ``OLD_JOURNAL_TOLERANCE``.
 """
 
 from __future__ import annotations
 
+import logging
 from collections.abc import Callable
 from typing import Any
 
@@ -25,6 +32,10 @@ from hilgait.trials.trial.result import standing_result
 
 _OPERATOR = (Invalid.PAUSED, Invalid.SKIPPED, Invalid.ABORTED)
 MAX_UNCOUNTED = 10  # re-runs per slot for reasons that are not the genome's (host overruns) before the session gives up
+# A journal without batches: its trials' genomes may differ from this machine's re-ask by a float's noise (~1e-16 per
+# gene, another CPU's kernels), never by 1e-9 unless the optimizer itself differs (another version, a flipped eigenvector).
+OLD_JOURNAL_TOLERANCE = 1e-9
+log = logging.getLogger(__name__)
 
 
 class TrialError(UserError):
@@ -92,11 +103,8 @@ def run_session(
     opt = open_optimizer(journal)
     while not opt.stop():
         g = opt.generation
-        genomes = opt.ask()
         done = journal.valid_trials(g)
-        for slot, (genome, _) in done.items():
-            if slot >= len(genomes) or not np.array_equal(genome, genomes[slot]):
-                raise JournalError(f"journaled trial (generation {g}, slot {slot}) is not the genome the restored optimizer asks for")
+        genomes = generation_batch(journal, opt, done)
         results = {slot: r for slot, (_, r) in done.items()}
         counted = dict.fromkeys(range(len(genomes)), 0)
         uncounted = dict.fromkeys(range(len(genomes)), 0)
@@ -139,6 +147,42 @@ def run_session(
             on_generation(g, stats)
     rewalk_phase(journal, evaluator, opt)  # the top candidates walked again (rig sessions; twin sessions do not, by default)
     return opt
+
+
+def generation_batch(journal: Journal, opt: Optimizer, done: dict[int, tuple[np.ndarray, Any]]) -> np.ndarray:
+    """This generation's genomes: the journaled batch where there is one (adopted by the optimizer), else the
+    optimizer's ask, journaled now, before any of them walks.
+
+    A journal from before batches holds trials of this generation but no batch: the re-ask must match them within
+    ``OLD_JOURNAL_TOLERANCE`` (else a ``JournalError`` naming both genomes), and the walked genomes are adopted.
+    """
+    g = opt.generation
+    asked = opt.ask()
+    batch = journal.batch(g)
+    if batch is None and done:  # a schema 1 or 2 journal, cut in this generation
+        batch = asked.copy()
+        for slot, (genome, _) in sorted(done.items()):
+            worst = np.inf if slot >= len(asked) or genome.shape != asked[slot].shape else float(np.abs(genome - asked[slot]).max())
+            if not worst <= OLD_JOURNAL_TOLERANCE:
+                raise JournalError(
+                    f"journaled trial (generation {g}, slot {slot}) is not the genome the restored optimizer asks for"
+                    f" (journal {np.round(genome, 6).tolist()}, re-ask {np.round(asked[slot], 6).tolist() if slot < len(asked) else 'none'};"
+                    f" differs by {worst:.3g} > {OLD_JOURNAL_TOLERANCE:g} per gene)",
+                    "this journal predates journaled batches: resume it on the machine and hilgait version that wrote it",
+                )
+            batch[slot] = genome
+    if batch is None:
+        journal.save_batch(g, asked)
+        return asked
+    try:
+        drift = opt.adopt(batch)
+    except ValueError as exc:
+        raise JournalError(f"{journal.folder}: generation {g}'s journaled batch does not fit the session's optimizer: {exc}") from None
+    if drift > 0.0:
+        log.warning("generation %d: the journaled batch differs from this machine's re-ask by up to %.3g per gene; the journal's is walked and told", g, drift)
+    if journal.batch(g) is None:
+        journal.save_batch(g, batch)
+    return opt.ask()
 
 
 def _counts(outcome: Outcome) -> bool:
