@@ -128,6 +128,15 @@ CASES = [
     ("synth-laps-0", ["synth", "video", "--laps", "0", "--out", "video"], {}, ["need --laps > 0"]),
     ("synth-out-is-a-file", ["synth", "checkerboards", "--out", "taken"], {"taken": ""}, ["--out taken: cannot make the directory"]),
     ("bench-repeats-0", ["bench", "twin", "--repeats", "0"], {}, ["--repeats must be >= 1, got 0"]),
+    # --out: a file, a path under a file, a folder that cannot be made (refused before anything starts)
+    ("out-is-a-file-evolve", ["evolve", "--pop", "4", "--gens", "1", "--workers", "1", "--out", "taken"], {"taken": "mine"},
+     ["--out taken: that is a file, not a folder"]),
+    ("out-is-a-file-dry-run", ["dry-run", "--out", "taken"], {"taken": "mine"}, ["--out taken: that is a file, not a folder"]),
+    ("out-is-a-file-record", ["twin", "record", "--dry-run", "--gaits", "4", "--out", "taken"], {"taken": "mine"},
+     ["--out taken: that is a file, not a folder"]),
+    ("out-under-a-file", ["evolve", "--pop", "4", "--gens", "1", "--workers", "1", "--out", "taken/s"], {"taken": "mine"},
+     ["--out taken/s: cannot make the session folder there (taken is a file)"]),
+    ("out-unmakeable", ["dry-run", "--out", "/proc/nope/x"], {}, ["--out /proc/nope/x: cannot make the session folder"]),
 ]
 
 

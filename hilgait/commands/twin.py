@@ -32,7 +32,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     r.add_argument("--config", type=Path, default=None, help="the rig config (rig.toml); needed unless --dry-run")
     r.add_argument("--port", default=None, help="servo bus port (overrides [rig].port)")
     r.add_argument("--gaits", type=int, default=30, help="gaits in the design (default 30)")
-    r.add_argument("--rewalk", type=int, default=10, help="the best N gaits walk once more, for the rig's repeatability (default 10; 0 = none)")
+    r.add_argument(
+        "--rewalk", type=int, default=None, help="the best N gaits walk once more, for the rig's repeatability (default 10, at most --gaits; 0 = none)",
+    )
     r.add_argument("--seed", type=int, default=None, help="the design's seed (default 1)")
     r.add_argument("--periods", type=int, default=None, help="scored periods per trial (default: the config's, 12)")
     r.add_argument("--warmup", type=int, default=None, help="warm-up periods (default: the config's, 2)")
@@ -72,7 +74,8 @@ def run_record(args: argparse.Namespace) -> int:
     given = {k: v for k, v in (("periods", args.periods), ("warmup_periods", args.warmup)) if v is not None}
     if args.reality is not None and not args.dry_run:
         raise UserError("--reality is the virtual rig's physics: only with --dry-run")
-    return record(args.config, args.gaits, args.rewalk, args.seed, args.port, args.out, not args.no_live, args.dry_run, given, args.twin, args.reality)
+    rewalk = min(10, args.gaits) if args.rewalk is None else args.rewalk  # a default never exceeds the gaits given
+    return record(args.config, args.gaits, rewalk, args.seed, args.port, args.out, not args.no_live, args.dry_run, given, args.twin, args.reality)
 
 
 def run_export(args: argparse.Namespace) -> int:

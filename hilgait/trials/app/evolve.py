@@ -13,7 +13,7 @@ from hilgait.trials.app.export import export_session
 from hilgait.trials.app.physics_files import session_physics, with_twin_file
 from hilgait.trials.app.prior import twin_prior
 from hilgait.trials.evaluation.twin import make_evaluator
-from hilgait.trials.session.journal import Journal
+from hilgait.trials.session.journal import Journal, check_new_folder
 from hilgait.trials.session.loop import PRIOR, TrialError, run_session
 from hilgait.trials.session.rewalk import model_best
 from hilgait.trials.session.settings import SessionSettings
@@ -36,6 +36,7 @@ def evolve(
         journal = Journal.open(folder)
         s = journal.settings
     else:
+        check_new_folder(folder)  # before anything is started or written
         s = with_seeds(settings)
     physics = session_physics(s, str(folder))
     first_trial = _walked(journal) + 1 if journal is not None else 1

@@ -88,6 +88,21 @@ class JournalError(UserError):
     """The journal is missing, from another program, too new, or inconsistent."""
 
 
+def check_new_folder(folder: Path) -> None:
+    """Refuse, before anything is written, a folder that cannot take a new session: one that holds a session,
+    a path that is a file (or under one), or one this user cannot create."""
+    if (folder / JOURNAL).exists():
+        raise JournalError(f"{folder} already holds a session", f"continue it with  hilgait evolve --resume {folder}, or choose another --out")
+    if folder.exists() and not folder.is_dir():
+        raise JournalError(f"--out {folder}: that is a file, not a folder", "give a folder for the session (it is created if missing)")
+    existing = folder
+    while not existing.exists() and existing != existing.parent:
+        existing = existing.parent
+    if not existing.is_dir() or not os.access(existing, os.W_OK | os.X_OK):
+        what = "a file" if existing.exists() and not existing.is_dir() else "not writable" if existing.exists() else "missing"
+        raise JournalError(f"--out {folder}: cannot make the session folder there ({existing} is {what})", "give a folder you may write to")
+
+
 def generation_stats(fitness: np.ndarray) -> dict[str, float]:
     """mean, std (population, ddof=0), best, min and median of one generation's fitness."""
     f = np.asarray(fitness, dtype=float)
@@ -123,9 +138,11 @@ class Journal:
         its settings.
         """
         folder = Path(folder)
-        if (folder / JOURNAL).exists():
-            raise JournalError(f"{folder} already holds a session: use --resume {folder} or choose another --out")
-        folder.mkdir(parents=True, exist_ok=True)
+        check_new_folder(folder)
+        try:
+            folder.mkdir(parents=True, exist_ok=True)
+        except OSError as exc:  # a race with check_new_folder, or a file system that refuses (read-only, full)
+            raise JournalError(f"--out {folder}: cannot make the session folder ({exc.strerror})", "give a folder you may write to") from None
         tmp = folder / (JOURNAL + ".new")
         for stale in (tmp, Path(f"{tmp}-wal"), Path(f"{tmp}-shm")):
             stale.unlink(missing_ok=True)  # left by a create that was killed
