@@ -136,6 +136,9 @@ CASES = [
      ["--out taken: that is a file, not a folder"]),
     ("out-under-a-file", ["evolve", "--pop", "4", "--gens", "1", "--workers", "1", "--out", "taken/s"], {"taken": "mine"},
      ["--out taken/s: cannot make the session folder there (taken is a file)"]),
+    ("virtual-rig-not-running", ["evolve", "--config", "rig.toml", "--out", "s"],
+     {"rig.toml": '[rig]\nrobot = "dynamixel"\nport = "virtual-rig/servos"\nencoder_port = "virtual-rig/encoder"\n'},
+     ["[rig].port: the servo bus port virtual-rig/servos does not exist", "hilgait virtual-bus --link virtual-rig"]),
     ("out-unmakeable", ["dry-run", "--out", "/proc/nope/x"], {}, ["--out /proc/nope/x: cannot make the session folder"]),
 ]
 
@@ -157,6 +160,8 @@ def test_bad_input_is_one_clear_line(argv, files, words, tmp_path, monkeypatch, 
     for w in words:
         assert w in err, f"{w!r} not in {err!r}"
     assert "Traceback" not in err
+    if "--out" in argv and argv[argv.index("--out") + 1] == "s":
+        assert not (tmp_path / "s").exists()  # refused before the session folder was made
 
 
 @pytest.fixture(scope="module")
