@@ -26,6 +26,9 @@ SDK work-arounds: ``AxPort`` accepts the AX's 200k/250k/400k baud rates that
 module-global LATENCY_TIMER = 16 makes every timeout ~34 ms of busy spinning)
 by the wire time plus the adapter's latency timer and a margin. A non-zero
 error byte arrives with COMM_SUCCESS: the ``Bus`` turns it into ``ServoFault``.
+Every request with a reply goes through ``Bus._once`` (the SDK's
+``txRxPacket``), which takes a reply of the wrong shape (another length, a late
+reply to an earlier request) or one the SDK cannot parse for a corrupt reply.
 Timeouts, corrupt replies and checksum errors are retried ``retries`` times,
 then ``BusError``.
 
@@ -56,7 +59,7 @@ from hilgait.robot.ax18 import REG
 from hilgait.robot.faults import BusError, ErrorBits, ServoFault
 from hilgait.robot.interface import JointState
 from hilgait.robot.jointmap import JointMap, default_joint_map
-from hilgait.robot.protocol1 import BROADCAST_ID
+from hilgait.robot.protocol1 import BROADCAST_ID, PING, READ, WRITE
 from hilgait.robot.readplan import BusTiming, ReadPlan, ReadSchedule, plan_reads
 from hilgait.robot.safety import SafetyPolicy, StallWatch, Telemetry, check_running, check_start, clamp_targets
 
@@ -85,6 +88,15 @@ class AxPort(PortHandler):
 
 
 _RETRY = (COMM_RX_TIMEOUT, COMM_RX_CORRUPT)
+# What parsing a reply can raise inside dynamixel-sdk (4.1), which ``Bus._once`` takes for a corrupt reply: IndexError,
+# the one error indexing a list of bytes (ints 0..255: no TypeError, ValueError or struct.error) can raise. The SDK's
+# ``ping`` and ``read1/2/4ByteTxRx`` index a READ's data without checking the reply's length (a late PING status taken
+# for the model-number READ's reply raised it in a session: issue 21), so the Bus does not use them: it sends through
+# ``txRxPacket`` and checks each reply's shape itself. ``rxPacket`` and ``txRxPacket`` index only what they checked,
+# (tests/test_bad_replies.py feeds them arbitrary bytes), but they still index by lengths read off the wire.
+_MALFORMED_REPLY = (IndexError,)
+# The port itself failed (an unplugged adapter, a pty whose rig ended; termios.error from the input flush): BusError.
+_PORT_FAILED = (OSError, termios.error, serial.SerialException)
 HEALTH_BITS = int(ErrorBits.OVERHEATING | ErrorBits.INPUT_VOLTAGE | ErrorBits.OVERLOAD)
 
 
@@ -106,7 +118,7 @@ class Bus:
         try:
             self.port.baudrate = self.baud
             ok = self.port.setBaudRate(self.baud)
-        except (OSError, serial.SerialException) as exc:
+        except _PORT_FAILED as exc:
             raise BusError(f"cannot open {self.name}: {exc}; check the adapter is plugged in and you may use it (dialout group)") from None
         if not ok:
             raise BusError(f"cannot set {self.name} to {self.baud} baud")
@@ -115,25 +127,36 @@ class Bus:
         if self.port.is_open:
             self.port.closePort()
 
-    def _call(self, what: str, servo_id: int, fn, *args, tolerate: int = 0):  # noqa: ANN001
-        """Run one SDK transaction with retries; returns (data, error). Error bits in ``tolerate`` do not raise."""
-        result, error, data = COMM_RX_TIMEOUT, 0, None
+    def _once(self, what: str, servo_id: int, instruction: int, params: list[int], reply_size: int) -> tuple[bytes, int, int]:
+        """One request and its status through the SDK's ``txRxPacket``, as (reply parameters, result, error byte).
+
+        Every request that has a reply goes through here. The reply must be this servo's status carrying exactly
+        ``reply_size`` parameters: one of another shape (a late reply to an earlier request, a wrong length byte
+        whose checksum happens to match) is ``COMM_RX_CORRUPT``, as is one the SDK cannot parse, and is retried
+        by ``_call``. The SDK clears the receive buffer before it writes (``clearPort``), so bytes left behind
+        by an earlier transaction (an extra byte, a stale reply) never reach this one. A failed port: ``BusError``.
+        """
+        request = [0, 0, servo_id, len(params) + 2, instruction, *params, 0]  # the SDK fills in header and checksum
+        try:
+            reply, result, error = self.packet.txRxPacket(self.port, request)
+        except _MALFORMED_REPLY:
+            return b"", COMM_RX_CORRUPT, 0
+        except _PORT_FAILED as exc:
+            raise BusError(f"{self.name}: {what} servo {servo_id}: port failed ({exc})") from None
+        finally:
+            self.port.is_using = False  # a transaction cut short (busy, an exception) leaves the SDK's flag set
+        if result != COMM_SUCCESS:
+            return b"", result, 0
+        if len(reply) < reply_size + 6 or reply[3] != reply_size + 2:
+            return b"", COMM_RX_CORRUPT, 0
+        return bytes(reply[5 : 5 + reply_size]), result, error
+
+    def _call(self, what: str, servo_id: int, instruction: int, params: list[int], reply_size: int, tolerate: int = 0) -> bytes:
+        """One request with retries; returns the reply's parameters. Error bits in ``tolerate`` do not raise."""
+        result, error, data = COMM_RX_TIMEOUT, 0, b""
         for _ in range(self.retries + 1):
-            try:
-                out = fn(self.port, servo_id, *args)
-            except (OSError, serial.SerialException) as exc:
-                self.port.is_using = False
-                raise BusError(f"{self.name}: {what} servo {servo_id}: port failed ({exc})") from None
-            if len(out) == 3:
-                data, result, error = out
-                if result == COMM_SUCCESS and fn == self.packet.readTxRx and len(data) != args[-1]:
-                    result = COMM_RX_CORRUPT  # a late reply to an earlier request (same ID, other length): retry
-            else:
-                result, error = out
-            if result == COMM_PORT_BUSY:
-                self.port.is_using = False  # an interrupted transaction left the flag set
-                continue
-            if result in _RETRY or (result == COMM_SUCCESS and error & ErrorBits.CHECKSUM):
+            data, result, error = self._once(what, servo_id, instruction, params, reply_size)
+            if result in _RETRY or result == COMM_PORT_BUSY or (result == COMM_SUCCESS and error & ErrorBits.CHECKSUM):
                 continue
             break
         if result != COMM_SUCCESS:
@@ -142,35 +165,35 @@ class Bus:
             raise BusError(f"{self.name}: {what} servo {servo_id}: checksum errors after {self.retries + 1} tries; check cabling")
         if error & 0x7F & ~tolerate:
             raise ServoFault(servo_id, error)
-        return data, error
+        return data
 
     def ping(self, servo_id: int) -> int | None:
-        """Model number, or None when nothing answers (one try: used for scanning)."""
-        model, result, error = self.packet.ping(self.port, servo_id)
-        self.port.is_using = False
+        """Model number, or None when nothing answers or the reply is corrupt (one try: used for scanning)."""
+        model = b""
+        _, result, error = self._once("ping", servo_id, PING, [], 0)
+        if result == COMM_SUCCESS:
+            model, result, error = self._once("read the model number of", servo_id, READ, [REG["model_number"].address, 2], 2)
         if result != COMM_SUCCESS:
             return None
         if error & 0x7F:
             raise ServoFault(servo_id, error)
-        return model
+        return int.from_bytes(model, "little")
 
     def read(self, servo_id: int, address: int, size: int) -> int:
-        data, _ = self._call(f"read {size} B at {address} from", servo_id, self.packet.readTxRx, address, size)
-        return int.from_bytes(bytes(data[:size]), "little")
+        return int.from_bytes(self.read_bytes(servo_id, address, size), "little")
 
     def read_bytes(self, servo_id: int, address: int, size: int, tolerate: int = 0) -> bytes:
-        data, _ = self._call(f"read {size} B at {address} from", servo_id, self.packet.readTxRx, address, size, tolerate=tolerate)
-        return bytes(data[:size])
+        return self._call(f"read {size} B at {address} from", servo_id, READ, [address, size], size, tolerate)
 
     def write(self, servo_id: int, address: int, size: int, value: int) -> None:
-        self._call(f"write {size} B at {address} to", servo_id, self.packet.writeTxRx, address, size, list(int(value).to_bytes(size, "little")))
+        self._call(f"write {size} B at {address} to", servo_id, WRITE, [address, *int(value).to_bytes(size, "little")], 0)
 
     def broadcast(self, address: int, size: int, value: int) -> None:
         """Write every servo at once (no reply)."""
         self.port.is_using = False
         try:
             self.packet.writeTxOnly(self.port, BROADCAST_ID, address, size, list(int(value).to_bytes(size, "little")))
-        except (OSError, serial.SerialException) as exc:
+        except _PORT_FAILED as exc:
             raise BusError(f"{self.name}: broadcast write failed ({exc})") from None
         finally:
             self.port.is_using = False
@@ -186,7 +209,7 @@ class Bus:
             group.addParam(servo_id, list(int(value).to_bytes(size, "little")))
         try:
             result = group.txPacket()
-        except (OSError, serial.SerialException) as exc:
+        except _PORT_FAILED as exc:
             self.port.is_using = False
             raise BusError(f"{self.name}: sync write failed ({exc})") from None
         self.port.is_using = False
