@@ -1,4 +1,4 @@
-"""The twin's physics as data (issue 10 s1, s5): the default is today's twin bit for bit; the ax18 servo law
+"""The twin's physics as data (issue 10 s1, s5): the default is the twin as it was (to last-bit noise); the ax18 servo law
 holds a load with the compliance it documents and acts a latency late; a reality rig varies per trial,
 reproducibly; twin and reality files round-trip, are refused by key, and a session keeps its physics."""
 
@@ -27,15 +27,26 @@ REALITY = Path(__file__).resolve().parents[1] / "examples" / "reality"
 SHORT = TrialConfig(periods=2, warmup_periods=1)
 
 # Computed with the twin before TwinRobot took a TwinPhysics (commit 59ae21b, unmodified twin.py), TrialConfig()
-# (2 warm-up + 12 scored periods): morphology -> (genome, fitness and distance as float.hex).
+# (2 warm-up + 12 scored periods), on the development machine: morphology -> (genome, fitness and distance as float.hex).
 BEFORE = {
     "nofoot": (0, "0x1.5accaacb369c0p+9", "0x1.c11bbf1c31c90p+2"),  # default genome
     "static": (1, "0x1.14ac8d72dc0ffp+9", "0x1.67d274f2af166p+2"),  # first of default_rng(7).random(n)
     "active": (2, "0x1.106248d608ca7p+9", "0x1.620b16f773fa6p+2"),  # second
 }
-# The same commit: sha256 of read() positions, velocities and hub angles over 300 ticks of command() with
-# per-joint speed caps, torque limits and half the servos torque-off (the per-joint PyBullet path).
+# PyBullet and numpy floats differ in the last bits between CPUs (libm and SIMD kernels are chosen at run time).
+# Measured on these trials: one ulp on ground friction, hub friction, damping or gain, or on every joint velocity
+# after every physics step, moves fitness and distance by <= 2e-13 relative; 1 % on any of those constants
+# (or +1 % body mass, +10 % hub friction) moves them by >= 3e-5. So 1e-9 relative: noise passes, a change fails.
+REL = 1e-9
+# The same commit: read() positions, velocities and hub angles over 300 ticks of command() with per-joint speed
+# caps, torque limits and half the servos torque-off (the per-joint PyBullet path), stored in tests/data (never
+# re-recorded: it is the old twin); the sha256 the test compared before is kept as the file's fingerprint.
+COMMAND_PATH = Path(__file__).parent / "data" / "twin_command_path.npz"
 BEFORE_COMMAND_PATH = "9018f7e0ba3d669e71a66b260e1006a7686dd8c252e70f8b697f3050331cb694"
+# Measured on this trace, the same last-bit perturbations move velocities by <= 1.6e-10 rad/s, hub angles by
+# <= 6e-13 rad and no position read off its tick; 1 % on a torque limit, speed cap, friction, damping or gain
+# moves velocities by >= 0.6 rad/s, hub angles by >= 4.8e-3 rad and >= 56 reads by a tick (5.1e-3 rad).
+COMMAND_ATOL = {"position": 1e-9, "velocity": 1e-6, "hub": 1e-9}
 
 
 def _genome(name: str, k: int) -> np.ndarray:
@@ -46,13 +57,13 @@ def _genome(name: str, k: int) -> np.ndarray:
 
 
 @pytest.mark.parametrize("name", sorted(BEFORE))
-def test_the_default_physics_walks_exactly_as_the_twin_did_before(name: str) -> None:
+def test_the_default_physics_walks_as_the_twin_did_before(name: str) -> None:
     k, fitness, distance = BEFORE[name]
     for physics in (TwinPhysics(), load_physics_text(name)):
         evaluator = TwinEvaluator(name, TrialConfig(), physics=physics)
         r = evaluator(_genome(name, k))
         evaluator.close()
-        assert (r.fitness.hex(), r.distance.hex()) == (fitness, distance)
+        assert (r.fitness, r.distance) == pytest.approx((float.fromhex(fitness), float.fromhex(distance)), rel=REL)
 
 
 def load_physics_text(name: str) -> TwinPhysics:
@@ -60,10 +71,21 @@ def load_physics_text(name: str) -> TwinPhysics:
     return physics_from_setting(TwinPhysics().to_dict(), name)
 
 
+def _digest(trace: dict[str, np.ndarray]) -> str:
+    """The sha256 the old test took: each tick's positions, velocities and hub angles, as float64 bytes."""
+    h = hashlib.sha256()
+    for q, qd, hub in zip(trace["position"], trace["velocity"], trace["hub"]):
+        h.update(q.tobytes() + qd.tobytes() + hub.tobytes())
+    return h.hexdigest()
+
+
 def test_the_command_path_is_unchanged() -> None:
+    with np.load(COMMAND_PATH) as data:
+        before = {name: data[name] for name in COMMAND_ATOL}
+    assert _digest(before) == BEFORE_COMMAND_PATH  # the file is the trace the old twin gave
     m = morphology("static")
     tw = TwinRobot(m)
-    h = hashlib.sha256()
+    got: dict[str, list[np.ndarray]] = {name: [] for name in COMMAND_ATOL}
     n = len(m.joint_names)
     for step in range(300):
         t = step / 100
@@ -78,11 +100,12 @@ def test_the_command_path_is_unchanged() -> None:
             tw.write(goal)
         tw.step_until(t + 0.01)
         s = tw.read()
-        h.update(s.position.tobytes())
-        h.update(s.velocity.tobytes())
-        h.update(np.array(tw.hub_angles()).tobytes())
+        got["position"].append(s.position)
+        got["velocity"].append(s.velocity)
+        got["hub"].append(np.array(tw.hub_angles()))
     tw.close()
-    assert h.hexdigest() == BEFORE_COMMAND_PATH
+    for name, atol in COMMAND_ATOL.items():
+        np.testing.assert_allclose(np.array(got[name]), before[name], rtol=0, atol=atol, err_msg=name)
 
 
 # -- the ax18 law ----------------------------------------------------------------------------------------
