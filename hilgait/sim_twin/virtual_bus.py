@@ -18,7 +18,8 @@ the instruction's own bytes and the return delay, on one half-duplex bus.
 USB time: every reply is due ``faults.usb_latency_ms`` later still (a USB
 adapter holds a short reply until its latency timer or the next frame; the
 wire itself is not held). Faults (``hilgait.sim_twin.faults.Faults``): drop or corrupt a fraction of replies, heat one servo,
-go silent ("unplugged": nothing heard, nothing said) for a while.
+go silent ("unplugged": nothing heard, nothing said) for a while. ``spoiler``: bad replies
+delivered on purpose (``hilgait.sim_twin.bad_replies``: cut, wrong length byte, wrong ID, ...).
 """
 
 from __future__ import annotations
@@ -44,6 +45,7 @@ from hilgait.robot.protocol1 import (
     PacketParser,
     encode,
 )
+from hilgait.sim_twin.bad_replies import Spoiler
 from hilgait.sim_twin.faults import Faults
 
 AMBIENT_C = 25.0
@@ -156,6 +158,7 @@ class VirtualBus:
         self._rng = random.Random(self.faults.seed)
         self._free_at = 0.0  # wire time: when the bus is next idle
         self.silence = Silence()
+        self.spoiler = Spoiler()
         self.stats = {"packets": 0, "replies": 0, "dropped": 0, "corrupted": 0, "checksum_errors": 0}
         if self.faults.heat is not None:
             i, c = self.faults.heat
@@ -215,6 +218,7 @@ class VirtualBus:
                 self.stats["corrupted"] += 1
                 k = self._rng.randrange(2, len(raw))
                 raw = raw[:k] + bytes((raw[k] ^ 0x5A,)) + raw[k + 1 :]
+            raw = self.spoiler.apply(packet, raw)
             self.stats["replies"] += 1
             out.append((end + 1e-3 * self.faults.usb_latency_ms, raw))
         return out
