@@ -2,8 +2,10 @@
 
 The real dynamixel-sdk driver talks to the virtual AX-18 bus, the real encoder
 reader to the virtual encoder, the real ArUco tracker to synthetic frames, the
-real Kalman filter fuses them, and the real asyncio runner drives it all, in
-real time. Faults can be injected (``--faults``).
+real Kalman filter fuses them, and the real asyncio runner drives it all. By
+default in one process on simulated time (deterministic at any host load,
+several times faster than real time); ``--realtime`` runs the rig process on
+ptys in wall time instead. Faults can be injected (``--faults``).
 """
 
 from __future__ import annotations
@@ -32,6 +34,10 @@ def register(sub: argparse._SubParsersAction) -> None:
         "--usb-latency-ms", type=float, default=None, metavar="MS",
         help="every bus reply MS later, as a USB adapter does (default 1: a 1 ms latency timer; 0 = none)",
     )
+    p.add_argument(
+        "--realtime", action="store_true",
+        help="walk in real time: the virtual rig in its own process, on ptys (default: in process, on simulated time, same results at any host load)",
+    )
     p.add_argument("--out", type=Path, default=None, help="session folder (default logs/<time>-dryrun-<morphology>)")
     p.add_argument("--no-live", action="store_true", help="plain output instead of the live operator view")
     add_bo_flags(p)
@@ -45,4 +51,4 @@ def run(args: argparse.Namespace) -> int:
     from hilgait.trials.app.onrobot import dry_run
 
     faults = args.faults if args.usb_latency_ms is None else ",".join(filter(None, (args.faults, f"usb_latency_ms={args.usb_latency_ms:g}")))
-    return dry_run(args.config, given_settings(args), faults, args.out, live=not args.no_live, twin=args.twin, reality=args.reality)
+    return dry_run(args.config, given_settings(args), faults, args.out, live=not args.no_live, twin=args.twin, reality=args.reality, realtime=args.realtime)

@@ -213,17 +213,30 @@ class FusedOdometer:
         self.lag, self.stale_s = lag, stale_s
         self._pending: list[Measurement] = []
         self._last_accepted = -math.inf
+        # The replay kept from the last read: the committed state with the first ``n`` pending measurements applied.
+        self._replayed: tuple[tuple, int] | None = None
 
     def _gather(self) -> None:
+        new: list[Measurement] = []
         if self.encoder is not None:
             sigma = self.encoder.sigma_angle
-            self._pending += [Measurement(s.t, s.angle, sigma, ENCODER, s.epoch) for s in self.encoder.poll()]
+            new += [Measurement(s.t, s.angle, sigma, ENCODER, s.epoch) for s in self.encoder.poll()]
         if self.camera is not None:
-            self._pending += list(self.camera.poll())
+            new += list(self.camera.poll())
+        if not new:
+            return
+        new.sort(key=lambda m: m.t)
+        if self._pending and new[0].t < self._pending[-1].t:
+            self._replayed = None  # it goes before measurements already replayed: replay from the committed state
+        self._pending += new
         self._pending.sort(key=lambda m: m.t)
 
     def estimate(self) -> HubEstimate:
-        """Commit measurements older than ``now - lag``, replay the rest on a copy, predict to now."""
+        """Commit measurements older than ``now - lag``, replay the rest on a copy, predict to now.
+
+        The replay is kept between reads and extended by the measurements that arrived since, unless one
+        arrived out of order: the same updates in the same order, so the same numbers, without redoing them.
+        """
         self._gather()
         now = self.clock.now()
         f = self.filter
@@ -233,14 +246,22 @@ class FusedOdometer:
                 self._last_accepted = max(self._last_accepted, self._pending[k].t)
             k += 1
         self._pending = self._pending[k:]
+        if self._replayed is not None:
+            snap, n = self._replayed
+            self._replayed = (snap, n - k) if n >= k and self._pending else None  # committing replays them for good
         est: HubEstimate | None
         if self._pending:
-            snap = f.snapshot()
-            for m in self._pending:
+            committed = f.snapshot()
+            done = 0
+            if self._replayed is not None:
+                f.restore(self._replayed[0])
+                done = self._replayed[1]
+            for m in self._pending[done:]:
                 if f.update(m, record=False):
                     self._last_accepted = max(self._last_accepted, m.t)
+            self._replayed = (f.snapshot(), len(self._pending))
             est = f.estimate(now)
-            f.restore(snap)
+            f.restore(committed)
         else:
             est = f.estimate(now) if f.t is not None else None
         if est is None or now - self._last_accepted > self.stale_s:

@@ -27,10 +27,13 @@ LINKS = ("servos", "encoder")
 
 
 def encoder_spec(counts_per_lap: float = ENCODER_COUNTS_PER_LAP, dropouts: tuple[tuple[float, float], ...] = (), seed: int = 0) -> AttachmentSpec:
-    """The twin-driven hub encoder on its own pty."""
-    return AttachmentSpec(
-        "hilgait.sim_twin.virtual_encoder:VirtualEncoder", {"counts_per_lap": counts_per_lap, "noise_counts": 0.3, "dropouts": dropouts, "seed": seed},
-    )
+    """The twin-driven hub encoder on its own pty; ``dropouts`` as ``Faults.encoder_dropouts`` (at s, for s, from the rig's start)."""
+    return AttachmentSpec("hilgait.sim_twin.virtual_encoder:VirtualEncoder", encoder_kwargs(counts_per_lap, dropouts, seed))
+
+
+def encoder_kwargs(counts_per_lap: float, dropouts: tuple[tuple[float, float], ...], seed: int) -> dict:
+    """The rig's virtual encoder: 0.3 counts of noise, ``dropouts`` (at s, for s) as its silent windows (start, end)."""
+    return {"counts_per_lap": counts_per_lap, "noise_counts": 0.3, "dropouts": tuple((at, at + d) for at, d in dropouts), "seed": seed}
 
 
 def make_links(rig: RigHandle, folder: Path) -> None:

@@ -1,15 +1,17 @@
-"""A virtual hub encoder on its own pty pair, speaking the line protocol of ``hilgait.robot.encoder``.
+"""A virtual hub encoder on its own pty pair (or, ``pty=False``, an in-process ``LineLink``), speaking the line protocol of ``hilgait.robot.encoder``.
 
 Attach it to the virtual rig (which calls ``on_tick(t, yaw, pitch)`` as the twin
-steps in real time, and ``close()``), or drive it yourself: ``play(yaw_of_t)``
+steps, and ``close()``), or drive it yourself: ``play(yaw_of_t)``
 runs it in real time from a synthetic track. Samples are emitted at
 ``rate_hz`` on the sample grid, the yaw linearly interpolated between ticks,
 quantized to whole counts after optional Gaussian count noise. Faults:
-``dropouts`` (silent windows of device time, the board keeps counting),
+``dropouts`` (silent windows ``(start, end)`` in seconds since the first tick, the board keeps counting),
 ``garbage_rate`` (per line, a burst of random bytes or a truncated line), and
 ``replug()`` (the USB cable pulled and put back, optionally resetting the
 board). ``port`` is the slave path, or a stable symlink to it when ``link`` is
-given (a replug then re-points the link, like a udev by-id name).
+given (a replug then re-points the link, like a udev by-id name). In process
+(``pty=False``) the lines go to ``cable``, which ``HubEncoder(opener=venc.opener)``
+reads as its serial port: the same bytes, no OS serial, no thread.
 """
 
 from __future__ import annotations
@@ -26,6 +28,28 @@ import numpy as np
 from hilgait.robot.encoder import format_line
 
 
+class LineLink:
+    """The in-process encoder cable: bytes the board wrote, read by ``HubEncoder`` as a serial port would be."""
+
+    def __init__(self) -> None:
+        self._buf = bytearray()
+
+    @property
+    def in_waiting(self) -> int:
+        return len(self._buf)
+
+    def write(self, data: bytes) -> None:
+        self._buf += data
+
+    def read(self, size: int = 1) -> bytes:
+        out = bytes(self._buf[:size])
+        del self._buf[:size]
+        return out
+
+    def close(self) -> None:
+        pass  # the cable stays; the board keeps writing
+
+
 class VirtualEncoder:
     def __init__(
         self,
@@ -38,6 +62,7 @@ class VirtualEncoder:
         start_t_us: int = 0,
         link: str | os.PathLike | None = None,
         seed: int = 0,
+        pty: bool = True,
     ) -> None:
         if not rate_hz > 0 or abs(counts_per_lap) < 1 or not 0 <= garbage_rate <= 1 or noise_counts < 0:
             raise ValueError("need rate_hz > 0, |counts_per_lap| >= 1, 0 <= garbage_rate <= 1, noise_counts >= 0")
@@ -51,9 +76,20 @@ class VirtualEncoder:
         self._rng = np.random.default_rng(seed)
         self._prev: tuple[float, float] | None = None  # (t, yaw) of the previous tick
         self._next_k = 0  # index of the next sample on the grid k / rate_hz
+        self._start: float | None = None  # t of the first tick: dropouts count from here
         self._lock = threading.Lock()
         self.lines_sent = 0
-        self._open_pty()
+        self.cable: LineLink | None = None if pty else LineLink()
+        if pty:
+            self._open_pty()
+        else:
+            self.port = "virtual-encoder (in process)"
+
+    def opener(self, *args: object, **kwargs: object) -> LineLink:
+        """``HubEncoder``'s ``opener`` for the in-process link (``pty=False``)."""
+        if self.cable is None:
+            raise RuntimeError("this virtual encoder is on a pty: open its port instead")
+        return self.cable
 
     def _open_pty(self) -> None:
         self._master, self._slave = os.openpty()
@@ -71,6 +107,8 @@ class VirtualEncoder:
             self.port = self._link
 
     def _close_pty(self) -> None:
+        if self.cable is not None:
+            return
         for fd in (self._master, self._slave):
             try:
                 os.close(fd)
@@ -85,7 +123,8 @@ class VirtualEncoder:
                 t, yaw = self._prev
                 self._t0_us = -round(t * 1e6)
                 self._count0 = -round(yaw / (2 * math.pi) * self.counts_per_lap)
-            self._open_pty()
+            if self.cable is None:
+                self._open_pty()
 
     def count_at(self, yaw: float) -> int:
         """The board's signed count at hub angle ``yaw`` (rad), without noise."""
@@ -97,11 +136,13 @@ class VirtualEncoder:
             prev = self._prev if self._prev is not None else (t, yaw)
             if self._prev is None:
                 self._next_k = math.ceil(t * self.rate_hz - 1e-9)
+                self._start = t
+            start = t if self._start is None else self._start
             out = []
             while self._next_k / self.rate_hz <= t + 1e-12:
                 ts = self._next_k / self.rate_hz
                 self._next_k += 1
-                if any(a <= ts < b for a, b in self.dropouts):
+                if any(a <= ts - start < b for a, b in self.dropouts):
                     continue
                 w = 0.0 if t == prev[0] else (ts - prev[0]) / (t - prev[0])
                 y = prev[1] + w * (yaw - prev[1])
@@ -115,7 +156,10 @@ class VirtualEncoder:
                         line = line[: int(self._rng.integers(1, len(line) - 1))] + b"\n"
                 out.append(line)
             self._prev = (t, yaw)
-            if out:
+            if out and self.cable is not None:
+                self.cable.write(b"".join(out))
+                self.lines_sent += len(out)
+            elif out:
                 try:
                     os.write(self._master, b"".join(out))
                     self.lines_sent += len(out)

@@ -1,5 +1,5 @@
-"""The virtual rig: one process that owns a ``TwinRobot``, steps its physics in real
-time and serves virtual hardware driven by it.
+"""The virtual rig: one process that owns a ``TwinRig`` (the twin behind a virtual AX-18 bus),
+steps its physics in real time and serves virtual hardware driven by it on ptys.
 
 ``start_rig(...)`` spawns the process and returns a ``RigHandle``: ``port`` is
 the pty path of the virtual AX-18 bus (point dynamixel-sdk or the driver at it),
@@ -34,32 +34,23 @@ import threading
 import time
 import tty
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, field, replace
-from typing import Any, Protocol, runtime_checkable
+from dataclasses import dataclass, field
+from typing import Any, Protocol
 
 import numpy as np
 
 from hilgait.gait.controller import joint_trajectory
 from hilgait.gait.genome import default_genome
-from hilgait.morphology import AX18_MAX_SPEED_RAD_S, AX18_STALL_TORQUE_NM, morphology
-from hilgait.robot import ax18
+from hilgait.morphology import Morphology, morphology
 from hilgait.robot.interface import HubReading
 from hilgait.robot.jointmap import JointMap, default_joint_map, joint_map_from_dict
 from hilgait.sim_twin.faults import Faults
 from hilgait.sim_twin.physics import TwinPhysics
-from hilgait.sim_twin.twin import PHYSICS_HZ, TwinRobot, pybullet  # pybullet imported quietly there
-from hilgait.sim_twin.virtual_bus import Silence, VirtualBus, thermal_step
+from hilgait.sim_twin.twin_rig import RigAttachment, RigTruth, TwinRig
+
+__all__ = ["AttachmentSpec", "RigAttachment", "RigHandle", "RigOdometer", "RigTruth", "start_rig"]
 
 SPIN_S = 0.0  # wait for due replies in select (spinning starves the host on a 2-core machine)
-
-
-@runtime_checkable
-class RigAttachment(Protocol):
-    """A virtual device in the rig process, driven by the twin after every physics step."""
-
-    def on_tick(self, t: float, yaw: float, pitch: float) -> None: ...
-
-    def close(self) -> None: ...
 
 
 @dataclass(frozen=True)
@@ -80,18 +71,6 @@ class AttachmentSpec:
         if not isinstance(attachment, RigAttachment):
             raise TypeError(f"attachment factory {self.factory!r} returned {attachment!r}, which has no on_tick/close")
         return attachment
-
-
-@dataclass(frozen=True)
-class RigTruth:
-    t: float  # time.monotonic() of the physics step
-    yaw: float  # rad, unwrapped hub angle
-    pitch: float  # rad
-    q: tuple[float, ...]  # rad, joint angles in the morphology's order
-    torque: tuple[bool, ...]  # torque enable register per servo
-    temperature: tuple[float, ...]  # C, the thermal model per servo
-    goal_ticks: tuple[int, ...]
-    stats: dict[str, int]  # bus counters: packets, replies, dropped, corrupted, checksum_errors
 
 
 class RigHandle:
@@ -151,10 +130,18 @@ class RigHandle:
         self.close()
 
 
+class TruthSource(Protocol):
+    """A rig that reports its ground truth: the rig process's ``RigHandle`` or the in-process ``SimRig``."""
+
+    morphology: Morphology
+
+    def truth(self) -> RigTruth: ...
+
+
 class RigOdometer:
     """Ground-truth hub position from the rig (the ``Odometer`` a dry run uses without a sensor)."""
 
-    def __init__(self, handle: RigHandle) -> None:
+    def __init__(self, handle: TruthSource) -> None:
         self._handle = handle
 
     def read(self) -> HubReading:
@@ -208,100 +195,23 @@ def start_rig(
 
 
 class _Rig:
-    """The rig process's state: twin, bus, thermal model, attachments, pty."""
+    """The rig process's state: a ``TwinRig`` on the wall clock, its bus served on a pty."""
 
     def __init__(
         self, morph_name: str, jmap: JointMap, faults: Faults, wire_time: bool, specs: Sequence[AttachmentSpec], q0: list | None,
         physics: TwinPhysics = TwinPhysics(),
     ) -> None:
-        self.morph = morphology(morph_name)
-        self.jmap = jmap
-        self.twin = TwinRobot(self.morph, physics)
-        self.bus = VirtualBus(jmap.ids, faults, wire_time)
-        self.temps = np.array([float(s.get("present_temperature")) for s in self.bus.servos])
         self.master, self.slave = os.openpty()
         tty.setraw(self.slave)  # no echo, no line discipline, before any host opens it
         os.set_blocking(self.master, False)
         self.port = os.ttyname(self.slave)
         self.attachments = [spec.build() for spec in specs]
+        self.core = TwinRig(morph_name, jmap, faults, wire_time, self.attachments, q0, time.monotonic(), physics)
         self.replies: list[tuple[float, bytes]] = []
-        self._last: tuple | None = None
-        self.reset(q0)
-        if faults.silent is not None:
-            at, duration = faults.silent
-            self.bus.silence = Silence(self.t0 + at, self.t0 + at + duration)
-
-    def reset(self, q0: list | None) -> None:
-        """Rebuild the world in pose q0, held still (physics paused) until a servo's torque comes on,
-        as a person holds the robot while the driver starts: limp legs would fold in 30 ms."""
-        self.twin.reset(None if q0 is None else np.asarray(q0, dtype=float))
-        self.held = True
-        self.t0 = time.monotonic()
-        self._publish()
-        for s, p in zip(self.bus.servos, self._present_ticks()):
-            s.set("torque_enable", 0)
-            s.set("goal_position", int(p))
-        self._command()
-
-    def _present_ticks(self) -> np.ndarray:
-        return self.jmap.to_ticks(self.twin.read().position, clamp=False)
-
-    def _command(self) -> None:
-        """Bus registers -> the twin's servos: goal, torque enable, torque limit and speed cap."""
-        bus = self.bus
-        speed = np.array([s.get("moving_speed") & 0x3FF for s in bus.servos]) * ax18.SPEED_UNIT_RAD_S
-        vmax = np.where(speed > 0, np.minimum(speed, AX18_MAX_SPEED_RAD_S), AX18_MAX_SPEED_RAD_S)
-        self._last = (bus.goal_ticks().tobytes(), bus.torque().tobytes(), bus.torque_limit().tobytes(), vmax.tobytes())
-        self.twin.command(
-            self.jmap.to_rad(bus.goal_ticks()), enabled=bus.torque(), torque_limit=bus.torque_limit() * AX18_STALL_TORQUE_NM, speed_limit=vmax
-        )
-
-    def _command_if_changed(self) -> None:
-        bus = self.bus
-        speed = np.array([s.get("moving_speed") & 0x3FF for s in bus.servos]) * ax18.SPEED_UNIT_RAD_S
-        vmax = np.where(speed > 0, np.minimum(speed, AX18_MAX_SPEED_RAD_S), AX18_MAX_SPEED_RAD_S)
-        if (bus.goal_ticks().tobytes(), bus.torque().tobytes(), bus.torque_limit().tobytes(), vmax.tobytes()) != self._last:
-            self._command()
-
-    def _publish(self) -> None:
-        """Twin state -> present registers."""
-        state = self.twin.read()
-        sign = self.jmap.servo_sign()
-        self.bus.set_present(
-            self._present_ticks(), ax18.rad_s_to_speed_raw(sign * state.velocity), ax18.nm_to_load_raw(sign * state.effort), self.temps,
-        )
-        self._command_if_changed()  # an overheat shutdown turns a servo's torque off
-
-    def physics(self, now: float) -> None:
-        if self.held:
-            if not self.bus.torque().any():
-                idle = now - self.t0 - self.twin.sim_time  # since the last call
-                self.t0 = now - self.twin.sim_time
-                self.temps = thermal_step(self.temps, np.zeros_like(self.temps), idle)  # held servos cool
-                self._publish()
-                yaw, pitch = self.twin.hub_angles()
-                for a in self.attachments:  # a held robot is still: its sensors go on streaming
-                    a.on_tick(now, yaw, pitch)
-                return
-            self.held = False
-        before = self.twin.sim_time
-        if now - self.t0 - before > 0.25:  # far behind (a long pause): skip ahead rather than race
-            self.t0 = now - before - 1.0 / PHYSICS_HZ
-        self.twin.step_until(now - self.t0)
-        dt = self.twin.sim_time - before
-        self.temps = thermal_step(self.temps, np.abs(self.twin.read().effort), dt, self.bus.torque())  # torque off: it only cools
-        self._publish()
-        yaw, pitch = self.twin.hub_angles()
-        for a in self.attachments:
-            a.on_tick(now, yaw, pitch)
-
-    def next_step_at(self) -> float:
-        return self.t0 + self.twin.sim_time + 1.0 / PHYSICS_HZ
 
     def on_bytes(self, data: bytes, now: float) -> None:
-        self.replies.extend(self.bus.receive(data, now))
+        self.replies.extend(self.core.receive(data, now))
         self.replies.sort(key=lambda r: r[0])
-        self._command_if_changed()
 
     def send_due(self, now: float) -> None:
         while self.replies and self.replies[0][0] <= now:
@@ -311,47 +221,8 @@ class _Rig:
             except OSError:
                 pass  # nobody listening: the bytes are lost, as on a real bus
 
-    def truth(self) -> RigTruth:
-        yaw, pitch = self.twin.hub_angles()
-        return RigTruth(
-            t=self.t0 + self.twin.sim_time, yaw=yaw, pitch=pitch, q=tuple(float(x) for x in self.twin.read().position),
-            torque=tuple(bool(x) for x in self.bus.torque()), temperature=tuple(float(x) for x in self.temps),
-            goal_ticks=tuple(int(x) for x in self.bus.goal_ticks()), stats=dict(self.bus.stats),
-        )
-
-    def inject(self, faults: dict) -> None:
-        bus = self.bus
-        for key, value in faults.items():
-            if key == "drop":
-                bus.faults = replace(bus.faults, drop=float(value))
-            elif key == "corrupt":
-                bus.faults = replace(bus.faults, corrupt=float(value))
-            elif key == "usb_latency_ms":  # not a fault: the USB adapter's time per reply
-                bus.faults = replace(bus.faults, usb_latency_ms=float(value))
-            elif key == "heat":
-                i, c = value
-                self.temps[int(i)] = float(c)
-            elif key == "silent":
-                now = time.monotonic()
-                bus.silence = Silence(now, now + float(value))
-            elif key == "voltage":
-                for s in bus.servos:
-                    s.set("present_voltage", ax18.v_to_voltage_raw(float(value)))
-            elif key == "block":  # a blocked joint: servo index `value` locked to its parent link where it is, until reset
-                tw, j = self.twin, self.twin._joints[int(value)]
-                parent = pybullet.getJointInfo(tw._body, j, physicsClientId=tw._cid)[16]
-                at = (pybullet.getLinkState(tw._body, parent, physicsClientId=tw._cid)[:2] if parent >= 0
-                      else pybullet.getBasePositionAndOrientation(tw._body, physicsClientId=tw._cid))
-                rel = pybullet.multiplyTransforms(*pybullet.invertTransform(*at), *pybullet.getLinkState(tw._body, j, physicsClientId=tw._cid)[:2])
-                pybullet.createConstraint(tw._body, parent, tw._body, j, pybullet.JOINT_FIXED, [0, 0, 0], rel[0], [0, 0, 0], rel[1], physicsClientId=tw._cid)
-            else:
-                raise ValueError(f"unknown fault {key!r}: use drop, corrupt, heat, silent, voltage or block")
-        self._publish()
-
     def close(self) -> None:
-        for a in self.attachments:
-            a.close()
-        self.twin.close()
+        self.core.close()
         os.close(self.master)
         os.close(self.slave)
 
@@ -375,9 +246,9 @@ def _serve(
         while True:
             now = time.monotonic()
             rig.send_due(now)
-            if now >= rig.next_step_at():
-                rig.physics(now)
-            wake = min(rig.next_step_at(), rig.replies[0][0] if rig.replies else float("inf"))
+            if now >= rig.core.next_step_at():
+                rig.core.step(now)
+            wake = min(rig.core.next_step_at(), rig.replies[0][0] if rig.replies else float("inf"))
             wait = wake - time.monotonic() - SPIN_S
             readable, _, _ = select.select(fds, [], [], max(wait, 0.0))
             if rig.master in readable:
@@ -399,16 +270,16 @@ def _serve(
                     break
                 try:
                     if kind == "truth":
-                        conn.send(("ok", rig.truth()))
+                        conn.send(("ok", rig.core.truth()))
                     elif kind == "reset":
                         rig.replies.clear()
-                        rig.reset(args[0])
+                        rig.core.reset(args[0], time.monotonic())
                         conn.send(("ok", None))
                     elif kind == "inject":
-                        rig.inject(args[0])
+                        rig.core.inject(args[0], time.monotonic())
                         conn.send(("ok", None))
                     elif kind == "new_trial":
-                        rig.twin.new_trial()  # the new draw's torque scale applies to the bus's current registers
+                        rig.core.twin.new_trial()  # the new draw's torque scale applies to the bus's current registers
                         conn.send(("ok", None))
                     else:
                         conn.send(("error", f"unknown request {kind!r}"))

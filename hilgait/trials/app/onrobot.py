@@ -17,6 +17,7 @@ from pathlib import Path
 from typing import Any
 
 from hilgait.errors import UserError
+from hilgait.morphology import morphology
 from hilgait.optimizer import Optimizer
 from hilgait.sim_twin.faults import Faults, parse_faults
 from hilgait.sim_twin.physics import TwinPhysics, describe_physics
@@ -25,17 +26,19 @@ from hilgait.trials.app.live import live_view
 from hilgait.trials.app.physics_files import read_physics, reality_meta, session_physics, stored_reality, with_config_twin
 from hilgait.trials.app.prior import twin_prior
 from hilgait.trials.app.rigs import DRY_RUN_FAULTS, Rig, open_dry_run, open_hardware, open_twin
+from hilgait.trials.app.summary import best_lines, walk_counts
 from hilgait.trials.evaluation.predict import SpeedPredictor
 from hilgait.trials.evaluation.rig import RigEvaluator, SessionStopped
 from hilgait.trials.evaluation.view import SessionView
 from hilgait.trials.session.config import Config, load_config, parse_config
-from hilgait.trials.session.journal import JOURNAL, Journal
+from hilgait.trials.session.journal import JOURNAL, Journal, check_new_folder
 from hilgait.trials.session.loop import PRIOR, TrialError, run_session
-from hilgait.trials.session.rewalk import model_best, rewalk_summary
+from hilgait.trials.session.rewalk import session_best
 from hilgait.trials.session.settings import SessionSettings, on_robot_defaults
 from hilgait.trials.session.warmstart import with_seeds
 
 RigOpener = Callable[[Config], contextlib.AbstractContextManager[Rig]]
+CLOCK, SIMULATED, WALL = "clock", "simulated", "wall"  # the journal meta of a dry run: which clock it runs on (it resumes on the same)
 DRY_RUN_DEFAULTS = on_robot_defaults().with_values(pop=6, gens=2, periods=4, warmup_periods=1)  # a few minutes
 
 
@@ -63,7 +66,7 @@ def run_rig_session(journal: Journal, rig: Rig, cfg: Config, live: bool = True, 
     """Evolve on the rig (or a dry run) until done; every trial journaled; raises ``SessionStopped`` to pause it."""
     s = journal.settings
     valid, _ = journal.count_trials()
-    where = "dry run (virtual rig)" if rig.handle is not None else f"on the {s.robot}"
+    where = f"dry run (virtual rig, {'simulated' if rig.simulated else 'real'} time)" if rig.handle is not None else f"on the {s.robot}"
     view = SessionView(
         title=f"hilgait: {s.morphology}, {s.optimizer}, pop {s.pop} x {s.gens}, {where}",
         generations=s.gens, joint_names=rig.robot.morphology.joint_names, remaining_trials=max(0, s.pop * s.gens - valid),
@@ -71,7 +74,8 @@ def run_rig_session(journal: Journal, rig: Rig, cfg: Config, live: bool = True, 
     )
     commands = commands if commands is not None else queue.Queue()
     # the twin's prediction of every trial's speed, in a worker process beside the rig (not for a session on the twin itself)
-    predictor = SpeedPredictor(s.morphology, s.trial_config(), session_twin_physics(s)) if s.robot != "twin" else None
+    # (on simulated time every prediction is waited for: the journal must not depend on the host's load)
+    predictor = SpeedPredictor(s.morphology, s.trial_config(), session_twin_physics(s), wait_s=None if rig.simulated else 10.0) if s.robot != "twin" else None
     evaluator = RigEvaluator(
         rig.robot, rig.odometer, journal, s.trial_config(), cfg.safety, move_s=s.move_s, reference_every=s.reference_every,
         reevaluate_elite=s.reevaluate_elite, view=view, commands=commands, prepare=rig.prepare, predictor=predictor,
@@ -99,10 +103,12 @@ def session_twin_physics(s: SessionSettings) -> TwinPhysics:
 
 def opener_for(
     cfg: Config, port: str | None = None, dry_run: Faults | None = None, calibration_text: str | None = None, reality: TwinPhysics | None = None,
+    realtime: bool = False,
 ) -> RigOpener:
-    """How to open the rig a session runs on: a dry run's virtual rig (on its ``reality`` physics), the twin (the session's), or the hardware."""
+    """How to open the rig a session runs on: a dry run's virtual rig (on its ``reality`` physics; in process on simulated time,
+    or ``realtime``, the rig process on ptys), the twin (the session's), or the hardware."""
     if dry_run is not None:
-        return lambda c: open_dry_run(c.session.morphology, dry_run, c.safety, reality=reality or TwinPhysics())
+        return lambda c: open_dry_run(c.session.morphology, dry_run, c.safety, reality=reality or TwinPhysics(), realtime=realtime)
     if cfg.session.robot == "twin":
         return lambda c: open_twin(c.session.morphology, physics=session_physics(c.session))
     return lambda c: open_hardware(c, port, calibration_text)
@@ -127,7 +133,7 @@ def new_session(
     cfg = Config(cfg.rig, cfg.safety, _designed(with_seeds(cfg.session), design), cfg.twin)
     s = cfg.session
     folder = out or Path("logs") / f"{time.strftime('%Y%m%d-%H%M%S')}-{s.robot}-{s.morphology}-{s.optimizer}-s{s.seed}"
-    _refuse_existing(folder)
+    check_new_folder(folder)
     return run(folder, cfg, opener_for(cfg, port, calibration_text=cal_text), live, create=lambda: start_session(folder, cfg, cal_text))
 
 
@@ -138,7 +144,9 @@ def resume(folder: Path, port: str | None, live: bool) -> int:
         dry = journal.meta("dry_run")
         cal_text = journal.meta("calibration") or None
         reality = stored_reality(journal)
-    opener = opener_for(cfg, port, Faults.from_dict(dry) if dry is not None else None, cal_text, reality)
+        clock = journal.meta(CLOCK)
+    # A dry run resumes on the path it started on (journals from before the simulated path were real time).
+    opener = opener_for(cfg, port, Faults.from_dict(dry) if dry is not None else None, cal_text, reality, realtime=clock != SIMULATED)
     return run(folder, cfg, opener, live, create=None)
 
 
@@ -148,12 +156,13 @@ def _designed(s: SessionSettings, design: Design | None) -> SessionSettings:
 
 def dry_run(
     config: Path | None, given: dict[str, Any], faults_text: str, out: Path | None, live: bool, design: Design | None = None,
-    twin: Path | None = None, reality: Path | None = None,
+    twin: Path | None = None, reality: Path | None = None, realtime: bool = False,
 ) -> int:
     """``hilgait dry-run``: a short session through the real driver, reader, tracker, filter and runner, on the virtual rig.
 
     ``reality``: the virtual rig's physics file (stored in the journal, so a resumed dry run faces the same rig);
-    ``twin``: the session's twin (its predictions and a bo prior), as ``[twin] file`` in the config.
+    ``twin``: the session's twin (its predictions and a bo prior), as ``[twin] file`` in the config;
+    ``realtime``: the rig process on ptys in wall time instead of the in-process rig on simulated time (journaled as ``clock``).
     """
     faults = parse_faults(faults_text, DRY_RUN_FAULTS)
     rig_physics = read_physics(reality, "--reality", "reality") if reality is not None else None
@@ -163,12 +172,13 @@ def dry_run(
     cfg = Config(cfg.rig, cfg.safety, _designed(with_seeds(cfg.session), design), cfg.twin)
     s = cfg.session
     folder = out or Path("logs") / f"{time.strftime('%Y%m%d-%H%M%S')}-dryrun-{s.morphology}"
-    _refuse_existing(folder)
-    print(f"dry run: {s.describe()}, {s.periods} scored periods a trial, faults: {faults_text or 'none'}"
+    check_new_folder(folder)
+    print(f"dry run: {s.describe()}, {s.periods} scored periods a trial, faults: {faults_text or 'none'}, "
+          + ("real time (the rig process on ptys)" if realtime else "simulated time")
           + (f", reality: {describe_physics(rig_physics)}" if rig_physics is not None else ""))
     return run(
-        folder, cfg, opener_for(cfg, dry_run=faults, reality=rig_physics), live,
-        create=lambda: start_session(folder, cfg, dry_run=faults.to_dict(), **reality_meta(rig_physics)),
+        folder, cfg, opener_for(cfg, dry_run=faults, reality=rig_physics, realtime=realtime), live,
+        create=lambda: start_session(folder, cfg, dry_run=faults.to_dict(), **{CLOCK: WALL if realtime else SIMULATED}, **reality_meta(rig_physics)),
     )
 
 
@@ -187,38 +197,21 @@ def run(folder: Path, cfg: Config, opener: RigOpener, live: bool, create: Callab
                     _export_quietly(journal)  # the CSVs and best.json as far as the session got; the error goes on
                     raise
                 export_session(journal)
-                best = journal.best()
-                valid, invalid = journal.count_trials()
-                rewalked = rewalk_summary(journal)
+                best = session_best(journal, opt)
+                counts = walk_counts(journal.trial_rows(), journal.checks())
+                morph = morphology(journal.settings.morphology)
     except (SessionStopped, TrialError) as exc:
         raise UserError(str(exc), f"session kept in {folder}: continue with  hilgait evolve --resume {folder}") from None
     except KeyboardInterrupt:
         if (folder / JOURNAL).exists():
             print(f"interrupted, torque off; continue with  hilgait evolve --resume {folder}")
         raise
-    print(f"stopped: {'; '.join(opt.stop())}; {valid} valid and {invalid} invalid trials")
+    print(f"stopped: {'; '.join(opt.stop())}; {counts}")
     if best is not None:
-        print(
-            f"best single trial: fitness {best['fitness']:.2f} (distance {best['distance']:.3f} m, speed {best['speed']:.3f} m/s)"
-            f" at generation {best['generation']}"
-        )
-    top = model_best(opt)  # bo: not the luckiest trial
-    if top is not None:
-        print(top.describe())
-    for k, c in enumerate(rewalked):
-        label = "best gait (re-walked)" if k == 0 else "candidate"
-        print(
-            f"{label}: speed {c['speed_mean']:.3f} +/- {c['speed_std']:.3f} m/s, fitness {c['fitness_mean']:.2f} +/- {c['fitness_std']:.2f}"
-            f" over {c['walks']} walks"
-        )
+        print("\n".join(best_lines(best, morph)))
     print(f"session folder: {folder}")
     print(f"report: hilgait report {folder}")
     return 0
-
-
-def _refuse_existing(folder: Path) -> None:
-    if (folder / JOURNAL).exists():
-        raise UserError(f"{folder} already holds a session", f"continue it with  hilgait evolve --resume {folder}, or choose another --out")
 
 
 def _with_flags(cfg: Config, given: dict[str, Any], port: str | None) -> Config:

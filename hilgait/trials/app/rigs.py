@@ -4,10 +4,14 @@
 (joint map + calibrated zero offsets + safety policy), the hub encoder and/or
 the camera tracker, fused by the Kalman filter. ``open_dry_run`` builds the
 very same driver, reader, tracker and filter against virtual hardware, all
-driven by one twin in real time: the virtual AX-18 bus and the virtual
-encoder in the rig process, the synthetic camera rendered here from the rig's
-ground truth at 30 fps. Both are context managers that close everything,
-whatever happens inside.
+driven by one twin: by default in this process on simulated time (``SimRig``:
+the bus through an in-process loopback port, the encoder's lines through an
+in-process cable, a camera frame rendered and tracked at each of its frame
+times; deterministic at any host load, faster than real time), or with
+``realtime=True`` in real time (the rig process serving the bus and the
+encoder on ptys, the synthetic camera rendered here from the rig's ground
+truth at 30 fps by a thread). Both are context managers that close
+everything, whatever happens inside.
 """
 
 from __future__ import annotations
@@ -34,6 +38,7 @@ from hilgait.sim_twin.faults import Faults
 from hilgait.sim_twin.odometry_trial import synthetic_calibration
 from hilgait.sim_twin.physics import TwinPhysics, is_varying
 from hilgait.sim_twin.rehearsal import ENCODER_COUNTS_PER_LAP, encoder_spec
+from hilgait.sim_twin.simrig import SimRig
 from hilgait.sim_twin.synthetic_camera import SyntheticCamera
 from hilgait.sim_twin.twin import TwinRobot
 from hilgait.sim_twin.virtual_rig import RigHandle, start_rig
@@ -54,11 +59,12 @@ class Rig:
     robot: RigRobot
     odometer: Odometer
     truth: Odometer | None = None  # the twin's ground truth, in a dry run
-    handle: RigHandle | None = None  # the virtual rig process, in a dry run (for fault injection)
+    handle: RigHandle | SimRig | None = None  # the virtual rig (its process, or in process), in a dry run (for fault injection)
     # Before each trial, with the gait's start pose: the twin rebuilds its world there, so every
     # trial (and every resumed session) is repeatable; real robots move there instead (None); a dry
     # run on a varying reality starts the rig's next trial (its next draw) and moves there too.
     prepare: Callable[[np.ndarray], None] | None = None
+    simulated: bool = False  # on simulated time (the twin, a dry run in process): nothing waits on the wall clock
 
 
 def calibrated_joint_map(jmap: JointMap, offsets_rad: tuple[float, ...]) -> JointMap:
@@ -77,7 +83,7 @@ def open_twin(morphology_name: str, gui: bool = False, physics: TwinPhysics = Tw
     """The PyBullet twin (with ``physics``: the session's twin) behind the same runner: simulated time, ground-truth odometry."""
     twin = TwinRobot(morphology(morphology_name), physics, gui=gui)
     try:
-        yield Rig(robot=twin, odometer=twin.odometer, truth=twin.odometer, prepare=twin.reset)
+        yield Rig(robot=twin, odometer=twin.odometer, truth=twin.odometer, prepare=twin.reset, simulated=True)
     finally:
         twin.close()
 
@@ -135,11 +141,38 @@ def _camera_feed(source: str, cal: Calibration) -> Iterator[CameraFeed]:
 @contextlib.contextmanager
 def open_dry_run(
     morphology_name: str, faults: Faults = DRY_RUN_FAULTS, policy: SafetyPolicy = SafetyPolicy(), camera: bool = True, reality: TwinPhysics = TwinPhysics(),
+    realtime: bool = False,
 ) -> Iterator[Rig]:
     """The hardware path against the twin: real SDK, reader, tracker and filter; virtual servos, encoder and camera.
 
     ``reality``: the virtual rig's own physics (``--reality FILE``), whatever twin the session's optimizer uses.
+    ``realtime``: the rig process on ptys in wall time, instead of the in-process rig on simulated time.
     """
+    if realtime:
+        with _realtime_dry_run(morphology_name, faults, policy, camera, reality) as rig:
+            yield rig
+        return
+    morph = morphology(morphology_name)
+    with contextlib.ExitStack() as stack:
+        sim = stack.enter_context(SimRig(morph.name, faults, reality))
+        encoder = stack.enter_context(
+            HubEncoder(sim.encoder.port, ENCODER_COUNTS_PER_LAP, morph.hub_radius, clock=sim.clock, opener=sim.encoder.opener)
+        )
+        feed = None
+        if camera:
+            cam_cal, marker_cal = synthetic_calibration()
+            feed = CameraFeed(MarkerTracker(cam_cal, marker_cal), sim.frames(faults.lost_frames, faults.seed), morph.hub_radius, clock=sim.clock)
+            sim.every_frame(feed.step)  # the camera loop, in lockstep with the frames: no thread
+        robot = DynamixelRobot(sim.port, morph, safety=policy, clock=sim.clock)
+        next_trial = (lambda q0: sim.new_trial()) if is_varying(reality) else None
+        yield Rig(
+            robot=robot, odometer=FusedOdometer(encoder=encoder, camera=feed, clock=sim.clock), truth=sim.odometer(), handle=sim, prepare=next_trial,
+            simulated=True,
+        )
+
+
+@contextlib.contextmanager
+def _realtime_dry_run(morphology_name: str, faults: Faults, policy: SafetyPolicy, camera: bool, reality: TwinPhysics) -> Iterator[Rig]:
     morph = morphology(morphology_name)
     with contextlib.ExitStack() as stack:
         handle = stack.enter_context(

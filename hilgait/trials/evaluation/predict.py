@@ -8,6 +8,9 @@ trial ~17 s), so the journal row gets ``extra["predicted_speed"]`` (m/s) at no
 cost to the rig's tick. A prediction not ready within ``wait_s`` after the
 trial, or one that failed, is left out of the row (``predicted_speed`` absent,
 ``prediction_error`` says why): the rig never waits on the twin for long.
+On simulated time (a dry run in process) ``wait_s=None`` waits for every
+prediction, as a quiet host would have it in time: the journal does not
+depend on the host's load.
 """
 
 from __future__ import annotations
@@ -55,7 +58,7 @@ def _lower_priority() -> None:
 class SpeedPredictor:
     """``submit(genome)`` returns a future of the twin's speed; ``speed(future)`` its value, or None with the reason."""
 
-    def __init__(self, morphology_name: str, config: TrialConfig, physics: TwinPhysics = TwinPhysics(), wait_s: float = 10.0) -> None:
+    def __init__(self, morphology_name: str, config: TrialConfig, physics: TwinPhysics = TwinPhysics(), wait_s: float | None = 10.0) -> None:
         self.morphology_name, self.config, self.physics, self.wait_s = morphology_name, config, physics, wait_s
         self._pool = concurrent.futures.ProcessPoolExecutor(1, mp_context=multiprocessing.get_context("spawn"), initializer=_lower_priority)
 

@@ -74,7 +74,6 @@ class RigEvaluator:
         commands: queue.Queue[str] | None = None,
         rest_poll_s: float = 5.0,
         bus_wait_s: float = 10.0,
-        sleep: Callable[[float], None] = time.sleep,
         prepare: Callable[[np.ndarray], None] | None = None,
         predictor: SpeedPredictor | None = None,
     ) -> None:
@@ -86,7 +85,8 @@ class RigEvaluator:
         self.reevaluate_elite = reevaluate_elite
         self.view = view or SessionView(joint_names=robot.morphology.joint_names)
         self._plan: object = None  # the bus plan last shown
-        self.rest_poll_s, self.bus_wait_s, self._sleep = rest_poll_s, bus_wait_s, sleep
+        self.rest_poll_s, self.bus_wait_s = rest_poll_s, bus_wait_s
+        self.clock = robot.clock  # rests and bus waits on the robot's clock: the wall on the rig, simulated time in a dry run in process
         self.generation = 0
         self.prepare = prepare
         self.predictor = predictor
@@ -247,16 +247,19 @@ class RigEvaluator:
             self.view.event("paused by the operator (torque off): press r to resume" if paused else "resumed by the operator")
             self.runner.paused = paused
 
+    def _sleep(self, seconds: float) -> None:
+        self.clock.sleep_until(self.clock.now() + seconds)
+
     def _telemetry(self) -> Telemetry | None:
         if not isinstance(self.robot, Telemetered):
             return None
         read = self.robot.telemetry
-        deadline = time.monotonic() + self.bus_wait_s
+        deadline = self.clock.now() + self.bus_wait_s
         while True:
             try:
                 return read()
             except RobotError as exc:  # the bus, or a servo fault other than heat and voltage
-                if time.monotonic() > deadline:
+                if self.clock.now() > deadline:
                     raise SessionStopped(f"bus lost for {self.bus_wait_s:.0f} s ({exc}); check the cable and power, then --resume") from None
                 self.view.faults.append(f"between trials: {exc}")
                 self._sleep(0.5)

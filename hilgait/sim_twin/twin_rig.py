@@ -1,0 +1,187 @@
+"""``TwinRig``: the twin behind a virtual AX-18 bus (physics, bus registers, thermal model, attached sensors), stepped by whoever owns time.
+
+It has no time of its own and no I/O: ``step(now)`` advances physics to
+``now`` (one 240 Hz step when called at ``next_step_at()``), ``receive(data, now)``
+is the bus's side of the wire. The virtual rig process (``virtual_rig``) calls
+them on the wall clock and serves the bus on a pty; the in-process rig
+(``simrig``) is a ``Stepper`` of a ``SimClock`` and serves it through a
+``LoopbackPort``. Either way the same code decides what the servos report.
+
+After a ``reset`` the robot is held still (physics paused, servos cooling, sensors
+streaming) until a servo's torque comes on, as a person holds the robot while the
+driver starts: limp legs would fold in 30 ms. Attachments (``RigAttachment``)
+get ``on_tick(t, yaw, pitch)`` after every step, ``t`` on the owner's clock.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass, replace
+from typing import Protocol, runtime_checkable
+
+import numpy as np
+
+from hilgait.morphology import AX18_MAX_SPEED_RAD_S, AX18_STALL_TORQUE_NM, morphology
+from hilgait.robot import ax18
+from hilgait.robot.jointmap import JointMap
+from hilgait.sim_twin.faults import Faults
+from hilgait.sim_twin.physics import TwinPhysics
+from hilgait.sim_twin.twin import PHYSICS_HZ, TwinRobot, pybullet  # pybullet imported quietly there
+from hilgait.sim_twin.virtual_bus import Silence, VirtualBus, thermal_step
+
+CATCH_UP_S = 0.25  # a step this far behind (a long pause on the wall clock) skips ahead rather than races
+
+
+@runtime_checkable
+class RigAttachment(Protocol):
+    """A virtual device driven by the twin after every physics step."""
+
+    def on_tick(self, t: float, yaw: float, pitch: float) -> None: ...
+
+    def close(self) -> None: ...
+
+
+@dataclass(frozen=True)
+class RigTruth:
+    t: float  # the owner's clock at the physics step (time.monotonic() in the rig process, simulated time in process)
+    yaw: float  # rad, unwrapped hub angle
+    pitch: float  # rad
+    q: tuple[float, ...]  # rad, joint angles in the morphology's order
+    torque: tuple[bool, ...]  # torque enable register per servo
+    temperature: tuple[float, ...]  # C, the thermal model per servo
+    goal_ticks: tuple[int, ...]
+    stats: dict[str, int]  # bus counters: packets, replies, dropped, corrupted, checksum_errors
+
+
+class TwinRig:
+    """Twin, virtual bus, thermal model and attachments; ``now`` is always the owner's clock."""
+
+    def __init__(
+        self, morph_name: str, jmap: JointMap, faults: Faults, wire_time: bool, attachments: Sequence[RigAttachment], q0: Sequence[float] | None,
+        now: float, physics: TwinPhysics = TwinPhysics(),
+    ) -> None:
+        self.morph = morphology(morph_name)
+        self.jmap = jmap
+        self.twin = TwinRobot(self.morph, physics)
+        self.bus = VirtualBus(jmap.ids, faults, wire_time)
+        self.temps = np.array([float(s.get("present_temperature")) for s in self.bus.servos])
+        self.attachments = list(attachments)
+        self._last: bytes | None = None
+        self.reset(q0, now)
+        if faults.silent is not None:
+            at, duration = faults.silent
+            self.bus.silence = Silence(self.t0 + at, self.t0 + at + duration)
+
+    def reset(self, q0: Sequence[float] | None, now: float) -> None:
+        """Rebuild the world in pose q0, held still until a servo's torque comes on; every torque off, goals at present."""
+        self.twin.reset(None if q0 is None else np.asarray(q0, dtype=float))
+        self.held = True
+        self.t0 = now
+        self._publish()
+        for s, p in zip(self.bus.servos, self._present_ticks()):
+            s.set("torque_enable", 0)
+            s.set("goal_position", int(p))
+        self._command()
+
+    def _present_ticks(self) -> np.ndarray:
+        return self.jmap.to_ticks(self.twin.read().position, clamp=False)
+
+    def _registers(self) -> tuple:
+        bus = self.bus
+        speed = np.array([s.get("moving_speed") & 0x3FF for s in bus.servos]) * ax18.SPEED_UNIT_RAD_S
+        vmax = np.where(speed > 0, np.minimum(speed, AX18_MAX_SPEED_RAD_S), AX18_MAX_SPEED_RAD_S)
+        return bus.goal_ticks(), bus.torque(), bus.torque_limit(), vmax
+
+    def _signature(self) -> bytes:
+        """The raw bytes of every register ``_command`` reads (max torque 14-15, torque enable 24, goal, speed, torque limit 30-35)."""
+        return b"".join(bytes(t[14:16]) + bytes(t[24:25]) + bytes(t[30:36]) for t in (s.table for s in self.bus.servos))
+
+    def _command(self) -> None:
+        """Bus registers -> the twin's servos: goal, torque enable, torque limit and speed cap."""
+        goal, torque, limit, vmax = self._registers()
+        self._last = self._signature()
+        self.twin.command(self.jmap.to_rad(goal), enabled=torque, torque_limit=limit * AX18_STALL_TORQUE_NM, speed_limit=vmax)
+
+    def _command_if_changed(self) -> None:
+        if self._signature() != self._last:
+            self._command()
+
+    def _publish(self) -> None:
+        """Twin state -> present registers."""
+        state = self.twin.read()
+        sign = self.jmap.servo_sign()
+        self.bus.set_present(
+            self._present_ticks(), ax18.rad_s_to_speed_raw(sign * state.velocity), ax18.nm_to_load_raw(sign * state.effort), self.temps,
+        )
+        self._command_if_changed()  # an overheat shutdown turns a servo's torque off
+
+    def next_step_at(self) -> float:
+        return self.t0 + self.twin.sim_time + 1.0 / PHYSICS_HZ
+
+    def step(self, now: float) -> None:
+        """Physics up to ``now`` (held: only cooling), the present registers, then every attachment's ``on_tick``."""
+        if self.held and not self.bus.torque().any():
+            idle = now - self.t0 - self.twin.sim_time  # since the last call
+            self.t0 = now - self.twin.sim_time
+            self.temps = thermal_step(self.temps, np.zeros_like(self.temps), idle)  # held servos cool
+        else:
+            self.held = False
+            before = self.twin.sim_time
+            if now - self.t0 - before > CATCH_UP_S:
+                self.t0 = now - before - 1.0 / PHYSICS_HZ
+            self.twin.step_until(now - self.t0)
+            dt = self.twin.sim_time - before
+            self.temps = thermal_step(self.temps, np.abs(self.twin.read().effort), dt, self.bus.torque())  # torque off: it only cools
+        self._publish()
+        yaw, pitch = self.twin.hub_angles()
+        for a in self.attachments:  # a held robot is still: its sensors go on streaming
+            a.on_tick(now, yaw, pitch)
+
+    def receive(self, data: bytes, now: float) -> list[tuple[float, bytes]]:
+        """The host's bytes at ``now`` -> the bus's replies ``[(due, bytes)]``; new goals and enables reach the twin at once."""
+        replies = self.bus.receive(data, now)
+        self._command_if_changed()
+        return replies
+
+    def truth(self) -> RigTruth:
+        yaw, pitch = self.twin.hub_angles()
+        return RigTruth(
+            t=self.t0 + self.twin.sim_time, yaw=yaw, pitch=pitch, q=tuple(float(x) for x in self.twin.read().position),
+            torque=tuple(bool(x) for x in self.bus.torque()), temperature=tuple(float(x) for x in self.temps),
+            goal_ticks=tuple(int(x) for x in self.bus.goal_ticks()), stats=dict(self.bus.stats),
+        )
+
+    def inject(self, faults: dict, now: float) -> None:
+        """Change faults now: ``drop``, ``corrupt`` (fractions), ``usb_latency_ms``, ``heat=(servo index, C)``, ``silent=seconds``,
+        ``voltage=V``, ``block=servo index`` (that joint cannot move until ``reset``)."""
+        bus = self.bus
+        for key, value in faults.items():
+            if key == "drop":
+                bus.faults = replace(bus.faults, drop=float(value))
+            elif key == "corrupt":
+                bus.faults = replace(bus.faults, corrupt=float(value))
+            elif key == "usb_latency_ms":  # not a fault: the USB adapter's time per reply
+                bus.faults = replace(bus.faults, usb_latency_ms=float(value))
+            elif key == "heat":
+                i, c = value
+                self.temps[int(i)] = float(c)
+            elif key == "silent":
+                bus.silence = Silence(now, now + float(value))
+            elif key == "voltage":
+                for s in bus.servos:
+                    s.set("present_voltage", ax18.v_to_voltage_raw(float(value)))
+            elif key == "block":  # a blocked joint: servo index `value` locked to its parent link where it is, until reset
+                tw, j = self.twin, self.twin._joints[int(value)]
+                parent = pybullet.getJointInfo(tw._body, j, physicsClientId=tw._cid)[16]
+                at = (pybullet.getLinkState(tw._body, parent, physicsClientId=tw._cid)[:2] if parent >= 0
+                      else pybullet.getBasePositionAndOrientation(tw._body, physicsClientId=tw._cid))
+                rel = pybullet.multiplyTransforms(*pybullet.invertTransform(*at), *pybullet.getLinkState(tw._body, j, physicsClientId=tw._cid)[:2])
+                pybullet.createConstraint(tw._body, parent, tw._body, j, pybullet.JOINT_FIXED, [0, 0, 0], rel[0], [0, 0, 0], rel[1], physicsClientId=tw._cid)
+            else:
+                raise ValueError(f"unknown fault {key!r}: use drop, corrupt, usb_latency_ms, heat, silent, voltage or block")
+        self._publish()
+
+    def close(self) -> None:
+        for a in self.attachments:
+            a.close()
+        self.twin.close()
