@@ -13,14 +13,13 @@ from hilgait.cli import main
 from hilgait.errors import UserError
 from hilgait.gait.genome import genes, genome_length
 from hilgait.morphology import morphology
-from hilgait.trials.app.compare import (
+from hilgait.trials.app.compare import compare, run_compare
+from hilgait.trials.app.compare.stats import (
     bootstrap_ci,
     bootstrap_difference_ci,
-    compare,
     pooled_std,
     rank_test,
     rewalks_for_difference,
-    run_compare,
     smallest_p,
     walks_needed,
 )
