@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import json
+
 from collections.abc import Iterator, Sequence
 from pathlib import Path
 
@@ -56,9 +58,14 @@ def test_bo_on_the_twin_with_a_twin_prior(tmp_path: Path, capsys: pytest.Capture
         top = model_best(last_optimizer(journal))
         _, summary = write_report(journal)
     printed = capsys.readouterr().out
-    assert top is not None and "best fitness" in printed  # the best single trial, and beside it the posterior-mean best
-    assert f"best by the GP posterior mean: fitness {top.mean:.2f} expected, learned trial noise std {top.noise_std:.2f}" in printed
-    assert "best single trial" in summary and top.describe() in summary
+    assert top is not None
+    best_line = f"session's best (GP posterior mean): fitness {top.mean:.2f} expected; "  # one best: the model's, not the luckiest trial
+    play = f"walk it: hilgait play --morphology nofoot --genome {','.join(f'{g:.4f}' for g in top.genome)}"
+    assert best_line in printed and play in printed
+    assert best_line in summary and play in summary  # the report says the same
+    best = json.loads((out / "best.json").read_text())
+    assert best["rule"] == "GP posterior mean" and best["genome"] == list(top.genome) and best["fitness"] == pytest.approx(top.mean, rel=1e-9)
+    assert best["play"].endswith(play.split("walk it: ")[1]) and "fitness" in best["best_single_trial"]
 
 
 def test_bo_refuses_an_impossible_budget_and_writes_nothing(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:

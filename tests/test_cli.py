@@ -38,8 +38,10 @@ def test_report_draws_report_png_and_prints_the_summary(session: Path, capsys) -
     with Journal.open(session) as journal:
         best = journal.best()
     assert best is not None
-    at = next(i for i, line in enumerate(lines) if line.startswith("best") and f"fitness {best['fitness']:.2f}, {best['distance']:.3f} m" in line)
+    at = next(i for i, line in enumerate(lines) if line.startswith("session's best (best single trial)") and f"fitness {best['fitness']:.2f};" in line)
+    assert f"1 walk: {best['speed']:.3f} m/s" in lines[at]  # its evidence: a GA session walks a genome once
     assert "touch_down_x" in lines[at + 1] and "ankle_extension_offset" in lines[at + 1]  # the best gait in Table 1's units
+    assert lines[at + 2].strip().startswith("walk it: hilgait play --morphology active --genome ")
     assert lines[-1] == f"report: {session / 'report.png'}"
     assert (session / "report.png").read_bytes()[:4] == b"\x89PNG"
     with open(session / "evaluations.csv") as fh:

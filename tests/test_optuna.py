@@ -245,7 +245,7 @@ def test_evolve_on_the_twin_with_optuna_then_resume_and_report(tmp_path: Path, c
     argv = ["evolve", "--robot", "twin", "--morphology", "nofoot", "--optimizer", "optuna-tpe", "--pop", "4", "--gens", "3",
             "--periods", "1", "--warmup", "0", "--workers", "1", "--out", str(out)]
     assert main(argv) == 0
-    assert "best fitness" in capsys.readouterr().out
+    assert "session's best (best single trial): fitness " in capsys.readouterr().out
     with Journal.open(out) as journal:
         assert journal.count_trials() == (12, 0)
         state = journal.last_state()

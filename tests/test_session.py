@@ -213,7 +213,7 @@ def test_operator_actions_never_count_as_attempts_and_host_overruns_are_capped(t
 def test_an_on_robot_session_ends_by_rewalking_its_top_candidates(tmp_path, capsys):
     """On the twin through the rig path (simulated time): 2 candidates x 2 walks, journaled as checks, reported as mean +/- std."""
     from hilgait.cli import main
-    from hilgait.trials.session.rewalk import REWALK, rewalk_summary
+    from hilgait.trials.session.rewalk import REWALK, rewalk_summary, walks_by_genome
 
     config = tmp_path / "twin.toml"
     config.write_text('[rig]\nrobot = "twin"\nmorphology = "nofoot"\n[session]\noptimizer = "random"\npop = 4\ngens = 2\nperiods = 1\nwarmup_periods = 0\n'
@@ -221,11 +221,13 @@ def test_an_on_robot_session_ends_by_rewalking_its_top_candidates(tmp_path, caps
     out = tmp_path / "s"
     assert main(["evolve", "--config", str(config), "--no-live", "--out", str(out)]) == 0
     printed = capsys.readouterr().out
-    assert "best gait (re-walked): speed" in printed and "over 2 walks" in printed
+    best_line = next(line for line in printed.splitlines() if line.startswith("session's best (best re-walked mean): fitness "))
     with Journal.open(out) as journal:
         rewalks = journal.checks(REWALK)
         summary = rewalk_summary(journal)
+        evidence = walks_by_genome(journal)[tuple(summary[0]["genome"])]
         top = sorted(journal.trial_rows(), key=lambda r: -r["fitness"])[0]
+    assert len(evidence) >= 3 and f"{len(evidence)} walks: " in best_line  # its trial, elite checks and 2 re-walks: the evidence for the one best
     assert len(rewalks) == 4 and all(c["valid"] for c in rewalks)
     assert [c["walks"] for c in summary] == [2, 2]
     assert summary[0]["fitness_mean"] >= summary[1]["fitness_mean"]

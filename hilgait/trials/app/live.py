@@ -33,7 +33,7 @@ def render(view: SessionView) -> Panel:
     head.add_row("generation", f"{view.generation + 1}/{view.generations}", "trial", f"{view.slot}", "status", view.status)
     head.add_row("phase", view.phase, "distance", f"{view.live_distance:6.2f} m", "speed", f"{view.live_speed:5.3f} m/s")
     eta = view.eta_s()
-    head.add_row("best fitness", _num(view.best_fitness, ".1f"), "best speed", _num(view.best_speed, ".3f", " m/s"), "ETA", "-" if eta != eta else _hms(eta))
+    head.add_row("best trial", _num(view.best_fitness, ".1f"), "fastest trial", _num(view.best_speed, ".3f", " m/s"), "ETA", "-" if eta != eta else _hms(eta))
     head.add_row("remaining", f"{view.remaining_trials} trials", "", "", "", "")
     temps = Table(title="servos", show_edge=False)
     for name in view.joint_names:

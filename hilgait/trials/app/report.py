@@ -16,19 +16,19 @@ from __future__ import annotations
 import csv
 import math
 import warnings
-from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 from scipy.stats import spearmanr
 
-from hilgait.gait.genome import decode, genes
-from hilgait.morphology import Morphology, morphology
+from hilgait.gait.genome import genes
+from hilgait.morphology import morphology
 from hilgait.trials.app.export import export_session
+from hilgait.trials.app.summary import best_lines, plural, walk_counts
 from hilgait.trials.session.journal import Journal
 from hilgait.trials.session.loop import last_optimizer
-from hilgait.trials.session.rewalk import model_best, rewalk_summary
+from hilgait.trials.session.rewalk import rewalk_summary, session_best
 
 
 def session_kind(journal: Journal) -> str:
@@ -84,6 +84,9 @@ def write_report(journal: Journal) -> tuple[Path | None, str]:
             b.plot([k["after_trial"] for k in ks], [k["speed"] for k in ks], marker, label=f"{kind} gait")
     if bad:
         b.plot([r["id"] for r in bad], [0.0] * len(bad), "x", color="red", label="invalid (re-run)")
+    bad_checks = [k for k in checks if not k["valid"]]
+    if bad_checks:
+        b.plot([k["after_trial"] for k in bad_checks], [0.0] * len(bad_checks), "+", color="darkred", label="invalid check or re-walk")
     b.set(title="speed per trial", xlabel="trial", ylabel="speed (m/s)")
     b.legend()
 
@@ -108,32 +111,36 @@ def write_report(journal: Journal) -> tuple[Path | None, str]:
     path = journal.folder / "report.png"
     fig.savefig(path)
 
-    valid, invalid = len(ok), len(bad)
+    lines = [f"{journal.folder}: {len(gens)}/{settings.gens} generations, {session_kind(journal)}, {walk_counts(rows, checks)}"]
+    every = [*rows, *checks]
+    host = sum(1 for r in every if not r["valid"] and r["invalid"] is not None and not r["invalid"].counts_as_attempt)
     reasons: dict[str, int] = {}
-    for r in bad:
-        key = r["invalid"].value if r["invalid"] is not None else "?"
-        reasons[key] = reasons.get(key, 0) + 1
-    host = sum(1 for r in bad if r["invalid"] is not None and not r["invalid"].counts_as_attempt)
-    lines = [f"{journal.folder}: {len(gens)}/{settings.gens} generations, {session_kind(journal)}, {valid} valid and {invalid} invalid trials"]
-    if rows:
-        rate = 100.0 * (invalid - host) / len(rows)
-        lines.append(f"invalid-trial rate {rate:.1f} % (not counting {host} operator actions and host overruns)")
+    for r in every:
+        if not r["valid"]:
+            key = r["invalid"].value if r["invalid"] is not None else "?"
+            reasons[key] = reasons.get(key, 0) + 1
+    invalid = sum(reasons.values())
+    rate = 100.0 * (invalid - host) / len(every)
+    lines.append(
+        f"invalid-walk rate {rate:.1f} % of {len(every)} walks, trials and checks (not counting {host} that say nothing about the gait:"
+        " the operator, the host, the bus, tracking or the battery)"
+    )
     if reasons:
-        lines.append("invalid trials: " + ", ".join(f"{n} {k}" for k, n in sorted(reasons.items())))
+        lines.append("invalid walks: " + ", ".join(f"{n} {k}" for k, n in sorted(reasons.items())))
     for r in failed:
         attempts = r["extra"].get("failed_attempts", "?")
         lines.append(f"failed genome: generation {r['generation']} slot {r['slot']}, {attempts} failed attempts, scored as standing ({r['fitness']:.2f})")
-    if best is not None:
-        lines.append(f"best single trial: fitness {best['fitness']:.2f}, {best['distance']:.3f} m at {best['speed']:.3f} m/s (generation {best['generation']})")
-        lines.append(genes_line(best["genome"], morph))
-    top = model_best(last_optimizer(journal)) if settings.optimizer == "bo" else None  # bo: not the luckiest trial
-    if top is not None:
-        lines.extend([top.describe(), genes_line(top.genome, morph)])
-    for k, c in enumerate(rewalk_summary(journal)):
-        label = "best gait, re-walked" if k == 0 else "candidate, re-walked"
+    chosen = session_best(journal, last_optimizer(journal))
+    if chosen is not None:
+        lines.extend(best_lines(chosen, morph))
+    if best is not None and (chosen is None or tuple(best["genome"]) != chosen.genome or chosen.rule != "best single trial"):
         lines.append(
-            f"{label}: {c['speed_mean']:.3f} +/- {c['speed_std']:.3f} m/s, fitness {c['fitness_mean']:.2f} +/- {c['fitness_std']:.2f} ({c['walks']} walks)"
+            f"best single trial (the luckiest walk): fitness {best['fitness']:.2f}, {best['distance']:.3f} m at {best['speed']:.3f} m/s"
+            f" (generation {best['generation']})"
         )
+    for k, c in enumerate(rewalk_summary(journal), start=1):
+        spread = f" +/- {c['speed_std']:.3f}" if c["walks"] > 1 else ""
+        lines.append(f"re-walked candidate {k}: {c['speed_mean']:.3f}{spread} m/s, fitness {c['fitness_mean']:.2f} ({plural(c['walks'], 'walk')})")
     refs = [k for k in checks if k["kind"] == "reference" and k["valid"]]
     if len(refs) >= 2:
         first, last = refs[0]["speed"], refs[-1]["speed"]
@@ -142,13 +149,6 @@ def write_report(journal: Journal) -> tuple[Path | None, str]:
         lines.extend(prediction_lines(predictions, write_predictions(journal.folder / "predictions.csv", predictions)))
     lines.append(f"report: {path}")
     return path, "\n".join(lines)
-
-
-def genes_line(genome: Sequence[float], morph: Morphology) -> str:
-    """A genome's parameters in Table 1's units, indented under its summary line."""
-    p = decode(genome, morph)
-    scale = {g.name: 1000 if g.unit == "mm" else (180 / math.pi if "deg" in g.unit else 100) for g in genes(morph)}
-    return "      " + ", ".join(f"{g.name} {getattr(p, g.name) * scale[g.name]:.0f} {g.unit}" for g in genes(morph))
 
 
 def predicted_rows(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:

@@ -9,6 +9,13 @@ estimate is a bo session's GP posterior mean at the walked genomes (it pools
 the neighbours' walks and knows the noise), else the mean fitness over each
 genome's walks so far. The candidates are fixed when the phase starts (stored
 in the journal's meta), so a resumed phase walks the same genomes.
+
+``session_best`` is the one rule for "the session's best", the gait to walk
+next, wherever a person reads it (summaries, ``report``, ``best.json``, the
+live view): a bo session's best GP posterior mean; for the others the
+candidate with the best re-walked mean once the re-walk phase has run, else
+the best single trial (the only estimate a GA or CMA-ES run has of a walked
+gait). Its evidence is every valid walk of that genome.
 """
 
 from __future__ import annotations
@@ -40,16 +47,62 @@ def walks_by_genome(journal: Journal) -> dict[tuple[float, ...], list[dict[str, 
 
 
 @dataclass(frozen=True)
+class SessionBest:
+    """The session's best gait by ``session_best``'s rule, with the evidence for it."""
+
+    genome: tuple[float, ...]
+    rule: str  # how it was chosen: "GP posterior mean", "best re-walked mean" or "best single trial"
+    expected_fitness: float  # what another walk should score by that rule
+    fitness: tuple[float, ...]  # every valid walk of the genome (population trials, elite checks, re-walks)
+    speed: tuple[float, ...]  # m/s, the same walks
+
+    def evidence(self) -> str:
+        """'3 walks: 0.554 +/- 0.012 m/s, fitness 135.1 +/- 2.0' (no spread for one walk)."""
+        n = len(self.speed)
+        if n == 0:
+            return "not walked"
+        if n == 1:
+            return f"1 walk: {self.speed[0]:.3f} m/s"
+        v, f = np.array(self.speed), np.array(self.fitness)
+        return f"{n} walks: {v.mean():.3f} +/- {v.std(ddof=1):.3f} m/s, fitness {f.mean():.2f} +/- {f.std(ddof=1):.2f}"
+
+    def play_line(self, morphology: str) -> str:
+        return f"hilgait play --morphology {morphology} --genome {','.join(f'{g:.4f}' for g in self.genome)}"
+
+    def to_json(self) -> dict[str, Any]:
+        """best.json's fields: ``fitness`` is what another walk should score, the walks it rests on beside it."""
+        return {
+            "genome": list(self.genome), "rule": self.rule, "fitness": self.expected_fitness, "walks": len(self.speed),
+            "walk_fitness": list(self.fitness), "walk_speed": list(self.speed),
+        }
+
+
+def session_best(journal: Journal, opt: Optimizer | None) -> SessionBest | None:
+    """The session's best by the one rule (module docstring); None before any valid trial."""
+    walks = walks_by_genome(journal)
+    top = model_best(opt)
+    if top is not None:
+        genome, rule, expected = top.genome, "GP posterior mean", top.mean
+    else:
+        rewalked = [c for c in rewalk_summary(journal) if c["walks"]]
+        single = journal.best()
+        if rewalked:
+            genome, rule, expected = tuple(float(x) for x in rewalked[0]["genome"]), "best re-walked mean", rewalked[0]["fitness_mean"]
+        elif single is not None:
+            genome, rule, expected = tuple(float(x) for x in single["genome"]), "best single trial", single["fitness"]
+        else:
+            return None
+    mine = walks.get(genome, [])
+    return SessionBest(genome, rule, float(expected), tuple(w["fitness"] for w in mine), tuple(w["speed"] for w in mine))
+
+
+@dataclass(frozen=True)
 class ModelBest:
     """A bo session's best gait by the model: the observed genome with the best GP posterior mean."""
 
     genome: tuple[float, ...]
     mean: float  # the posterior mean there (fitness units): the fitness expected of another walk
     noise_std: float  # the learned trial-to-trial noise (fitness units)
-
-    def describe(self) -> str:
-        """One line for the session's summary, beside its best single trial."""
-        return f"best by the GP posterior mean: fitness {self.mean:.2f} expected, learned trial noise std {self.noise_std:.2f}"
 
 
 def fitted_bo(opt: Optimizer | None) -> BayesOpt | None:

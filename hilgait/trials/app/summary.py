@@ -1,0 +1,48 @@
+"""What a person reads at the end of a session and in its report: walk counts, the session's best and its genes.
+
+One wording everywhere (the session summaries of ``evolve``, ``dry-run`` and
+on-robot runs, and ``hilgait report``), so the numbers a user compares are
+labelled the same way.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from typing import Any
+
+from hilgait.gait.genome import decode, genes
+from hilgait.morphology import Morphology
+from hilgait.trials.session.rewalk import SessionBest
+
+
+def plural(n: int, word: str) -> str:
+    """'1 walk', '3 walks'."""
+    return f"{n} {word}" if n == 1 else f"{n} {word}s"
+
+
+def walk_counts(rows: list[dict[str, Any]], checks: list[dict[str, Any]]) -> str:
+    """'24 valid and 2 invalid trials; 8 valid and 1 invalid checks and re-walks': every walk counts."""
+    valid = sum(1 for r in rows if r["valid"] and not r["failed"])
+    text = f"{valid} valid and {sum(1 for r in rows if not r['valid'])} invalid trials"
+    if checks:
+        ok = sum(1 for k in checks if k["valid"])
+        text += f"; {ok} valid and {len(checks) - ok} invalid checks and re-walks"
+    return text
+
+
+def best_lines(best: SessionBest, morph: Morphology) -> list[str]:
+    """The session's best as a person reads it: the rule and its estimate, the evidence, the genes, how to walk it."""
+    return [
+        f"session's best ({best.rule}): fitness {best.expected_fitness:.2f}{'' if best.rule == 'best single trial' else ' expected'};"
+        f" {best.evidence()}",
+        genes_line(best.genome, morph),
+        f"      walk it: {best.play_line(morph.name)}",
+    ]
+
+
+def genes_line(genome: Sequence[float], morph: Morphology) -> str:
+    """A genome's parameters in Table 1's units, indented under its summary line."""
+    p = decode(genome, morph)
+    scale = {g.name: 1000 if g.unit == "mm" else (180 / math.pi if "deg" in g.unit else 100) for g in genes(morph)}
+    return "      " + ", ".join(f"{g.name} {getattr(p, g.name) * scale[g.name]:.0f} {g.unit}" for g in genes(morph))
