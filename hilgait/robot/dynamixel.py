@@ -88,12 +88,12 @@ class AxPort(PortHandler):
 
 
 _RETRY = (COMM_RX_TIMEOUT, COMM_RX_CORRUPT)
-# What parsing a reply can raise inside dynamixel-sdk (4.1), which ``Bus._once`` takes for a corrupt reply: IndexError,
-# the one error indexing a list of bytes (ints 0..255: no TypeError, ValueError or struct.error) can raise. The SDK's
-# ``ping`` and ``read1/2/4ByteTxRx`` index a READ's data without checking the reply's length (a late PING status taken
-# for the model-number READ's reply raised it in a session: issue 21), so the Bus does not use them: it sends through
-# ``txRxPacket`` and checks each reply's shape itself. ``rxPacket`` and ``txRxPacket`` index only what they checked,
-# (tests/test_bad_replies.py feeds them arbitrary bytes), but they still index by lengths read off the wire.
+# What parsing a reply can raise inside dynamixel-sdk 4.1: IndexError, and nothing else (a reply is a list of ints
+# 0..255: no TypeError, ValueError or struct.error). Its ``ping`` and ``read1/2/4ByteTxRx`` index a READ's data
+# without checking the reply's length (a late PING status taken for the model-number READ's reply raised it in a
+# session: issue 21), so the Bus does not call them: it sends through ``txRxPacket`` and checks each reply's shape
+# itself. ``rxPacket`` and ``txRxPacket`` check a length before they index (tests/test_bad_replies.py feeds them
+# arbitrary bytes), but the lengths come off the wire: ``Bus._once`` still takes an IndexError for a corrupt reply.
 _MALFORMED_REPLY = (IndexError,)
 # The port itself failed (an unplugged adapter, a pty whose rig ended; termios.error from the input flush): BusError.
 _PORT_FAILED = (OSError, termios.error, serial.SerialException)
