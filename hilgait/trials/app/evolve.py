@@ -8,14 +8,16 @@ from pathlib import Path
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
 
 from hilgait.errors import UserError
+from hilgait.morphology import morphology
 from hilgait.optimizer import Optimizer
 from hilgait.trials.app.export import export_session
 from hilgait.trials.app.physics_files import session_physics, with_twin_file
 from hilgait.trials.app.prior import twin_prior
+from hilgait.trials.app.summary import best_lines
 from hilgait.trials.evaluation.twin import make_evaluator
 from hilgait.trials.session.journal import Journal, check_new_folder
 from hilgait.trials.session.loop import PRIOR, TrialError, run_session
-from hilgait.trials.session.rewalk import model_best
+from hilgait.trials.session.rewalk import session_best
 from hilgait.trials.session.settings import SessionSettings
 from hilgait.trials.session.warmstart import with_seeds
 from hilgait.trials.trial.outcome import Outcome
@@ -84,13 +86,11 @@ def evolve_twin(settings: SessionSettings | None, resume: Path | None, out: Path
         folder = out or Path("logs") / f"{time.strftime('%Y%m%d-%H%M%S')}-{settings.morphology}-{settings.optimizer}-s{settings.seed}"
     journal, opt, files = evolve(folder, settings, workers, ray)
     with journal:
-        best = journal.best()
+        best = session_best(journal, opt)
+        morph = morphology(journal.settings.morphology)
     print(f"stopped: {'; '.join(opt.stop())}")
     if best is not None:
-        print(f"best fitness {best['fitness']:.2f} (distance {best['distance']:.3f} m, speed {best['speed']:.3f} m/s) at generation {best['generation']}")
-    top = model_best(opt)  # bo: not the luckiest trial
-    if top is not None:
-        print(top.describe())
+        print("\n".join(best_lines(best, morph)))
     print(f"session folder: {folder}")
     print(f"plot: {files['fitness.png']}")
     print(f"best genome: {files['best.json']}")
