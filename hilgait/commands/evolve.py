@@ -3,6 +3,9 @@
 from __future__ import annotations
 
 import argparse
+import contextlib
+import signal
+from collections.abc import Iterator
 from pathlib import Path
 
 from hilgait.commands import SETTING_FLAGS, add_backend_flags, add_bo_flags, add_rewalk_flag, add_twin_flag, check_workers, given_settings
@@ -56,7 +59,24 @@ def run(args: argparse.Namespace) -> int:
             raise UserError(f"--resume takes the settings stored in the session; drop {', '.join(extra)}")
         if onrobot.is_rig_session(args.resume):
             return onrobot.resume(args.resume, args.port, live=not args.no_live)
-        return evolve_twin(None, args.resume, None, args.workers, args.ray)
+        with _sigterm_as_interrupt():
+            return evolve_twin(None, args.resume, None, args.workers, args.ray)
     if args.robot == "dynamixel" or args.config is not None:
         return onrobot.new_session(args.config, {**given, "robot": args.robot}, args.port, args.out, live=not args.no_live, twin=args.twin)
-    return evolve_twin(with_twin_file(SessionSettings().with_values(**given), args.twin), None, args.out, args.workers, args.ray)
+    with _sigterm_as_interrupt():
+        return evolve_twin(with_twin_file(SessionSettings().with_values(**given), args.twin), None, args.out, args.workers, args.ray)
+
+
+@contextlib.contextmanager
+def _sigterm_as_interrupt() -> Iterator[None]:
+    """A twin session ends on SIGTERM as on Ctrl-C (journal closed, workers stopped, the resume hint printed), not
+    killed mid-write with its pool orphaned; the robot's path has its own (the driver turns SIGTERM into SystemExit)."""
+
+    def on_term(signum: int, frame: object) -> None:
+        raise KeyboardInterrupt
+
+    previous = signal.signal(signal.SIGTERM, on_term)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, previous if previous is not None else signal.SIG_DFL)

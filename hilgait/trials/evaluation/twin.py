@@ -13,6 +13,12 @@ genomes are given, from ``first_trial`` (a session passes its journal's next
 attempt number, so a resumed session numbers its trials as the uninterrupted
 one did): a physics with per-trial variation or reading noise draws from that
 number, on whichever worker walks it.
+
+Both parallel backends are pull-based: a worker takes the next genome when it is
+free (the pool's ``imap`` with ``chunksize=1``; Ray keeps one task in flight per
+actor), so one slow worker does not hold the batch. A ``--ray ADDRESS`` is
+probed before ``ray.init`` (which retries an unreachable head for minutes) and
+refused in seconds, naming the address and how to start a cluster.
 """
 
 from __future__ import annotations
@@ -20,6 +26,10 @@ from __future__ import annotations
 import json
 import multiprocessing
 import os
+import re
+import signal
+import socket
+import threading
 from collections.abc import Iterator, Sequence
 from typing import Any
 
@@ -52,6 +62,12 @@ def _evaluate_task(task: tuple[str, TrialConfig, np.ndarray, TwinPhysics, int]) 
     return evaluate_one(*task)
 
 
+def _ignore_sigint() -> None:
+    """Pool worker start-up: Ctrl-C (which the terminal sends to every process of the group) is the parent's to handle,
+    so a worker neither prints a traceback nor dies before the parent terminates the pool."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+
 class SerialEvaluator:
     """All trials in this process, one after another."""
 
@@ -78,7 +94,7 @@ class PoolEvaluator:
         if self.workers < 1:
             raise UserError(f"--workers must be >= 1, got {self.workers}")
         self.morphology_name, self.config, self.physics, self.next_trial = morphology_name, config, physics, first_trial
-        self._pool = multiprocessing.get_context("spawn").Pool(self.workers)
+        self._pool = multiprocessing.get_context("spawn").Pool(self.workers, initializer=_ignore_sigint)
 
     def evaluate(self, genomes: Sequence[np.ndarray]) -> Iterator[Outcome]:
         first, self.next_trial = self.next_trial, self.next_trial + len(genomes)
@@ -89,6 +105,52 @@ class PoolEvaluator:
     def close(self) -> None:
         self._pool.terminate()
         self._pool.join()
+
+
+RAY_PROBE_S = 5.0  # seconds for a head to accept a TCP connection and to answer gRPC's greeting: a live GCS takes milliseconds
+_H2_GREETING = b"PRI * HTTP/2.0\r\n\r\nSM\r\n\r\n" + bytes(3) + b"\x04" + bytes(5)  # HTTP/2 preface + empty SETTINGS (RFC 9113 3.4)
+_START_A_CLUSTER = "start one on the head node with `ray start --head` and pass the address it prints (HOST:6379), or give --ray no address for a local Ray"
+
+
+def ray_endpoint(address: str) -> tuple[str, int] | None:
+    """The host and port of a Ray address ``HOST:PORT``, ``[IPV6]:PORT`` or ``ray://HOST:PORT``; None for ``auto``
+    (Ray finds the running cluster itself). A malformed address is a ``UserError``."""
+    if address == "auto":
+        return None
+    m = re.fullmatch(r"(?:ray://)?(?:\[(?P<v6>[0-9A-Fa-f:.]+)\]|(?P<host>[^\s:/\[\]]+)):(?P<port>\d{1,5})", address)
+    if m is None or not 0 < int(m["port"]) < 65536:
+        raise UserError(f"--ray {address}: not a Ray cluster address", "give the head's HOST:PORT as `ray start --head` prints it (HOST:6379)")
+    return m["v6"] or m["host"], int(m["port"])
+
+
+def check_ray_address(address: str, timeout: float = RAY_PROBE_S) -> None:
+    """Refuse, within about ``2 * timeout`` seconds, a ``--ray`` address where no Ray head answers.
+
+    ``ray.init`` retries an unreachable head for minutes, printing warnings that name the node's own IP
+    rather than the address given, and holds off SIGTERM meanwhile; a TCP connect and the HTTP/2
+    greeting every gRPC server (a Ray GCS, a Ray Client server) answers with a SETTINGS frame tell a
+    missing head, and a port that is something else (the dashboard's 8265), apart in milliseconds.
+    With ``RAY_USE_TLS`` the greeting is not sent (a TLS server would not answer it).
+    """
+    endpoint = ray_endpoint(address)
+    if endpoint is None:
+        return
+    try:
+        with socket.create_connection(endpoint, timeout=timeout) as conn:
+            if os.environ.get("RAY_USE_TLS", "0").lower() in ("1", "true"):
+                return
+            conn.sendall(_H2_GREETING)
+            reply = b""
+            while len(reply) < 9 and (chunk := conn.recv(9 - len(reply))):
+                reply += chunk
+    except OSError as exc:  # refused, unreachable, timed out, an unknown host
+        reason = "timed out" if isinstance(exc, TimeoutError) else (exc.strerror or str(exc))
+        raise UserError(f"--ray {address}: no Ray cluster answers there ({reason})", _START_A_CLUSTER) from None
+    if len(reply) < 9 or reply[3] != 0x04:  # a frame header: 3 bytes length, 1 byte type (4 = SETTINGS)
+        raise UserError(
+            f"--ray {address}: something answers there, but not a Ray head (it does not speak gRPC)",
+            "give the head's GCS address as `ray start --head` prints it (HOST:6379 by default), not the dashboard's (HOST:8265)",
+        )
 
 
 class _RayWorker:
@@ -102,33 +164,55 @@ class _RayWorker:
 
 
 class RayEvaluator:
-    """Ray actors, one per worker: a local Ray (localhost, no dashboard) when ``address`` is None."""
+    """Ray actors, one per worker: a local Ray (localhost, no dashboard) when ``address`` is None.
+
+    An ``address`` is checked first (``check_ray_address``), so a head that is not there is refused in
+    seconds. ``ray.init`` installs its own SIGTERM handler (``sys.exit``); the caller's is put back, so a
+    command that turns SIGTERM into its interrupt path keeps it.
+    """
+
+    worker: type = _RayWorker  # the actor class (a test swaps in a slow one)
 
     def __init__(
         self, morphology_name: str, config: TrialConfig = TrialConfig(), workers: int | None = None, address: str | None = None,
         physics: TwinPhysics = TwinPhysics(), first_trial: int = 1,
     ) -> None:
+        if address is not None:
+            check_ray_address(address)
         import ray
 
         self._started = not ray.is_initialized()
         if self._started:
-            if address is None:
-                self.workers = workers or os.cpu_count() or 1
-                ray.init(num_cpus=self.workers, include_dashboard=False, _node_ip_address="127.0.0.1", log_to_driver=False, configure_logging=False)
-            else:
-                ray.init(address=address, include_dashboard=False, log_to_driver=False, configure_logging=False)
+            _init_ray(workers, address)
         self.workers = workers or max(int(ray.cluster_resources().get("CPU", 1)), 1)
-        actor: Any = ray.remote(num_cpus=1)(_RayWorker)  # an actor class (ray's stubs do not type the decorator's result)
+        actor: Any = ray.remote(num_cpus=1)(self.worker)  # an actor class (ray's stubs do not type the decorator's result)
         self._actors: list[Any] = [actor.remote(morphology_name, config, physics) for _ in range(self.workers)]
         self.next_trial = first_trial
 
     def evaluate(self, genomes: Sequence[np.ndarray]) -> Iterator[Outcome]:
+        """Pull-based: one task in flight per actor, the next genome to whichever actor finishes first; outcomes
+        are yielded in index order, and slot ``k`` is trial ``first + k`` whichever actor walks it."""
         import ray
 
         first, self.next_trial = self.next_trial, self.next_trial + len(genomes)
-        refs = [self._actors[i % self.workers].evaluate.remote(np.asarray(g, dtype=float), first + i) for i, g in enumerate(genomes)]
-        for ref in refs:
-            yield Outcome(ray.get(ref))
+        todo = iter(enumerate(genomes))
+        running: dict[Any, tuple[int, Any]] = {}  # object ref -> (slot, actor)
+        done: dict[int, TrialResult] = {}
+
+        def give(actor: Any) -> None:
+            nxt = next(todo, None)
+            if nxt is not None:
+                running[actor.evaluate.remote(np.asarray(nxt[1], dtype=float), first + nxt[0])] = (nxt[0], actor)
+
+        for a in self._actors:
+            give(a)
+        for k in range(len(genomes)):
+            while k not in done:
+                ready, _ = ray.wait(list(running), num_returns=1)
+                slot, a = running.pop(ready[0])
+                done[slot] = ray.get(ready[0])
+                give(a)
+            yield Outcome(done.pop(k))
 
     def close(self) -> None:
         import ray
@@ -138,6 +222,33 @@ class RayEvaluator:
         self._actors = []
         if self._started:
             ray.shutdown()
+
+
+def _init_ray(workers: int | None, address: str | None) -> None:
+    """``ray.init`` for a local Ray of ``workers`` CPUs (``address`` None) or a cluster, with the caller's SIGTERM handler
+    kept: Ray's (``sys.exit``) acts only during the call, and a SIGTERM it caught there goes on to the caller's handler."""
+    import ray
+
+    main = threading.current_thread() is threading.main_thread()
+    term = signal.getsignal(signal.SIGTERM) if main else None
+    try:
+        quiet: dict[str, Any] = {"include_dashboard": False, "log_to_driver": False, "configure_logging": False}
+        if address is None:
+            ray.init(address="local", num_cpus=workers or os.cpu_count() or 1, _node_ip_address="127.0.0.1", **quiet)  # new, not a `ray start` one
+        else:
+            try:
+                ray.init(address=address, **quiet)
+            except ConnectionError as exc:  # no head there after all, or a token the head does not take (its message says how)
+                auth = type(exc).__name__ == "AuthenticationError"
+                raise UserError(f"--ray {address}: {str(exc).splitlines()[0]}", "" if auth else _START_A_CLUSTER) from None
+    except SystemExit as exc:
+        ray.shutdown()
+        if exc.code == signal.SIGTERM and callable(term):
+            term(signal.SIGTERM, None)
+        raise
+    finally:
+        if term is not None:
+            signal.signal(signal.SIGTERM, term)
 
 
 def make_evaluator(
