@@ -222,6 +222,10 @@ def test_an_on_robot_session_ends_by_rewalking_its_top_candidates(tmp_path, caps
     assert main(["evolve", "--config", str(config), "--no-live", "--out", str(out)]) == 0
     printed = capsys.readouterr().out
     best_line = next(line for line in printed.splitlines() if line.startswith("session's best (best re-walked mean): fitness "))
+    walks = [line.split(":")[0] for line in printed.splitlines() if line.startswith(("generation ", "re-walk ", "elite "))]
+    assert walks[:4] == [f"generation 1 trial {k}/4" for k in range(1, 5)] and "generation 2 trial 4/4" in walks  # counted from 1
+    assert [w for w in walks if w.startswith("re-walk")] == [f"re-walk {k}/4" for k in range(1, 5)]  # not "trial 1/1" four times
+    assert not any(w.startswith("generation 3") for w in walks)
     with Journal.open(out) as journal:
         rewalks = journal.checks(REWALK)
         summary = rewalk_summary(journal)

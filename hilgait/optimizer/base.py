@@ -24,6 +24,7 @@ import numpy as np
 class Optimizer(Protocol):
     dim: int
     generation: int  # number of completed tells
+    generations: int  # the budget in generations (bo: its trial budget over the batch size)
     accepts_infeasible: bool  # tell() takes NaN for a genome that failed for reasons of its own (bo); else it needs a score
 
     def ask(self) -> np.ndarray:

@@ -198,11 +198,11 @@ class OptunaOptimizer:
             drift = opt.adopt(np.array(genomes, dtype=float))
             if drift > REPLAY_TOLERANCE:
                 raise ValueError(
-                    f"{kind} state does not replay: Optuna {optuna.__version__} asks other genomes at generation {g} (by up to {drift:.3g}"
+                    f"{kind} state does not replay: Optuna {optuna.__version__} asks other genomes at generation {g + 1} (by up to {drift:.3g}"
                     f" per gene) than Optuna {state.get('optuna', '?')} that wrote the state; resume with that version of Optuna"
                 )
             if drift > 0.0:
-                log.warning("%s replay: generation %d asks differ from the stored batch by %.3g per gene; the stored one was told", kind, g, drift)
+                log.warning("%s replay: generation %d asks differ from the stored batch by %.3g per gene; the stored one was told", kind, g + 1, drift)
             told_values = [None if v is None else float(v) for v in values]
             opt.asked.append(to_list(opt.ask()))
             opt._tell(told_values)

@@ -32,7 +32,7 @@ from hilgait.trials.evaluation.rig import RigEvaluator, SessionStopped
 from hilgait.trials.evaluation.view import SessionView
 from hilgait.trials.session.config import Config, load_config, parse_config
 from hilgait.trials.session.journal import JOURNAL, Journal, check_new_folder
-from hilgait.trials.session.loop import PRIOR, TrialError, run_session
+from hilgait.trials.session.loop import PRIOR, TrialError, open_optimizer, run_session
 from hilgait.trials.session.rewalk import session_best
 from hilgait.trials.session.settings import SessionSettings, on_robot_defaults
 from hilgait.trials.session.warmstart import with_seeds
@@ -67,10 +67,11 @@ def run_rig_session(journal: Journal, rig: Rig, cfg: Config, live: bool = True, 
     s = journal.settings
     valid, _ = journal.count_trials()
     where = f"dry run (virtual rig, {'simulated' if rig.simulated else 'real'} time)" if rig.handle is not None else f"on the {s.robot}"
+    gens = open_optimizer(journal).generations  # bo's from its trial budget, which may not be pop x gens
     view = SessionView(
-        title=f"hilgait: {s.morphology}, {s.optimizer}, pop {s.pop} x {s.gens}, {where}",
-        generations=s.gens, joint_names=rig.robot.morphology.joint_names, remaining_trials=max(0, s.pop * s.gens - valid),
-        generation=len(journal.generations()),
+        title=f"hilgait: {s.morphology}, {s.optimizer}, pop {s.pop} x {gens}, {where}",
+        generations=gens, joint_names=rig.robot.morphology.joint_names, remaining_trials=max(0, s.pop * gens - valid),
+        generation=min(len(journal.generations()), gens - 1),  # a resumed session in its re-walks: the last generation, not one past it
     )
     commands = commands if commands is not None else queue.Queue()
     # the twin's prediction of every trial's speed, in a worker process beside the rig (not for a session on the twin itself)
@@ -80,13 +81,13 @@ def run_rig_session(journal: Journal, rig: Rig, cfg: Config, live: bool = True, 
         rig.robot, rig.odometer, journal, s.trial_config(), cfg.safety, move_s=s.move_s, reference_every=s.reference_every,
         reevaluate_elite=s.reevaluate_elite, view=view, commands=commands, prepare=rig.prepare, predictor=predictor,
     )
-    evaluator.generation = view.generation
+    evaluator.generation = len(journal.generations())
     best = journal.best()
     if best is not None:  # a resumed session shows its best so far, not a blank
         view.best_fitness, view.best_speed = best["fitness"], best["speed"]
 
     def on_generation(g: int, stats: dict[str, float]) -> None:
-        view.generation = min(g + 1, s.gens - 1)
+        view.generation = min(g + 1, gens - 1)
         evaluator.on_generation(g, s.optimizer)
 
     with live_view(view, commands, enabled=live):

@@ -129,14 +129,14 @@ def write_report(journal: Journal) -> tuple[Path | None, str]:
         lines.append("invalid walks: " + ", ".join(f"{n} {k}" for k, n in sorted(reasons.items())))
     for r in failed:
         attempts = r["extra"].get("failed_attempts", "?")
-        lines.append(f"failed genome: generation {r['generation']} slot {r['slot']}, {attempts} failed attempts, scored as standing ({r['fitness']:.2f})")
+        lines.append(f"failed genome: generation {r['generation'] + 1} slot {r['slot'] + 1}, {attempts} failed attempts, scored as standing ({r['fitness']:.2f})")
     chosen = session_best(journal, last_optimizer(journal))
     if chosen is not None:
         lines.extend(best_lines(chosen, morph))
     if best is not None and (chosen is None or tuple(best["genome"]) != chosen.genome or chosen.rule != "best single trial"):
         lines.append(
             f"best single trial (the luckiest walk): fitness {best['fitness']:.2f}, {best['distance']:.3f} m at {best['speed']:.3f} m/s"
-            f" (generation {best['generation']})"
+            f" (generation {best['generation'] + 1})"
         )
     for k, c in enumerate(rewalk_summary(journal), start=1):
         spread = f" +/- {c['speed_std']:.3f}" if c["walks"] > 1 else ""

@@ -57,6 +57,9 @@ class RigRobot(Robot, Torque, Protocol):
     """What the rig evaluator drives: a ``Robot`` whose torque it switches between trials."""
 
 
+CHECKS = ("elite", "reference")  # the walks outside the population that the view names by kind
+
+
 class RigEvaluator:
     """Trials one at a time through the asyncio ``TrialRunner``; implements the session's ``Evaluator``."""
 
@@ -98,8 +101,17 @@ class RigEvaluator:
         for k, genome in enumerate(genomes):
             if self.reference_every and self.journal.trials_since("reference") >= self.reference_every:
                 self.check("reference", self.reference)
-            self.view.slot = f"{k + 1}/{len(genomes)}"
+            self.view.slot = self._label(k, len(genomes))
             yield self.trial(genome)
+
+    def _label(self, k: int, n: int) -> str:
+        """What the view calls the next walk: 'k/n' of a generation, or 're-walk j/J' once the optimizer has stopped."""
+        if not (self.view.generations and self.generation >= self.view.generations):
+            return f"{k + 1}/{n}"
+        s = self.journal.settings
+        total, done = s.rewalk * s.rewalk_top, sum(1 for c in self.journal.checks("rewalk") if c["valid"])
+        self.view.remaining_trials = max(0, total - done)
+        return f"re-walk {done + 1}/{max(total, done + 1)}"
 
     def close(self) -> None:
         """Torque off (the caller owns the robot and the odometer and closes them); stop the predictor."""
@@ -168,7 +180,7 @@ class RigEvaluator:
                 self._torque_off_or_stop()  # the robot stopped the trial: re-verify it before the next one
         view.trial_seconds.append(time.monotonic() - start)
         view.trial += 1
-        where = f"generation {self.generation + 1} trial {view.slot}"
+        where = f"generation {self.generation + 1} trial {view.slot}" if view.slot[:1].isdigit() else f"{view.slot} walk" if view.slot in CHECKS else view.slot
         if outcome.valid and outcome.result is not None:
             r = outcome.result
             view.remaining_trials = max(0, view.remaining_trials - 1) if view.slot[:1].isdigit() else view.remaining_trials
@@ -176,7 +188,7 @@ class RigEvaluator:
             view.best_fitness = float(np.nanmax([view.best_fitness, r.fitness]))
             view.event(f"{where}: {r.distance:.3f} m at {r.speed:.3f} m/s, fitness {r.fitness:.2f}")
         else:
-            view.faults.append(f"trial {view.trial}: {outcome.reason}")
+            view.faults.append(f"{where}: {outcome.reason}")
             view.event(f"{where}: invalid ({outcome.reason}), re-run later")
         view.status = "between trials"
         if self.runner.aborted:

@@ -133,7 +133,7 @@ def run_session(
         missing = [k for k in range(len(genomes)) if k not in results]
         if missing:
             raise TrialError(
-                f"generation {g}: slots {missing} stayed invalid {MAX_UNCOUNTED} times for reasons that are not the gait's"
+                f"generation {g + 1}: slots {[k + 1 for k in missing]} stayed invalid {MAX_UNCOUNTED} times for reasons that are not the gait's"
                 " (the bus, the hub tracking, the battery or a host that could not keep the tick)",
                 "fix the cause (hilgait report lists the reasons) and --resume",
             )
@@ -165,7 +165,7 @@ def generation_batch(journal: Journal, opt: Optimizer, done: dict[int, tuple[np.
             worst = np.inf if slot >= len(asked) or genome.shape != asked[slot].shape else float(np.abs(genome - asked[slot]).max())
             if not worst <= OLD_JOURNAL_TOLERANCE:
                 raise JournalError(
-                    f"journaled trial (generation {g}, slot {slot}) is not the genome the restored optimizer asks for"
+                    f"journaled trial (generation {g + 1}, slot {slot + 1}) is not the genome the restored optimizer asks for"
                     f" (journal {np.round(genome, 6).tolist()}, re-ask {np.round(asked[slot], 6).tolist() if slot < len(asked) else 'none'};"
                     f" differs by {worst:.3g} > {OLD_JOURNAL_TOLERANCE:g} per gene)",
                     "this journal predates journaled batches: resume it on the machine and hilgait version that wrote it",
@@ -177,9 +177,9 @@ def generation_batch(journal: Journal, opt: Optimizer, done: dict[int, tuple[np.
     try:
         drift = opt.adopt(batch)
     except ValueError as exc:
-        raise JournalError(f"{journal.folder}: generation {g}'s journaled batch does not fit the session's optimizer: {exc}") from None
+        raise JournalError(f"{journal.folder}: generation {g + 1}'s journaled batch does not fit the session's optimizer: {exc}") from None
     if drift > 0.0:
-        log.warning("generation %d: the journaled batch differs from this machine's re-ask by up to %.3g per gene; the journal's is walked and told", g, drift)
+        log.warning("generation %d: the journaled batch differs from this machine's re-ask by up to %.3g per gene; the journal's is walked and told", g + 1, drift)
     if journal.batch(g) is None:
         journal.save_batch(g, batch)
     return opt.ask()
