@@ -129,7 +129,9 @@ def write_report(journal: Journal) -> tuple[Path | None, str]:
         lines.append("invalid walks: " + ", ".join(f"{n} {k}" for k, n in sorted(reasons.items())))
     for r in failed:
         attempts = r["extra"].get("failed_attempts", "?")
-        lines.append(f"failed genome: generation {r['generation'] + 1} slot {r['slot'] + 1}, {attempts} failed attempts, scored as standing ({r['fitness']:.2f})")
+        lines.append(
+            f"failed genome: generation {r['generation'] + 1} slot {r['slot'] + 1}, {attempts} failed attempts, scored as standing ({r['fitness']:.2f})"
+        )
     chosen = session_best(journal, last_optimizer(journal))
     if chosen is not None:
         lines.extend(best_lines(chosen, morph))

@@ -179,7 +179,9 @@ def generation_batch(journal: Journal, opt: Optimizer, done: dict[int, tuple[np.
     except ValueError as exc:
         raise JournalError(f"{journal.folder}: generation {g + 1}'s journaled batch does not fit the session's optimizer: {exc}") from None
     if drift > 0.0:
-        log.warning("generation %d: the journaled batch differs from this machine's re-ask by up to %.3g per gene; the journal's is walked and told", g + 1, drift)
+        log.warning(
+            "generation %d: the journaled batch differs from this machine's re-ask by up to %.3g per gene; the journal's is walked and told", g + 1, drift,
+        )
     if journal.batch(g) is None:
         journal.save_batch(g, batch)
     return opt.ask()
