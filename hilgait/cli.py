@@ -29,14 +29,21 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
+    name = command_name(args)
     try:
         return int(args.func(args) or 0)
     except UserError as exc:  # anything else is a bug: its traceback shows
-        print(f"hilgait {args.command}: error: {exc}", file=sys.stderr)
+        print(f"hilgait {name}: error: {exc}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
-        print(f"hilgait {args.command}: interrupted", file=sys.stderr)
+        print(f"hilgait {name}: interrupted", file=sys.stderr)
         return 130
+
+
+def command_name(args: argparse.Namespace) -> str:
+    """The command as typed, with its action for commands that have them ('twin fit', 'calibrate hub', 'synth video')."""
+    action = next((v for k, v in vars(args).items() if (k.endswith("_command") or k in ("what", "area")) and isinstance(v, str)), None)
+    return args.command if action is None else f"{args.command} {action}"
 
 
 if __name__ == "__main__":

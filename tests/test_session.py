@@ -122,7 +122,7 @@ def test_journal_refuses_to_overwrite_or_open_nothing(tmp_path):
     Journal.create(tmp_path, s).close()
     with pytest.raises(JournalError, match="--resume"):
         Journal.create(tmp_path, s).close()
-    with pytest.raises(JournalError, match="no session journal"):
+    with pytest.raises(JournalError, match="is not a session folder"):
         Journal.open(tmp_path / "nothing")
     with pytest.raises(SettingsError, match="optimizer: 'pso' is not one of"):
         SessionSettings(optimizer="pso")

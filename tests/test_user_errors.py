@@ -88,9 +88,9 @@ CASES = [
     ("jointmap-other-morphology", ["doctor", "--port", PORT, "--morphology", "active", "--joint-map", "map.json"],
      {"map.json": NOFOOT_MAP}, ["joint map for 'nofoot' names", "morphology 'active' needs"]),
     # journals and session folders
-    ("report-no-journal", ["report", "{d}"], {}, ["no session journal in", JOURNAL]),
-    ("resume-no-folder", ["evolve", "--resume", "nowhere"], {}, ["no session journal in nowhere"]),
-    ("seed-from-no-folder", ["evolve", "--seed-from", "nowhere", "--out", "s"], {}, ["no session journal in nowhere"]),
+    ("report-no-journal", ["report", "{d}"], {}, ["is not a session folder: it holds no", JOURNAL]),
+    ("resume-no-folder", ["evolve", "--resume", "nowhere"], {}, ["nowhere is not a session folder: it does not exist"]),
+    ("seed-from-no-folder", ["evolve", "--seed-from", "nowhere", "--out", "s"], {}, ["nowhere is not a session folder: it does not exist"]),
     ("journal-not-sqlite", ["report", "old"], {"old/journal.sqlite": "garbage"}, ["old/journal.sqlite is not a usable SQLite journal"]),
     # session settings as flags
     ("pop-0", ["evolve", "--pop", "0", "--out", "s"], {}, ["pop: must be > 0, got 0"]),
@@ -103,6 +103,9 @@ CASES = [
     ("workers-0-demo", ["demo", "--workers", "0", "--out", "s"], {}, ["--workers must be >= 1, got 0"]),
     # ports and bus flags
     ("scan-ids-range", ["scan", "--port", PORT, "--ids", "300-400"], {}, ["--ids '300-400': IDs are 0..253"]),
+    ("report-a-file", ["report", "taken"], {"taken": "mine"}, ["taken is not a session folder: it is a file"]),
+    ("report-nothing", ["report", "nowhere"], {}, ["nowhere is not a session folder: it does not exist"]),
+    ("scan-ids-backwards", ["scan", "--port", PORT, "--ids", "6-1"], {}, ["--ids '6-1': the first ID is after the last", "--ids 1-6"]),
     ("scan-ids-syntax", ["scan", "--port", PORT, "--ids", "a-b"], {}, ["--ids 'a-b': use FIRST-LAST"]),
     ("scan-baud", ["scan", "--port", PORT, "--baud", "12345"], {}, ["baud 12345 is not an AX-18 rate: choose one of 1000000"]),
     ("doctor-baud", ["doctor", "--port", PORT, "--baud", "12345"], {}, ["baud 12345 is not an AX-18 rate"]),
@@ -156,7 +159,9 @@ def test_bad_input_is_one_clear_line(argv, files, words, tmp_path, monkeypatch, 
     argv = [_fill(a, str(tmp_path)) for a in argv]
     assert main(argv) == 2
     err = capsys.readouterr().err
-    assert err.startswith(f"hilgait {argv[0]}: error: ") and err.count("\n") == 1, err
+    command = " ".join(argv[:2]) if argv[0] in ("twin", "calibrate", "synth", "bench") and not argv[1].startswith("-") else argv[0]
+    assert err.startswith(f"hilgait {command}: error: ") and err.count("\n") == 1, err  # 'hilgait twin fit: error:', not 'hilgait twin:'
+
     for w in words:
         assert w in err, f"{w!r} not in {err!r}"
     assert "Traceback" not in err

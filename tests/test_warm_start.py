@@ -72,7 +72,7 @@ def test_seed_from_another_morphology_or_an_empty_folder_is_one_line_and_writes_
     err = capsys.readouterr().err
     assert "evolved the active morphology" in err and len(err.strip().splitlines()) == 1
     assert main(["evolve", "--robot", "twin", "--pop", "4", "--gens", "1", *TINY, "--seed-from", str(tmp_path / "nothing"), "--out", str(out)]) == 2
-    assert "no session journal" in capsys.readouterr().err
+    assert "is not a session folder" in capsys.readouterr().err
     assert not out.exists()
 
 

@@ -21,8 +21,10 @@ def parse_ids(text: str) -> range:
         a, b = int(lo), int(hi or lo)
     except ValueError:
         raise UserError(f"--ids {text!r}: use FIRST-LAST, e.g. 1-6") from None
-    if not 0 <= a <= b <= 253:
+    if not (0 <= a <= 253 and 0 <= b <= 253):
         raise UserError(f"--ids {text!r}: IDs are 0..253")
+    if a > b:
+        raise UserError(f"--ids {text!r}: the first ID is after the last", f"write it low to high: --ids {b}-{a}")
     return range(a, b + 1)
 
 

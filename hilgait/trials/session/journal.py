@@ -164,7 +164,8 @@ class Journal:
     def open(cls, folder: str | Path) -> Journal:
         folder = Path(folder)
         if not (folder / JOURNAL).is_file():
-            raise JournalError(f"no session journal in {folder} (expected {folder / JOURNAL})")
+            why = "is a file" if folder.is_file() else "does not exist" if not folder.exists() else f"holds no {JOURNAL}"
+            raise JournalError(f"{folder} is not a session folder: it {why}", "give a session's folder, e.g. one in logs/ (it holds journal.sqlite)")
         return cls(folder, cls._connect(folder / JOURNAL))
 
     @staticmethod
