@@ -15,6 +15,7 @@ from __future__ import annotations
 import dataclasses
 from collections.abc import Callable
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -27,9 +28,14 @@ from hilgait.morphology import morphology
 from hilgait.robot.dynamixel import Bus, DynamixelRobot, scan
 from hilgait.robot.faults import BusError, ServoFault
 from hilgait.robot.protocol1 import BROADCAST_ID, PING, READ, WRITE
-from hilgait.sim_twin.bad_replies import KINDS, spoil
+from hilgait.sim_twin.bad_replies import KINDS, BadReply, spoil
 from hilgait.sim_twin.loopback import LoopbackPort, Replies
+from hilgait.sim_twin.simrig import SimRig
 from hilgait.sim_twin.virtual_bus import VirtualBus
+from hilgait.trials.app.onrobot import run_rig_session, start_session
+from hilgait.trials.app.rigs import open_dry_run
+from hilgait.trials.session.config import parse_config
+from hilgait.trials.trial.outcome import Invalid
 
 IDS = (1, 2, 3, 4, 5, 6)
 ACTIVE = morphology("active")
@@ -311,3 +317,25 @@ def test_any_bytes_as_replies_give_a_value_or_a_typed_robot_error(request: tuple
             bus.write(1, params[0], 2, int.from_bytes(bytes(params[1:]), "little"))
     except (BusError, ServoFault) as exc:
         assert "\n" not in str(exc)
+
+
+# -- a session that meets them --------------------------------------------------------------------------------------------
+@pytest.mark.realtime  # a whole session (simulated time, ~10 s of CPU)
+def test_a_dry_run_session_whose_first_torque_on_meets_bad_replies_records_one_bus_lost_trial_and_goes_on(tmp_path: Path) -> None:
+    """On simulated time: the first four model-number reads of servo 1 meet a late PING status (the SDK's ping raised
+    IndexError on it, issue 21): verify gives up on servo 1, that trial is "bus lost", re-run, and the session ends."""
+    cfg = parse_config({
+        "rig": {"robot": "dynamixel", "morphology": "active", "port": "virtual"},
+        "session": {"optimizer": "random", "pop": 2, "gens": 1, "periods": 2, "warmup_periods": 1, "move_s": 0.5, "reference_every": 0, "rewalk": 0},
+    })
+    journal = start_session(tmp_path / "s", cfg)
+    with open_dry_run("active", camera=False) as rig:
+        assert isinstance(rig.handle, SimRig)
+        rig.handle.core.bus.spoiler.add(BadReply("stale", 0, READ, servo_id=1, address=0, times=4))  # verify pings 4 times
+        run_rig_session(journal, rig, cfg, live=False)
+        assert rig.handle.core.bus.spoiler.spoiled == 4
+        assert not any(rig.handle.truth().torque)
+    rows = journal.trial_rows()
+    invalid = [r for r in rows if not r["valid"]]
+    assert len(invalid) == 1 and invalid[0]["invalid"] == Invalid.BUS_LOST and "no answer from [1]" in invalid[0]["reason"], invalid
+    assert journal.count_trials() == (2, 1)
