@@ -14,7 +14,7 @@
   whatever the host sends next (a broadcast: goal sync write, torque off).
 
 ``BadReply`` says which replies to spoil (by instruction, servo ID and address) and how many; a
-``VirtualBus`` applies its list of them (``RigHandle.inject(bad_reply=...)`` on the virtual rig).
+``VirtualBus`` applies its ``spoiler``'s list of them (the in-process dry run's ``SimRig.core.bus``).
 """
 
 from __future__ import annotations
