@@ -25,24 +25,29 @@ from rich.table import Table
 from hilgait.trials.evaluation.view import SessionView
 
 KEYS = {"p": "pause", "r": "resume", "s": "skip", "a": "abort"}
+FAULT_LINES = 3  # the last faults shown (the journal and report keep them all)
 
 
 def render(view: SessionView) -> Panel:
-    """The view as one rich panel."""
+    """The view as one rich panel that fits 80x24: battery in the head, the keys in the border, the last faults one line each."""
     head = Table.grid(padding=(0, 2))
     head.add_row("generation", f"{view.generation + 1}/{view.generations}", "trial", f"{view.slot}", "status", view.status)
     head.add_row("phase", view.phase, "distance", f"{view.live_distance:6.2f} m", "speed", f"{view.live_speed:5.3f} m/s")
     eta = view.eta_s()
     head.add_row("best trial", _num(view.best_fitness, ".1f"), "fastest trial", _num(view.best_speed, ".3f", " m/s"), "ETA", "-" if eta != eta else _hms(eta))
-    head.add_row("remaining", f"{view.remaining_trials} trials", "", "", "", "")
+    walks = f"{view.remaining_trials} walk{'' if view.remaining_trials == 1 else 's'}"
+    head.add_row("remaining", walks, "battery", _num(view.voltage, ".1f", " V"), "", "")
     temps = Table(title="servos", show_edge=False)
     for name in view.joint_names:
         temps.add_column(name, justify="right")
     if view.temperature is not None and len(view.joint_names):
         temps.add_row(*[_num(t, ".0f", " C") for t in view.temperature])
-    faults = "\n".join(view.faults) if view.faults else "none"
+    faults = Table.grid()
+    faults.add_column(no_wrap=True, overflow="ellipsis")  # one line each, however long the reason: the panel keeps its height
+    for line in list(view.faults)[-FAULT_LINES:] or ["none"]:
+        faults.add_row(line)
     keys = "keys: " + "  ".join(f"\\[{k}] {v}" for k, v in KEYS.items())  # \[ : a literal bracket, not rich markup
-    return Panel(Group(head, temps, f"last faults:\n{faults}", f"battery {_num(view.voltage, '.1f', ' V')}", keys), title=view.title)
+    return Panel(Group(head, temps, "last faults:", faults), title=view.title, subtitle=keys)
 
 
 def _num(x: float, spec: str, unit: str = "") -> str:
