@@ -103,6 +103,10 @@ CASES = [
     ("workers-0-demo", ["demo", "--workers", "0", "--out", "s"], {}, ["--workers must be >= 1, got 0"]),
     # ports and bus flags
     ("scan-ids-range", ["scan", "--port", PORT, "--ids", "300-400"], {}, ["--ids '300-400': IDs are 0..253"]),
+    ("twin-file-typo", ["play", "--twin", "twin.toml"], {"twin.toml": "version = 1\n[contactt]\nground_friction = 0.8\n"},
+     ["twin.toml: unknown key 'contactt' (did you mean 'contact'?)"]),
+    ("twin-file-key-typo", ["play", "--twin", "twin.toml"], {"twin.toml": "version = 1\n[contact]\nground_friciton = 0.8\n"},
+     ["[contact]: unknown key 'ground_friciton' (did you mean 'ground_friction'?)"]),
     ("report-a-file", ["report", "taken"], {"taken": "mine"}, ["taken is not a session folder: it is a file"]),
     ("report-nothing", ["report", "nowhere"], {}, ["nowhere is not a session folder: it does not exist"]),
     ("scan-ids-backwards", ["scan", "--port", PORT, "--ids", "6-1"], {}, ["--ids '6-1': the first ID is after the last", "--ids 1-6"]),

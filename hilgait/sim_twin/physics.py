@@ -37,7 +37,7 @@ from typing import Any
 import tomli_w
 
 from hilgait.atomic import write_atomic
-from hilgait.errors import UserError
+from hilgait.errors import UserError, did_you_mean
 from hilgait.morphology import AX18_MAX_SPEED_RAD_S, AX18_STALL_TORQUE_NM
 
 VERSION = 1
@@ -186,7 +186,7 @@ def parse_physics(data: dict[str, Any], source: str) -> TwinPhysics:
     sections = {f.name: f for f in fields(TwinPhysics)}
     unknown = sorted(set(data) - set(sections))
     if unknown:
-        raise PhysicsError(f"{source}: unknown key {unknown[0]!r}; known: {', '.join(sorted(sections))}")
+        raise PhysicsError(f"{source}: unknown key {unknown[0]!r}{did_you_mean(unknown[0], sections)}; known: {', '.join(sorted(sections))}")
     values: dict[str, Any] = {}
     for name, value in data.items():
         if name == "servo":
@@ -204,7 +204,7 @@ def parse_physics(data: dict[str, Any], source: str) -> TwinPhysics:
             known = {f.name: f for f in fields(cls)}
             bad = sorted(set(value) - set(known))
             if bad:
-                raise PhysicsError(f"{source}: [{name}]: unknown key {bad[0]!r}; known keys: {', '.join(sorted(known))}")
+                raise PhysicsError(f"{source}: [{name}]: unknown key {bad[0]!r}{did_you_mean(bad[0], known)}; known keys: {', '.join(sorted(known))}")
             for key, v in value.items():
                 if isinstance(v, bool) or not isinstance(v, (int, float)):
                     raise PhysicsError(f"{source}: [{name}].{key}: must be a number, got {v!r}")

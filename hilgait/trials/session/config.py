@@ -17,13 +17,12 @@ nothing: a broken file raises ``ConfigError`` before any session folder exists.
 
 from __future__ import annotations
 
-import difflib
 import tomllib
 from dataclasses import asdict, dataclass, field, fields
 from pathlib import Path
 from typing import Any, get_type_hints
 
-from hilgait.errors import UserError
+from hilgait.errors import UserError, did_you_mean
 from hilgait.robot import ax18
 from hilgait.robot.safety import SafetyPolicy
 from hilgait.trials.session.settings import SessionSettings, on_robot_defaults
@@ -117,7 +116,7 @@ def _table(cls: type, data: Any, where: str, names: set[str] | None = None) -> d
     names = names if names is not None else {f.name for f in fields(cls)}
     unknown = sorted(set(data) - names)
     if unknown:
-        guess = f" (did you mean {_closest(unknown[0], names)!r}?)" if _closest(unknown[0], names) else ""
+        guess = did_you_mean(unknown[0], names)
         raise ConfigError(f"{where}: unknown key {unknown[0]!r}{guess}; known keys: {', '.join(sorted(names))}")
     values = {}
     for key, value in data.items():
@@ -132,15 +131,6 @@ def _table(cls: type, data: Any, where: str, names: set[str] | None = None) -> d
             raise ConfigError(f"{where}.{key}: must be {kind}, got {value!r}")
         values[key] = value
     return values
-
-
-def _closest(key: str, names: set[str]) -> str | None:
-    """The known key a typo most likely meant: one it abbreviates or extends (population -> pop), else the nearest spelling."""
-    stems = sorted((n for n in names if key.startswith(n) or n.startswith(key)), key=len, reverse=True)
-    if stems:
-        return stems[0]
-    close = difflib.get_close_matches(key, sorted(names), n=1, cutoff=0.6)
-    return close[0] if close else None
 
 
 def _build(make: Any, values: dict[str, Any], where: str) -> Any:
