@@ -134,8 +134,11 @@ def test_malformed_truncated_and_foreign_logs_are_refused_naming_the_file(tmp_pa
         load_log(cpath)
     bad = tmp_path / "x" / "t1.csv"
     bad.write_text(lines[0] + "\n" + "1,2,three\n")
-    with pytest.raises(LogError, match="t1.csv"):
+    with pytest.raises(LogError, match="t1.csv: line 2 has 3 of the"):
         load_log(bad)
+    cpath.write_text("\n".join(lines[:50]) + "\n" + lines[50][: len(lines[50]) // 2] + "\n")  # cut in the middle of a row
+    with pytest.raises(LogError, match=r"t1.csv: line 51 has \d+ of the \d+ columns \(a truncated or edited file\?\)"):
+        load_log(cpath)
     # another robot's joints under this morphology's name
     wrong = rec.with_header(morphology="active")
     save_npz(wrong, tmp_path / "wrong.npz")

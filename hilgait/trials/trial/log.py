@@ -388,6 +388,9 @@ def import_record(header_path: str | Path) -> TrialRecord:
         raise LogError(f"trial log {cpath}: cannot read it ({exc.strerror})") from None
     if not rows or rows[0] != want:
         raise LogError(f"trial log {cpath}: the first row must be the columns {','.join(want)}")
+    short = next((i for i, row in enumerate(rows[1:], start=2) if len(row) != len(want)), None)
+    if short is not None:  # a file cut mid-row (a full disk, a copy interrupted): name the line, not numpy's shape error
+        raise LogError(f"trial log {cpath}: line {short} has {len(rows[short - 1])} of the {len(want)} columns (a truncated or edited file?)")
     try:
         table = np.array([[float(x) if x.strip() else np.nan for x in row] for row in rows[1:]], dtype=np.float64).reshape(-1, len(want))
     except ValueError as exc:
