@@ -148,3 +148,11 @@ def test_calibration_is_written_atomically_with_a_backup_and_any_string(tmp_path
     joints = JointsCal(morphology="static", names=("a\nb", 'c"d'), offsets=(0.0, 0.1))  # a string the old writer could not write
     save_calibration(Calibration(joints=joints), path)
     assert load_calibration(path).joints == joints
+
+
+def test_the_rehearsals_generated_calibration_keeps_no_backup(tmp_path):
+    """virtual-bus --link writes its calibration anew each run: a .bak of it would be clutter, not a user's file kept."""
+    path = tmp_path / "calibration.toml"
+    for counts in (2400.0, 2400.0):
+        save_calibration(Calibration(hub=HubCal(counts_per_lap=counts)), path, backup=False)
+    assert load_calibration(path).hub.counts_per_lap == 2400.0 and not (tmp_path / "calibration.toml.bak").exists()

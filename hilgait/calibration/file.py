@@ -213,12 +213,15 @@ def dumps(cal: Calibration) -> str:
     return "# hilgait calibration (see docs/calibration.md)\n" + tomli_w.dumps(doc)
 
 
-def save_calibration(cal: Calibration, path: str | Path) -> None:
-    """Write ``cal`` to ``path`` atomically, the previous file kept as ``<path>.bak`` (validated by re-parsing first)."""
+def save_calibration(cal: Calibration, path: str | Path, backup: bool = True) -> None:
+    """Write ``cal`` to ``path`` atomically, the previous file kept as ``<path>.bak`` (validated by re-parsing first).
+
+    ``backup=False`` for a file hilgait generates anew each time (the rehearsal's): nothing of the user's to keep.
+    """
     text = dumps(cal)
     parse_calibration(tomllib.loads(text), str(path))
     try:
-        write_atomic(path, text)
+        write_atomic(path, text, backup=backup)
     except OSError as exc:
         raise CalibrationError(
             f"cannot write the calibration file {path} ({exc.strerror})",

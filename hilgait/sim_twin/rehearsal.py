@@ -50,7 +50,7 @@ def make_links(rig: RigHandle, folder: Path) -> None:
             link.unlink()  # a link of an earlier run: its pty is gone
         os.symlink(target, link)
     radius = morphology(rig.morphology.name).hub_radius
-    save_calibration(Calibration(hub=HubCal(path_radius=radius, counts_per_lap=ENCODER_COUNTS_PER_LAP)), folder / "calibration.toml")
+    save_calibration(Calibration(hub=HubCal(path_radius=radius, counts_per_lap=ENCODER_COUNTS_PER_LAP)), folder / "calibration.toml", backup=False)
 
 
 def serve(morphology_name: str, faults: Faults, wire_time: bool, link: Path | None, say: Callable[[str], None] = print, **rig: Any) -> None:
