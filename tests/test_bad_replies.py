@@ -339,3 +339,11 @@ def test_a_dry_run_session_whose_first_torque_on_meets_bad_replies_records_one_b
     invalid = [r for r in rows if not r["valid"]]
     assert len(invalid) == 1 and invalid[0]["invalid"] == Invalid.BUS_LOST and "no answer from [1]" in invalid[0]["reason"], invalid
     assert journal.count_trials() == (2, 1)
+
+
+def test_the_loopback_reads_nothing_for_a_count_of_zero_or_less_as_pyserial_does() -> None:
+    """The SDK's rxPacket asks for ``wait_length - rx_length`` bytes, negative after a length byte of 0 or 1."""
+    port = _loopback_with([])
+    port.feed(b"\xff\xff\x01\x00\x00\x00")
+    assert port.readPort(-2) == b"" and port.readPort(0) == b""
+    assert port.getBytesAvailable() == 6

@@ -115,6 +115,8 @@ class LoopbackPort(AxPort):
     def readPort(self, length: int) -> bytes:  # noqa: N802
         if not self.is_open:
             raise serial.SerialException(f"{self.port_name}: the port is not open")
+        if length <= 0:
+            return b""  # as pyserial: the SDK asks for a negative count after a length byte of 0 or 1
         self._arrive()
         if not self._rx:
             deadline = self._deadline_s()
