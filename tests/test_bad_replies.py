@@ -39,6 +39,7 @@ from hilgait.trials.trial.outcome import Invalid
 
 IDS = (1, 2, 3, 4, 5, 6)
 ACTIVE = morphology("active")
+HARMLESS = ("extra", "lead", "trail")  # the reply arrives whole and clean (a byte after or before it, a stale copy after it)
 TARGET = np.array([0.1, 0.2, -0.1, -0.2, 0.15, -0.05])  # rad, inside every joint's limits
 
 
@@ -239,8 +240,8 @@ def test_a_bad_reply_every_time_is_a_one_line_bus_error_with_torque_off(call: st
                 assert [s.id for s in got] == [s.id for s in clean if s.id != servo], f"{where}: {got}"  # type: ignore[attr-defined]
             else:
                 assert _same(got, clean), f"{where}: {got}"
-            if kind in ("cut", "checksum", "id") and call != "scan":
-                assert what == "bus", f"{where}: a reply that never arrives whole must end as a bus error: {got}"
+            if call != "scan":  # the reply itself whole and clean behind a stray byte or before a stale copy: read; else never
+                assert what == ("ok" if kind in HARMLESS else "bus"), f"{where}: {got}"
 
 
 @pytest.mark.parametrize("call", [c for c in CALLS if c != "scan"])
