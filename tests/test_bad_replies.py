@@ -5,9 +5,11 @@ For each driver call a clean run records the requests it makes; then the reply t
 (instruction, address, size) is spoiled every way ``bad_replies.spoil`` knows: cut at every byte, a wrong length
 byte, another servo's or no servo's ID, a bad checksum, an extra byte after it or before it, a stale reply of
 another shape arriving first, a stale copy left behind. Spoiled once, the call gives the clean run's result (the
-driver retried); spoiled on every try, the clean result or a one-line ``BusError`` (a "bus lost" trial, or the
-session's one-line error), with torque off. Stale or garbled bytes waiting in the receive buffer before each
-broadcast (goal sync write, torque on and off, the LED write of the bus measurement) change nothing.
+driver retried); spoiled on every try, a one-line ``BusError`` naming the servo (a "bus lost" trial, or the
+session's one-line error) with torque off, or, where the reply itself still arrives whole and clean (a stray byte
+before or after it, a stale copy after it), the clean result. Stale or garbled bytes waiting in the receive buffer
+before each broadcast (goal sync write, torque on and off, the LED write of the bus measurement) change nothing.
+Arbitrary bytes as replies give a value or a typed robot error, and a dry run session meets bad replies in torque_on.
 """
 
 from __future__ import annotations
