@@ -44,13 +44,23 @@ class StaleOdometry(RuntimeError):
     """No fresh hub measurement within the timeout: the trial cannot be scored."""
 
 
-def crc8(data: bytes) -> int:
-    """CRC-8, polynomial x^8 + x^2 + x + 1 (0x07), init 0, no reflection (CRC-8/SMBUS)."""
+def _crc8_bitwise(data: bytes) -> int:
     crc = 0
     for byte in data:
         crc ^= byte
         for _ in range(8):
             crc = ((crc << 1) ^ 0x07) & 0xFF if crc & 0x80 else (crc << 1) & 0xFF
+    return crc
+
+
+_CRC8 = bytes(_crc8_bitwise(bytes((b,))) for b in range(256))  # the CRC of each byte value: one lookup a byte
+
+
+def crc8(data: bytes) -> int:
+    """CRC-8, polynomial x^8 + x^2 + x + 1 (0x07), init 0, no reflection (CRC-8/SMBUS); table-driven (250 lines a second)."""
+    crc = 0
+    for byte in data:
+        crc = _CRC8[crc ^ byte]
     return crc
 
 

@@ -71,6 +71,12 @@ class FilterStats:
     reanchored: dict[str, int] = field(default_factory=lambda: {ENCODER: 0, CAMERA: 0})
     late: int = 0
 
+    def add(self, other: FilterStats) -> None:
+        for mine, theirs in ((self.accepted, other.accepted), (self.rejected, other.rejected), (self.reanchored, other.reanchored)):
+            for k, v in theirs.items():
+                mine[k] = mine.get(k, 0) + v
+        self.late += other.late
+
 
 def wrap(a: float) -> float:
     """Angle into [-pi, pi)."""
@@ -213,8 +219,9 @@ class FusedOdometer:
         self.lag, self.stale_s = lag, stale_s
         self._pending: list[Measurement] = []
         self._last_accepted = -math.inf
-        # The replay kept from the last read: the committed state with the first ``n`` pending measurements applied.
-        self._replayed: tuple[tuple, int] | None = None
+        # The replay kept from the last read, one entry per pending measurement from the first: the filter's state
+        # after it, whether it was accepted, and what it added to the stats (committing it adopts these, not redoes it).
+        self._replay: list[tuple[tuple, bool, FilterStats]] = []
 
     def _gather(self) -> None:
         new: list[Measurement] = []
@@ -227,39 +234,47 @@ class FusedOdometer:
             return
         new.sort(key=lambda m: m.t)
         if self._pending and new[0].t < self._pending[-1].t:
-            self._replayed = None  # it goes before measurements already replayed: replay from the committed state
+            self._replay = []  # it goes before measurements already replayed: replay from the committed state
         self._pending += new
         self._pending.sort(key=lambda m: m.t)
 
     def estimate(self) -> HubEstimate:
         """Commit measurements older than ``now - lag``, replay the rest on a copy, predict to now.
 
-        The replay is kept between reads and extended by the measurements that arrived since, unless one
-        arrived out of order: the same updates in the same order, so the same numbers, without redoing them.
+        The replay is kept between reads: a later read replays only the measurements that arrived since,
+        and committing a replayed measurement adopts the state its replay reached (unless one arrived out
+        of order: then from the committed state). The same updates in the same order: the same numbers.
         """
         self._gather()
         now = self.clock.now()
         f = self.filter
         k = 0
         while k < len(self._pending) and self._pending[k].t <= now - self.lag:
-            if f.update(self._pending[k]):
+            if k < len(self._replay):
+                state, accepted, delta = self._replay[k]
+                f.restore(state)
+                f.stats.add(delta)
+            else:
+                accepted = f.update(self._pending[k])
+            if accepted:
                 self._last_accepted = max(self._last_accepted, self._pending[k].t)
             k += 1
-        self._pending = self._pending[k:]
-        if self._replayed is not None:
-            snap, n = self._replayed
-            self._replayed = (snap, n - k) if n >= k and self._pending else None  # committing replays them for good
+        self._pending, self._replay = self._pending[k:], self._replay[k:]
         est: HubEstimate | None
         if self._pending:
             committed = f.snapshot()
-            done = 0
-            if self._replayed is not None:
-                f.restore(self._replayed[0])
-                done = self._replayed[1]
-            for m in self._pending[done:]:
-                if f.update(m, record=False):
-                    self._last_accepted = max(self._last_accepted, m.t)
-            self._replayed = (f.snapshot(), len(self._pending))
+            if self._replay:
+                f.restore(self._replay[-1][0])
+            stats = f.stats
+            try:
+                for m in self._pending[len(self._replay):]:
+                    f.stats = FilterStats()
+                    accepted = f.update(m)
+                    if accepted:
+                        self._last_accepted = max(self._last_accepted, m.t)
+                    self._replay.append((f.snapshot(), accepted, f.stats))
+            finally:
+                f.stats = stats
             est = f.estimate(now)
             f.restore(committed)
         else:

@@ -121,6 +121,10 @@ class SyntheticCamera:
         n = self._texture.shape[0]
         # Pixel centres are at integer coordinates: the texture spans [-0.5, n - 0.5].
         self._tex_corners = np.array([[0, 0], [n, 0], [n, n], [0, n]], dtype=np.float32) - 0.5
+        # Sensor noise from this camera's own seeded stream (not OpenCV's process-wide RNG): one field twice the frame,
+        # of which each frame takes a window at a random offset (drawing a new field per frame costs more than the render).
+        w, h = camera.size
+        self._noise_field = np.rint(self._rng.normal(0.0, noise, (2 * h, 2 * w))).astype(np.int16) if noise > 0 else None
 
     def render(self, yaw: float, pitch: float = 0.0) -> np.ndarray:
         """One clean-geometry frame (with the current exposure, blur and noise applied)."""
@@ -140,10 +144,11 @@ class SyntheticCamera:
         if self._rng.random() < 0.01:
             self._gain = self._rng.uniform(0.7, 1.3)
         self._gain = min(max(self._gain, 0.5), 1.6)
-        noise = np.empty(img.shape, np.int16)
-        cv2.randn(noise, 0, self.noise)  # type: ignore[call-overload]  # the stubs miss the scalar mean/stddev form
         out = cv2.addWeighted(img, self._gain, img, 0.0, 0.0, dtype=cv2.CV_16S)
-        return np.clip(out + noise, 0, 255).astype(np.uint8)
+        if self._noise_field is not None:
+            r, c = self._rng.integers(0, h), self._rng.integers(0, w)
+            out += self._noise_field[r : r + h, c : c + w]
+        return np.clip(out, 0, 255).astype(np.uint8)
 
     def read(self) -> Frame | None:
         truth = self.truth()

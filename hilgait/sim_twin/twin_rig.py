@@ -83,8 +83,8 @@ class TwinRig:
             s.set("goal_position", int(p))
         self._command()
 
-    def _present_ticks(self) -> np.ndarray:
-        return self.jmap.to_ticks(self.twin.read().position, clamp=False)
+    def _present_ticks(self, position: np.ndarray | None = None) -> np.ndarray:
+        return self.jmap.to_ticks(self.twin.read().position if position is None else position, clamp=False)
 
     def _registers(self) -> tuple:
         bus = self.bus
@@ -110,10 +110,11 @@ class TwinRig:
         """Twin state -> present registers."""
         state = self.twin.read()
         sign = self.jmap.servo_sign()
-        self.bus.set_present(
-            self._present_ticks(), ax18.rad_s_to_speed_raw(sign * state.velocity), ax18.nm_to_load_raw(sign * state.effort), self.temps,
+        shut = self.bus.set_present(
+            self._present_ticks(state.position), ax18.rad_s_to_speed_raw(sign * state.velocity), ax18.nm_to_load_raw(sign * state.effort), self.temps,
         )
-        self._command_if_changed()  # an overheat shutdown turns a servo's torque off
+        if shut:  # an overheat shutdown turned a servo's torque off
+            self._command()
 
     def next_step_at(self) -> float:
         return self.t0 + self.twin.sim_time + 1.0 / PHYSICS_HZ
@@ -139,8 +140,10 @@ class TwinRig:
 
     def receive(self, data: bytes, now: float) -> list[tuple[float, bytes]]:
         """The host's bytes at ``now`` -> the bus's replies ``[(due, bytes)]``; new goals and enables reach the twin at once."""
+        changes = self.bus.changes
         replies = self.bus.receive(data, now)
-        self._command_if_changed()
+        if self.bus.changes != changes:
+            self._command_if_changed()
         return replies
 
     def truth(self) -> RigTruth:

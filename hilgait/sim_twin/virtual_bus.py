@@ -24,6 +24,7 @@ delivered on purpose (``hilgait.sim_twin.bad_replies``: cut, wrong length byte, 
 
 from __future__ import annotations
 
+import functools
 import random
 from dataclasses import dataclass, field
 
@@ -73,6 +74,19 @@ for _r in CONTROL_TABLE:
         _OWNER[_r.address + _k] = (_r, _k)
 
 
+_TEMP, _TEMP_LIMIT, _VOLT, _V_MIN, _V_MAX, _SHUTDOWN = (
+    REG[n].address for n in ("present_temperature", "temperature_limit", "present_voltage", "min_voltage_limit", "max_voltage_limit", "shutdown")
+)
+
+
+@functools.cache
+def _touched(address: int, end: int) -> frozenset | None:
+    """The registers a write of bytes ``address .. end - 1`` touches; None if any byte is no register's."""
+    if any(a not in _OWNER for a in range(address, end)):
+        return None
+    return frozenset(_OWNER[a][0] for a in range(address, end))
+
+
 class VirtualServo:
     """One AX-18A's control table and instruction semantics."""
 
@@ -95,27 +109,27 @@ class VirtualServo:
         return self.table[REG["id"].address]
 
     def state_bits(self) -> int:
+        t = self.table  # one-byte registers, read directly: this runs for every reply and every physics step
         bits = 0
-        if self.get("present_temperature") > self.get("temperature_limit"):
+        if t[_TEMP] > t[_TEMP_LIMIT]:
             bits |= ErrorBits.OVERHEATING
-        v = self.get("present_voltage")
-        if not self.get("min_voltage_limit") <= v <= self.get("max_voltage_limit"):
+        if not t[_V_MIN] <= t[_VOLT] <= t[_V_MAX]:
             bits |= ErrorBits.INPUT_VOLTAGE
         return bits
 
     def shutdown_active(self) -> bool:
-        return bool(self.state_bits() & self.get("shutdown"))
+        return bool(self.state_bits() & self.table[_SHUTDOWN])
 
     def write(self, address: int, data: bytes) -> int:
         """Apply a WRITE; returns error bits (range: nothing written; angle limit: goal clamped)."""
         end = address + len(data)
         if not data or end > TABLE_SIZE:
             return ErrorBits.RANGE
+        touched = _touched(address, end)
+        if touched is None:
+            return ErrorBits.RANGE
         new = bytearray(self.table)
         new[address:end] = data
-        touched = {_OWNER[a][0] for a in range(address, end) if a in _OWNER}
-        if len(touched) == 0 or any(a not in _OWNER for a in range(address, end)):
-            return ErrorBits.RANGE
         for r in touched:
             value = int.from_bytes(new[r.address : r.address + r.size], "little")
             if not r.writable or value > r.high or (r.eeprom and self.get("lock")):
@@ -160,6 +174,7 @@ class VirtualBus:
         self.silence = Silence()
         self.spoiler = Spoiler()
         self.stats = {"packets": 0, "replies": 0, "dropped": 0, "corrupted": 0, "checksum_errors": 0}
+        self.changes = 0  # packets that may have changed a register (anything but READ and PING): the physics side re-reads only then
         if self.faults.heat is not None:
             i, c = self.faults.heat
             self.servos[i].set("present_temperature", round(c))
@@ -177,18 +192,22 @@ class VirtualBus:
         """Fraction of stall torque each servo may use (min of max torque and torque limit)."""
         return np.array([min(s.get("torque_limit"), s.get("max_torque")) / 1023.0 for s in self.servos])
 
-    def set_present(self, position: np.ndarray, speed: np.ndarray, load: np.ndarray, temperature: np.ndarray) -> None:
-        """Feed physics back (raw register values); enforce the overheat shutdown."""
-        for s, p, v, f, t in zip(self.servos, position, speed, load, temperature):
-            s.set("present_position", int(p))
-            s.set("present_speed", int(v))
-            s.set("present_load", int(f))
-            s.set("present_temperature", int(np.clip(round(t), 0, 255)))
-            margin = max(s.get("cw_compliance_margin"), 1)
-            s.set("moving", int(abs(s.get("goal_position") - int(p)) > margin))
-            if s.shutdown_active() and s.get("torque_enable"):
-                s.set("torque_enable", 0)
-                s.set("led", 1)
+    def set_present(self, position: np.ndarray, speed: np.ndarray, load: np.ndarray, temperature: np.ndarray) -> bool:
+        """Feed physics back (raw register values); enforce the overheat shutdown (True if it turned a servo's torque off).
+        Called at 240 Hz: the table is written directly."""
+        shut = False
+        for s, p, v, f, t in zip(self.servos, position.tolist(), speed.tolist(), load.tolist(), np.asarray(temperature).tolist()):
+            tb = s.table
+            p = int(p)
+            tb[36:42] = p.to_bytes(2, "little") + int(v).to_bytes(2, "little") + int(f).to_bytes(2, "little")  # position, speed, load
+            tb[43] = min(max(round(t), 0), 255)  # present temperature
+            margin = max(tb[26], 1)  # CW compliance margin
+            tb[46] = int(abs(tb[30] + 256 * tb[31] - p) > margin)  # moving: |goal - present| beyond the margin
+            if tb[24] and s.shutdown_active():
+                tb[24] = 0  # torque enable
+                tb[25] = 1  # LED
+                shut = True
+        return shut
 
     # -- wire side ---------------------------------------------------------------
     def byte_time(self) -> float:
@@ -200,6 +219,7 @@ class VirtualBus:
         out: list[tuple[float, bytes]] = []
         for packet in self._parser.feed(data):
             self.stats["packets"] += 1
+            self.changes += packet.code not in (READ, PING)
             size = len(packet.params) + 6
             end = max(now, self._free_at) + size * self.byte_time() if self.wire_time else now
             self._free_at = end
