@@ -31,10 +31,10 @@ def run(args: argparse.Namespace) -> int:
     from hilgait.sim_twin.faults import parse_faults
     from hilgait.sim_twin.physics import TwinPhysics
     from hilgait.sim_twin.rehearsal import serve
-    from hilgait.trials.app.physics_files import read_physics
+    from hilgait.trials.app.physics_files import read_reality
 
     faults = parse_faults(args.faults + f",usb_latency_ms={args.usb_latency_ms}")
-    physics = read_physics(args.reality, "--reality", "reality") if args.reality is not None else TwinPhysics()
+    physics = read_reality(args.reality, "--reality") if args.reality is not None else TwinPhysics()
 
     def on_term(signum: int, frame: object) -> None:
         raise KeyboardInterrupt

@@ -7,7 +7,8 @@ settings and the physics (and, for physics with per-trial variation, the
 trial's number): the same on every call, in every process.
 
 ``RealityEvaluator`` is the same walk on a "reality" physics (``--reality FILE``:
-another servo law, masses, friction, with per-trial variation): the virtual
+another servo law, masses, friction, with per-trial variation; or the outside
+rig's, ``engine = "mujoco"``, on MuJoCo): the virtual
 rig's robot without its pty, bus and wall clock, so a benchmark can walk
 hundreds of "rig" trials in minutes. Its trials are numbered in the order they
 are walked, so the same genome scores differently each time, and the whole
@@ -21,7 +22,7 @@ import numpy as np
 from hilgait.gait.controller import joint_trajectory
 from hilgait.morphology import morphology
 from hilgait.sim_twin.physics import TwinPhysics
-from hilgait.sim_twin.twin import TwinRobot
+from hilgait.sim_twin.reality import Reality, SimulatedRobot, build_robot
 from hilgait.trials.trial.loop import run_trial
 from hilgait.trials.trial.plan import TrialConfig
 from hilgait.trials.trial.result import TrialResult
@@ -34,18 +35,18 @@ class TwinEvaluator:
     (default: the twin's next trial); without variation it changes nothing.
     """
 
-    def __init__(self, morphology_name: str, config: TrialConfig = TrialConfig(), gui: bool = False, physics: TwinPhysics = TwinPhysics()) -> None:
+    def __init__(self, morphology_name: str, config: TrialConfig = TrialConfig(), gui: bool = False, physics: Reality = TwinPhysics()) -> None:
         self.morphology = morphology(morphology_name)
         self.config = config
         self.physics = physics
         self._gui = gui
-        self._twin: TwinRobot | None = None
+        self._twin: SimulatedRobot | None = None
 
     @property
-    def twin(self) -> TwinRobot:
-        """The twin the trials walk on (built on first use)."""
+    def twin(self) -> SimulatedRobot:
+        """The twin the trials walk on (built on first use): PyBullet's, or the outside rig's MuJoCo for its physics."""
         if self._twin is None:
-            self._twin = TwinRobot(self.morphology, self.physics, gui=self._gui)
+            self._twin = build_robot(self.morphology, self.physics, gui=self._gui)
         return self._twin
 
     def __call__(self, genome: object, trial: int | None = None) -> TrialResult:
@@ -65,7 +66,7 @@ class RealityEvaluator(TwinEvaluator):
     """A ``TwinEvaluator`` on a reality physics: trial ``first_trial``, ``first_trial + 1``, ... in call order
     (unless a call names its trial), each with its own draw of ground friction, hub friction and servo warmth."""
 
-    def __init__(self, morphology_name: str, config: TrialConfig = TrialConfig(), physics: TwinPhysics = TwinPhysics(), first_trial: int = 1) -> None:
+    def __init__(self, morphology_name: str, config: TrialConfig = TrialConfig(), physics: Reality = TwinPhysics(), first_trial: int = 1) -> None:
         super().__init__(morphology_name, config, physics=physics)
         self.next_trial = first_trial
 

@@ -39,6 +39,7 @@ from hilgait.robot.jointmap import JointMap, default_joint_map
 from hilgait.sim_twin.faults import Faults
 from hilgait.sim_twin.loopback import LoopbackPort
 from hilgait.sim_twin.physics import TwinPhysics
+from hilgait.sim_twin.reality import Reality
 from hilgait.sim_twin.rehearsal import ENCODER_COUNTS_PER_LAP, encoder_kwargs
 from hilgait.sim_twin.synthetic_camera import SyntheticCamera
 from hilgait.sim_twin.twin_rig import RigTruth, TwinRig
@@ -80,7 +81,7 @@ class SimRig:
         self,
         morphology_name: str = "active",
         faults: Faults = Faults(),
-        physics: TwinPhysics = TwinPhysics(),
+        physics: Reality = TwinPhysics(),
         *,
         joint_map: JointMap | None = None,
         q0: Sequence[float] | None = None,

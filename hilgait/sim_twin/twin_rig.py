@@ -17,7 +17,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass, replace
-from typing import Protocol, runtime_checkable
+from typing import Protocol, cast, runtime_checkable
 
 import numpy as np
 
@@ -26,6 +26,7 @@ from hilgait.robot import ax18
 from hilgait.robot.jointmap import JointMap
 from hilgait.sim_twin.faults import Faults
 from hilgait.sim_twin.physics import TwinPhysics
+from hilgait.sim_twin.reality import Reality, build_robot
 from hilgait.sim_twin.twin import PHYSICS_HZ, TwinRobot, pybullet  # pybullet imported quietly there
 from hilgait.sim_twin.virtual_bus import Silence, VirtualBus, thermal_step
 
@@ -58,11 +59,11 @@ class TwinRig:
 
     def __init__(
         self, morph_name: str, jmap: JointMap, faults: Faults, wire_time: bool, attachments: Sequence[RigAttachment], q0: Sequence[float] | None,
-        now: float, physics: TwinPhysics = TwinPhysics(),
+        now: float, physics: Reality = TwinPhysics(),
     ) -> None:
         self.morph = morphology(morph_name)
         self.jmap = jmap
-        self.twin = TwinRobot(self.morph, physics)
+        self.twin = build_robot(self.morph, physics)  # the PyBullet twin, or the outside rig (MuJoCo) for its reality file
         self.bus = VirtualBus(jmap.ids, faults, wire_time)
         self.temps = np.array([float(s.get("present_temperature")) for s in self.bus.servos])
         self.attachments = list(attachments)
@@ -173,8 +174,11 @@ class TwinRig:
             elif key == "voltage":
                 for s in bus.servos:
                     s.set("present_voltage", ax18.v_to_voltage_raw(float(value)))
+            elif key == "block" and not isinstance(self.twin, TwinRobot):
+                self.twin.block(int(value))  # type: ignore[attr-defined]  # the outside rig locks its own joint
             elif key == "block":  # a blocked joint: servo index `value` locked to its parent link where it is, until reset
-                tw, j = self.twin, self.twin._joints[int(value)]
+                tw = cast(TwinRobot, self.twin)
+                j = tw._joints[int(value)]
                 parent = pybullet.getJointInfo(tw._body, j, physicsClientId=tw._cid)[16]
                 at = (pybullet.getLinkState(tw._body, parent, physicsClientId=tw._cid)[:2] if parent >= 0
                       else pybullet.getBasePositionAndOrientation(tw._body, physicsClientId=tw._cid))

@@ -46,6 +46,7 @@ from hilgait.robot.interface import HubReading
 from hilgait.robot.jointmap import JointMap, default_joint_map, joint_map_from_dict
 from hilgait.sim_twin.faults import Faults
 from hilgait.sim_twin.physics import TwinPhysics
+from hilgait.sim_twin.reality import Reality
 from hilgait.sim_twin.twin_rig import RigAttachment, RigTruth, TwinRig
 
 __all__ = ["AttachmentSpec", "RigAttachment", "RigHandle", "RigOdometer", "RigTruth", "start_rig"]
@@ -158,7 +159,7 @@ def start_rig(
     attachments: Sequence[AttachmentSpec] = (),
     q0: Sequence[float] | None = None,
     timeout_s: float = 60.0,
-    physics: TwinPhysics = TwinPhysics(),
+    physics: Reality = TwinPhysics(),
 ) -> RigHandle:
     """Spawn the rig process; return once its bus port and attachments are ready.
 
@@ -199,7 +200,7 @@ class _Rig:
 
     def __init__(
         self, morph_name: str, jmap: JointMap, faults: Faults, wire_time: bool, specs: Sequence[AttachmentSpec], q0: list | None,
-        physics: TwinPhysics = TwinPhysics(),
+        physics: Reality = TwinPhysics(),
     ) -> None:
         self.master, self.slave = os.openpty()
         tty.setraw(self.slave)  # no echo, no line discipline, before any host opens it
@@ -229,7 +230,7 @@ class _Rig:
 
 def _serve(
     conn: Any, morph_name: str, jmap_dict: dict, faults: Faults, wire_time: bool, specs: Sequence[AttachmentSpec], q0: list | None,
-    physics: TwinPhysics = TwinPhysics(),
+    physics: Reality = TwinPhysics(),
 ) -> None:
     # The terminal's Ctrl-C goes to the whole foreground process group: the rig must outlive it,
     # so the session can still switch every servo off before the parent ends the rig.

@@ -20,10 +20,11 @@ from hilgait.errors import UserError
 from hilgait.morphology import morphology
 from hilgait.optimizer import Optimizer
 from hilgait.sim_twin.faults import Faults, parse_faults
-from hilgait.sim_twin.physics import TwinPhysics, describe_physics
+from hilgait.sim_twin.physics import TwinPhysics
+from hilgait.sim_twin.reality import Reality, describe_reality
 from hilgait.trials.app.export import export_session
 from hilgait.trials.app.live import live_view
-from hilgait.trials.app.physics_files import read_physics, reality_meta, session_physics, stored_reality, with_config_twin
+from hilgait.trials.app.physics_files import read_reality, reality_meta, session_physics, stored_reality, with_config_twin
 from hilgait.trials.app.prior import twin_prior
 from hilgait.trials.app.rigs import DRY_RUN_FAULTS, Rig, open_dry_run, open_hardware, open_twin
 from hilgait.trials.app.summary import best_lines, walk_counts
@@ -103,7 +104,7 @@ def session_twin_physics(s: SessionSettings) -> TwinPhysics:
 
 
 def opener_for(
-    cfg: Config, port: str | None = None, dry_run: Faults | None = None, calibration_text: str | None = None, reality: TwinPhysics | None = None,
+    cfg: Config, port: str | None = None, dry_run: Faults | None = None, calibration_text: str | None = None, reality: Reality | None = None,
     realtime: bool = False,
 ) -> RigOpener:
     """How to open the rig a session runs on: a dry run's virtual rig (on its ``reality`` physics; in process on simulated time,
@@ -166,7 +167,7 @@ def dry_run(
     ``realtime``: the rig process on ptys in wall time instead of the in-process rig on simulated time (journaled as ``clock``).
     """
     faults = parse_faults(faults_text, DRY_RUN_FAULTS)
-    rig_physics = read_physics(reality, "--reality", "reality") if reality is not None else None
+    rig_physics = read_reality(reality, "--reality") if reality is not None else None
     cfg = load_config(config, base=DRY_RUN_DEFAULTS) if config else Config(session=DRY_RUN_DEFAULTS)
     cfg = _with_flags(cfg, {**given, "robot": "dynamixel"}, "virtual")
     cfg = with_config_twin(cfg, str(config) if config else "config", twin)
@@ -176,7 +177,7 @@ def dry_run(
     check_new_folder(folder)
     print(f"dry run: {s.describe()}, {s.periods} scored periods a trial, faults: {faults_text or 'none'}, "
           + ("real time (the rig process on ptys)" if realtime else "simulated time")
-          + (f", reality: {describe_physics(rig_physics)}" if rig_physics is not None else ""))
+          + (f", reality: {describe_reality(rig_physics)}" if rig_physics is not None else ""))
     return run(
         folder, cfg, opener_for(cfg, dry_run=faults, reality=rig_physics, realtime=realtime), live,
         create=lambda: start_session(folder, cfg, dry_run=faults.to_dict(), **{CLOCK: WALL if realtime else SIMULATED}, **reality_meta(rig_physics)),

@@ -15,6 +15,7 @@ from pathlib import Path
 from typing import Any
 
 from hilgait.sim_twin.physics import PhysicsError, TwinPhysics, load_physics, physics_from_setting, physics_setting
+from hilgait.sim_twin.reality import Reality, load_reality, reality_from_setting, reality_setting
 from hilgait.trials.session.config import Config
 from hilgait.trials.session.journal import Journal
 from hilgait.trials.session.settings import SessionSettings
@@ -26,6 +27,14 @@ def read_physics(path: Path | str, where: str, kind: str = "twin") -> TwinPhysic
     """The physics in ``path``; a ``PhysicsError`` starting with ``where`` (``--twin``, ``rig.toml: [twin].file``)."""
     try:
         return load_physics(path, kind)
+    except PhysicsError as exc:
+        raise PhysicsError(f"{where}: {exc.message}", exc.hint) from None
+
+
+def read_reality(path: Path | str, where: str = "--reality") -> Reality:
+    """The reality in ``path``: a twin physics, or the outside rig's (``engine = "mujoco"``); errors start with ``where``."""
+    try:
+        return load_reality(path)
     except PhysicsError as exc:
         raise PhysicsError(f"{where}: {exc.message}", exc.hint) from None
 
@@ -51,11 +60,11 @@ def session_physics(settings: SessionSettings, source: str = "the session") -> T
     return physics_from_setting(settings.twin_physics, f"{source}: twin_physics")
 
 
-def reality_meta(physics: TwinPhysics | None) -> dict[str, Any]:
+def reality_meta(physics: Reality | None) -> dict[str, Any]:
     """The journal meta a dry run stores for its virtual rig's physics (none for the default)."""
-    return {} if physics is None or physics == TwinPhysics() else {REALITY: physics_setting(physics)}
+    return {} if physics is None or physics == TwinPhysics() else {REALITY: reality_setting(physics)}
 
 
-def stored_reality(journal: Journal) -> TwinPhysics | None:
+def stored_reality(journal: Journal) -> Reality | None:
     stored = journal.meta(REALITY)
-    return None if stored is None else physics_from_setting(stored, f"{journal.folder}: {REALITY}")
+    return None if stored is None else reality_from_setting(stored, f"{journal.folder}: {REALITY}")

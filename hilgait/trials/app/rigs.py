@@ -36,7 +36,8 @@ from hilgait.robot.ports import require_port
 from hilgait.robot.safety import SafetyPolicy
 from hilgait.sim_twin.faults import Faults
 from hilgait.sim_twin.odometry_trial import synthetic_calibration
-from hilgait.sim_twin.physics import TwinPhysics, is_varying
+from hilgait.sim_twin.physics import TwinPhysics
+from hilgait.sim_twin.reality import Reality, is_varying_reality
 from hilgait.sim_twin.rehearsal import ENCODER_COUNTS_PER_LAP, encoder_spec
 from hilgait.sim_twin.simrig import SimRig
 from hilgait.sim_twin.synthetic_camera import SyntheticCamera
@@ -140,7 +141,7 @@ def _camera_feed(source: str, cal: Calibration) -> Iterator[CameraFeed]:
 
 @contextlib.contextmanager
 def open_dry_run(
-    morphology_name: str, faults: Faults = DRY_RUN_FAULTS, policy: SafetyPolicy = SafetyPolicy(), camera: bool = True, reality: TwinPhysics = TwinPhysics(),
+    morphology_name: str, faults: Faults = DRY_RUN_FAULTS, policy: SafetyPolicy = SafetyPolicy(), camera: bool = True, reality: Reality = TwinPhysics(),
     realtime: bool = False,
 ) -> Iterator[Rig]:
     """The hardware path against the twin: real SDK, reader, tracker and filter; virtual servos, encoder and camera.
@@ -164,7 +165,7 @@ def open_dry_run(
             feed = CameraFeed(MarkerTracker(cam_cal, marker_cal), sim.frames(faults.lost_frames, faults.seed), morph.hub_radius, clock=sim.clock)
             sim.every_frame(feed.step)  # the camera loop, in lockstep with the frames: no thread
         robot = DynamixelRobot(sim.port, morph, safety=policy, clock=sim.clock)
-        next_trial = (lambda q0: sim.new_trial()) if is_varying(reality) else None
+        next_trial = (lambda q0: sim.new_trial()) if is_varying_reality(reality) else None
         yield Rig(
             robot=robot, odometer=FusedOdometer(encoder=encoder, camera=feed, clock=sim.clock), truth=sim.odometer(), handle=sim, prepare=next_trial,
             simulated=True,
@@ -172,7 +173,7 @@ def open_dry_run(
 
 
 @contextlib.contextmanager
-def _realtime_dry_run(morphology_name: str, faults: Faults, policy: SafetyPolicy, camera: bool, reality: TwinPhysics) -> Iterator[Rig]:
+def _realtime_dry_run(morphology_name: str, faults: Faults, policy: SafetyPolicy, camera: bool, reality: Reality) -> Iterator[Rig]:
     morph = morphology(morphology_name)
     with contextlib.ExitStack() as stack:
         handle = stack.enter_context(
@@ -188,7 +189,7 @@ def _realtime_dry_run(morphology_name: str, faults: Faults, policy: SafetyPolicy
             stack.callback(feed.stop)
         # A dry run shares 2 cores with physics, the camera and the SDK's busy-waits: allow a late reply.
         robot = DynamixelRobot(handle.port, morph, safety=policy, margin_ms=20.0)
-        next_trial = (lambda q0: handle.new_trial()) if is_varying(reality) else None
+        next_trial = (lambda q0: handle.new_trial()) if is_varying_reality(reality) else None
         yield Rig(robot=robot, odometer=FusedOdometer(encoder=encoder, camera=feed), truth=handle.odometer(), handle=handle, prepare=next_trial)
 
 
