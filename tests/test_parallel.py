@@ -179,6 +179,13 @@ def test_an_address_where_no_ray_head_answers_is_refused_naming_it() -> None:
         check_ray_address(address, timeout=0.5)  # a server that takes the connection and never answers
 
 
+def test_ray_auto_is_probed_where_ray_would_connect(monkeypatch: pytest.MonkeyPatch) -> None:
+    port = _free_port()
+    monkeypatch.setenv("RAY_ADDRESS", f"127.0.0.1:{port}")  # what `auto` means first, as in ray.init
+    with pytest.raises(UserError, match=rf"--ray auto \(\S+:{port}\): no Ray cluster answers there"):
+        check_ray_address("auto")
+
+
 def test_evolve_refuses_an_unreachable_ray_address_before_writing_anything(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     port = _free_port()
     assert main(["evolve", "--robot", "twin", "--ray", f"127.0.0.1:{port}", "--pop", "4", "--gens", "1", "--out", str(tmp_path / "s")]) == 2

@@ -130,11 +130,16 @@ def check_ray_address(address: str, timeout: float = RAY_PROBE_S) -> None:
     rather than the address given, and holds off SIGTERM meanwhile; a TCP connect and the HTTP/2
     greeting every gRPC server (a Ray GCS, a Ray Client server) answers with a SETTINGS frame tell a
     missing head, and a port that is something else (the dashboard's 8265), apart in milliseconds.
-    With ``RAY_USE_TLS`` the greeting is not sent (a TLS server would not answer it).
+    With ``RAY_USE_TLS`` the greeting is not sent (a TLS server would not answer it). ``auto`` is probed
+    at the address Ray would use (``RAY_ADDRESS``, else the cluster ``ray start`` last started here).
     """
     endpoint = ray_endpoint(address)
     if endpoint is None:
-        return
+        found = _auto_address()
+        if found is None:
+            return
+        address, endpoint = f"auto ({found})", ray_endpoint(found)
+    assert endpoint is not None
     try:
         with socket.create_connection(endpoint, timeout=timeout) as conn:
             if os.environ.get("RAY_USE_TLS", "0").lower() in ("1", "true"):
@@ -151,6 +156,18 @@ def check_ray_address(address: str, timeout: float = RAY_PROBE_S) -> None:
             f"--ray {address}: something answers there, but not a Ray head (it does not speak gRPC)",
             "give the head's GCS address as `ray start --head` prints it (HOST:6379 by default), not the dashboard's (HOST:8265)",
         )
+
+
+def _auto_address() -> str | None:
+    """The cluster ``--ray auto`` means, by Ray's own lookup (None if this Ray has no such function: not probed)."""
+    try:
+        from ray._private.services import canonicalize_bootstrap_address  # no public equivalent
+    except ImportError:
+        return None
+    try:
+        return canonicalize_bootstrap_address("auto")
+    except ConnectionError:
+        raise UserError("--ray auto: no running Ray cluster found on this machine", _START_A_CLUSTER) from None
 
 
 class _RayWorker:
