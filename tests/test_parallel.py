@@ -94,8 +94,20 @@ def gated_worker(folder: Path, held: int, others: int) -> type:
     return Gated
 
 
-@pytest.mark.realtime  # starts a local Ray: ~20 s
-def test_ray_hands_the_next_genome_to_the_free_actor_and_yields_in_slot_order(tmp_path: Path) -> None:
+@pytest.fixture(scope="module")
+def local_ray() -> Iterator[str]:
+    """A local Ray of 2 CPUs for this module's tests (one start-up, ~10-20 s): its GCS address."""
+    import ray
+
+    ray.init(address="local", num_cpus=2, include_dashboard=False, log_to_driver=False, configure_logging=False)
+    try:
+        yield ray.get_runtime_context().gcs_address
+    finally:
+        ray.shutdown()
+
+
+@pytest.mark.realtime  # a local Ray
+def test_ray_hands_the_next_genome_to_the_free_actor_and_yields_in_slot_order(tmp_path: Path, local_ray: str) -> None:
     """One actor is held on the batch's first trial: the other walks the remaining seven, and the outcomes come out in
     slot order, trial numbers fixed per slot (the soft reality's per-trial variation makes each number's walk differ),
     exactly as the serial backend walks them (the same machine, the same run)."""
@@ -194,19 +206,12 @@ def test_evolve_refuses_an_unreachable_ray_address_before_writing_anything(tmp_p
     assert "\n" not in err and not (tmp_path / "s").exists()
 
 
-@pytest.mark.realtime  # starts a local Ray and a session on it: ~30 s
-def test_evolve_on_a_running_ray_cluster_by_its_address(tmp_path: Path) -> None:
-    """The probe lets a real head through: a session on the GCS address of a Ray this test started walks what serial walks."""
-    import ray
-
-    ray.init(address="local", num_cpus=2, include_dashboard=False, log_to_driver=False, configure_logging=False)
-    try:
-        gcs = ray.get_runtime_context().gcs_address
-        check_ray_address(gcs)
-        flags = ["evolve", "--robot", "twin", "--pop", "4", "--gens", "1", "--seed", "4", "--periods", "2", "--warmup", "1"]
-        proc = subprocess.run([sys.executable, "-m", "hilgait", *flags, "--ray", gcs, "--out", str(tmp_path / "ray")], capture_output=True, text=True, timeout=300)
-    finally:
-        ray.shutdown()
+@pytest.mark.realtime  # a local Ray and a session on it: ~15 s
+def test_evolve_on_a_running_ray_cluster_by_its_address(tmp_path: Path, local_ray: str) -> None:
+    """The probe lets a real head through: a session on the GCS address of the Ray this module started walks what serial walks."""
+    check_ray_address(local_ray)
+    flags = ["evolve", "--robot", "twin", "--pop", "4", "--gens", "1", "--seed", "4", "--periods", "2", "--warmup", "1"]
+    proc = subprocess.run([sys.executable, "-m", "hilgait", *flags, "--ray", local_ray, "--out", str(tmp_path / "ray")], capture_output=True, text=True, timeout=300)
     assert proc.returncode == 0, proc.stderr
     assert main([*flags, "--workers", "1", "--out", str(tmp_path / "serial")]) == 0
     with Journal.open(tmp_path / "ray") as on_ray, Journal.open(tmp_path / "serial") as serial:

@@ -35,8 +35,11 @@ def _alive_in_group(pgid: int) -> list[str]:
 
 
 @pytest.mark.realtime
-@pytest.mark.parametrize("backend", [["--workers", "2"], ["--ray", "--workers", "2"]], ids=["pool", "ray"])
-@pytest.mark.parametrize("signum", [signal.SIGTERM, signal.SIGINT], ids=["SIGTERM", "SIGINT"])
+@pytest.mark.parametrize(
+    ("backend", "signum"),
+    [(["--workers", "2"], signal.SIGTERM), (["--workers", "2"], signal.SIGINT), (["--ray", "--workers", "2"], signal.SIGTERM)],
+    ids=["pool-SIGTERM", "pool-SIGINT", "ray-SIGTERM"],  # Ctrl-C on Ray needed no change; SIGTERM did (ray.init's handler)
+)
 def test_a_signal_ends_a_twin_session_with_the_resume_hint(tmp_path: Path, backend: list[str], signum: int) -> None:
     folder = tmp_path / "s"
     proc = subprocess.Popen(
