@@ -3,7 +3,7 @@ PYTHON ?= python3
 VENV ?= .venv
 BIN := $(VENV)/bin
 
-.PHONY: demo test test-fast lint bench clean
+.PHONY: demo test test-fast test-loaded lint bench clean
 
 $(BIN)/.installed: pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -16,9 +16,16 @@ demo: $(BIN)/.installed
 test: $(BIN)/.installed
 	$(BIN)/python -m pytest -q
 
-# Everything that does not walk in real time (no virtual rig, dry run, subprocess session, SIGKILL, Ray or pty): < 2 min on 2 cores.
+# Everything that does not walk in real time (no virtual rig process, real-time dry run, SIGKILL, Ray or pty terminal; dry runs on
+# simulated time are in): a few minutes on 2 cores.
 test-fast: $(BIN)/.installed
 	$(BIN)/python -m pytest -q -m "not realtime"
+
+# The whole suite with two CPU-bound processes beside it, as on a busy CI runner: it must pass at any host load.
+test-loaded: $(BIN)/.installed
+	@$(BIN)/python -c "while True: pass" & hog1=$$!; $(BIN)/python -c "while True: pass" & hog2=$$!; \
+	trap 'kill $$hog1 $$hog2 2>/dev/null' EXIT INT TERM; \
+	echo "two CPU hogs running (pids $$hog1 $$hog2)"; $(BIN)/python -m pytest -q
 
 lint: $(BIN)/.installed
 	$(BIN)/ruff check hilgait tests benchmarks

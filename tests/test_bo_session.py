@@ -76,7 +76,6 @@ def test_bo_refuses_an_impossible_budget_and_writes_nothing(tmp_path: Path, caps
     assert not out.exists()
 
 
-@pytest.mark.realtime
 def test_a_dry_run_with_bo_and_a_twin_prior(tmp_path: Path) -> None:
     out = tmp_path / "dry"
     argv = ["dry-run", "--optimizer", "bo", "--prior", "twin", "--prior-candidates", "12", "--pop", "2", "--gens", "1", "--periods", "1",

@@ -46,16 +46,16 @@ def test_the_example_config_runs_the_real_evolve_path_on_the_virtual_rig(tmp_pat
     assert not (tmp_path / "virtual-rig" / "servos").exists()  # the links go with the rig
 
 
-@pytest.mark.realtime
 def test_ctrl_c_in_a_dry_run_ends_torque_off_with_the_resume_hint_and_no_traceback(tmp_path: Path) -> None:
-    """Ctrl-C reaches the whole foreground process group, the virtual rig's process too: the rig outlives it."""
+    """Ctrl-C reaches the whole foreground process group (the twin's predictor too): the dry run, in process on simulated
+    time, switches every servo off and says how to resume. It waits for the journal and a few seconds: a busy host only slows it."""
     out = tmp_path / "dry"
-    argv = [sys.executable, "-m", "hilgait", "dry-run", "--optimizer", "random", "--pop", "3", "--gens", "1", "--periods", "2", "--warmup", "0", "--rewalk", "0", "--no-live", "--out", str(out)]
+    argv = [sys.executable, "-m", "hilgait", "dry-run", "--optimizer", "random", "--pop", "3", "--gens", "1", "--periods", "3", "--warmup", "0", "--rewalk", "0", "--no-live", "--out", str(out)]
     proc = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True, env={**os.environ, "PYTHONUNBUFFERED": "1"})
     deadline = time.monotonic() + 120
     while not (out / "journal.sqlite").exists() and time.monotonic() < deadline and proc.poll() is None:
         time.sleep(0.2)
-    time.sleep(3.0)  # into a trial
+    time.sleep(1.0)  # into the first trial (18 s of simulated walking in all: several seconds on any host)
     os.killpg(proc.pid, signal.SIGINT)  # what the terminal does on Ctrl-C
     stdout, stderr = proc.communicate(timeout=60)
     assert proc.returncode == 130, stderr

@@ -215,9 +215,8 @@ def test_journal_queries_are_not_slowed_by_logs(tmp_path: Path) -> None:
     assert row["extra"]["log"] == "logs/trial-1.npz" and row["extra"]["x"] == 1.0 and size < 100
 
 
-@pytest.mark.realtime
 def test_twin_record_walks_its_design_on_the_virtual_rig_with_logs_and_predictions(tmp_path: Path) -> None:
-    """`twin record --dry-run`: the design through the real driver and the virtual rig, in real time; every row logged and predicted."""
+    """`twin record --dry-run`: the design through the real driver and the virtual rig, on simulated time; every row logged and predicted."""
     out = tmp_path / "rec"
     assert main(["twin", "record", "--dry-run", "--gaits", "3", "--rewalk", "1", "--periods", "1", "--warmup", "1", "--no-live", "--out", str(out)]) == 0
     with Journal.open(out) as journal:

@@ -350,7 +350,6 @@ def test_the_virtual_rig_process_builds_its_twin_from_the_reality_physics() -> N
         assert len(rig.truth().q) == 4
 
 
-@pytest.mark.realtime  # a dry run walks in real time
 def test_a_dry_run_on_a_reality_file_stores_it_and_its_resume_faces_the_same_rig(tmp_path: Path) -> None:
     from hilgait.trials.app.physics_files import REALITY as META
     from hilgait.trials.app.physics_files import stored_reality

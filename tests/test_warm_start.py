@@ -76,7 +76,6 @@ def test_seed_from_another_morphology_or_an_empty_folder_is_one_line_and_writes_
     assert not out.exists()
 
 
-@pytest.mark.realtime
 def test_dry_run_seeded_from_a_twin_session_walks_its_best_genomes_first(earlier: Path, tmp_path: Path) -> None:
     """The warm start the operator uses: the twin's best, walked first on the (virtual) rig."""
     out = tmp_path / "dry"

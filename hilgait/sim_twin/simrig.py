@@ -141,6 +141,9 @@ class SimRig:
         self.core.twin.new_trial()
 
     def inject(self, **faults: Any) -> None:
+        """``RigHandle.inject``'s faults, and ``encoder_dropout=seconds`` (the hub encoder says nothing for that long, from now)."""
+        if "encoder_dropout" in faults:
+            self.encoder.silence(self.clock.now(), faults.pop("encoder_dropout"))
         self.core.inject(faults, self.clock.now())
 
     def odometer(self) -> RigOdometer:

@@ -126,6 +126,12 @@ class VirtualEncoder:
             if self.cable is None:
                 self._open_pty()
 
+    def silence(self, t: float, seconds: float) -> None:
+        """No lines for ``seconds`` from ``t`` (a dropout injected at run time; the board keeps counting)."""
+        start = t if self._start is None else self._start
+        with self._lock:
+            self.dropouts = (*self.dropouts, (t - start, t - start + float(seconds)))
+
     def count_at(self, yaw: float) -> int:
         """The board's signed count at hub angle ``yaw`` (rad), without noise."""
         return self._count0 + round(yaw / (2 * math.pi) * self.counts_per_lap)

@@ -10,6 +10,7 @@ rig; its faults stored in the journal) and on the twin through the runner.
 from __future__ import annotations
 
 import contextlib
+import os
 import queue
 import time
 from collections.abc import Callable
@@ -19,9 +20,11 @@ from typing import Any
 from hilgait.errors import UserError
 from hilgait.morphology import morphology
 from hilgait.optimizer import Optimizer
+from hilgait.robot.readplan import BusTooSlow
 from hilgait.sim_twin.faults import Faults, parse_faults
 from hilgait.sim_twin.physics import TwinPhysics
 from hilgait.sim_twin.reality import Reality, describe_reality
+from hilgait.sim_twin.simrig import SimRig
 from hilgait.trials.app.export import export_session
 from hilgait.trials.app.live import live_view
 from hilgait.trials.app.physics_files import read_reality, reality_meta, session_physics, stored_reality, with_config_twin
@@ -76,8 +79,8 @@ def run_rig_session(journal: Journal, rig: Rig, cfg: Config, live: bool = True, 
     )
     commands = commands if commands is not None else queue.Queue()
     # the twin's prediction of every trial's speed, in a worker process beside the rig (not for a session on the twin itself)
-    # (on simulated time every prediction is waited for: the journal must not depend on the host's load)
-    predictor = SpeedPredictor(s.morphology, s.trial_config(), session_twin_physics(s), wait_s=None if rig.simulated else 10.0) if s.robot != "twin" else None
+    # (on simulated time in this process, as the trial starts: the journal must not depend on the host's load)
+    predictor = SpeedPredictor(s.morphology, s.trial_config(), session_twin_physics(s), inline=rig.simulated) if s.robot != "twin" else None
     evaluator = RigEvaluator(
         rig.robot, rig.odometer, journal, s.trial_config(), cfg.safety, move_s=s.move_s, reference_every=s.reference_every,
         reevaluate_elite=s.reevaluate_elite, view=view, commands=commands, prepare=rig.prepare, predictor=predictor,
@@ -148,6 +151,8 @@ def resume(folder: Path, port: str | None, live: bool) -> int:
         reality = stored_reality(journal)
         clock = journal.meta(CLOCK)
     # A dry run resumes on the path it started on (journals from before the simulated path were real time).
+    if dry is not None:
+        print(f"resuming the dry run in {folder} on {'simulated' if clock == SIMULATED else 'real'} time, as it started")
     opener = opener_for(cfg, port, Faults.from_dict(dry) if dry is not None else None, cal_text, reality, realtime=clock != SIMULATED)
     return run(folder, cfg, opener, live, create=None)
 
@@ -189,8 +194,10 @@ def run(folder: Path, cfg: Config, opener: RigOpener, live: bool, create: Callab
 
     The rig is opened first: a missing port, sensor or calibration is refused before any folder exists.
     """
+    opened: list[Rig] = []
     try:
         with opener(cfg) as rig:
+            opened.append(rig)
             journal = create() if create is not None else Journal.open(folder)
             with journal:
                 try:
@@ -204,6 +211,13 @@ def run(folder: Path, cfg: Config, opener: RigOpener, live: bool, create: Callab
                 morph = morphology(journal.settings.morphology)
     except (SessionStopped, TrialError) as exc:
         raise UserError(str(exc), f"session kept in {folder}: continue with  hilgait evolve --resume {folder}") from None
+    except BusTooSlow as exc:
+        where = opened[0] if opened else None
+        virtual = (where is not None and where.handle is not None) or _is_pty(cfg.rig.port)
+        kind = "simulated" if where is not None and where.simulated else "virtual" if virtual else "hardware"
+        usb_ms = where.handle.faults.usb_latency_ms if where is not None and isinstance(where.handle, SimRig) else 0.0
+        resume = f"continue with  hilgait evolve --resume {folder}" if (folder / JOURNAL).exists() else ""
+        raise UserError(exc.message, bus_too_slow_hint(kind, exc.hint, os.getloadavg()[0], os.cpu_count() or 1, usb_ms, resume)) from None
     except KeyboardInterrupt:
         if (folder / JOURNAL).exists():
             print(f"interrupted, torque off; continue with  hilgait evolve --resume {folder}")
@@ -214,6 +228,33 @@ def run(folder: Path, cfg: Config, opener: RigOpener, live: bool, create: Callab
     print(f"session folder: {folder}")
     print(f"report: hilgait report {folder}")
     return 0
+
+
+def bus_too_slow_hint(kind: str, fix: str, load: float, cores: int, usb_ms: float, resume: str) -> str:
+    """What to do about a bus too slow for the safety checks, by where the bus is, and how to go on when a session exists.
+
+    ``kind``: "hardware" (a USB adapter: its latency timer, the servos' return delay), "virtual" (the virtual rig on ptys,
+    served in real time by this host: the host is the slow part), "simulated" (the dry run's modeled USB time).
+    """
+    if kind == "virtual":
+        what = (
+            f"the servos are the virtual rig on this computer, not a USB adapter: the host is too busy to serve them in real time "
+            f"(load average {load:.1f} on {cores} core{'s' if cores != 1 else ''}); close other programs and try again, "
+            "or dry-run on simulated time (`hilgait dry-run` without --realtime), which no load can slow"
+        )
+    elif kind == "simulated":
+        what = (
+            f"the dry run models {usb_ms:g} ms of USB time a reply (--usb-latency-ms): a real adapter that slow could not keep the "
+            "safety checks either; on the robot set its latency timer to 1 ms, here use --usb-latency-ms 1"
+        )
+    else:
+        what = fix
+    return f"{what}; then {resume}" if resume else what
+
+
+def _is_pty(port: str | None) -> bool:
+    """A servo port that is a pseudo-terminal (``virtual-bus --link``'s servos): the virtual rig, not hardware."""
+    return bool(port) and os.path.realpath(str(port)).startswith("/dev/pts/")
 
 
 def _with_flags(cfg: Config, given: dict[str, Any], port: str | None) -> Config:

@@ -17,6 +17,7 @@ everything, whatever happens inside.
 from __future__ import annotations
 
 import contextlib
+import functools
 import math
 import time
 from collections.abc import Callable, Iterator
@@ -24,7 +25,7 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from hilgait.calibration.file import Calibration, calibration_from_text, load_calibration
+from hilgait.calibration.file import Calibration, CameraCal, MarkerCal, calibration_from_text, load_calibration
 from hilgait.morphology import AX18_TICK_RAD, morphology
 from hilgait.robot.camera import CameraFeed, MarkerTracker, VideoSource
 from hilgait.robot.dynamixel import DynamixelRobot
@@ -161,7 +162,7 @@ def open_dry_run(
         )
         feed = None
         if camera:
-            cam_cal, marker_cal = synthetic_calibration()
+            cam_cal, marker_cal = _dry_run_calibration()
             feed = CameraFeed(MarkerTracker(cam_cal, marker_cal), sim.frames(faults.lost_frames, faults.seed), morph.hub_radius, clock=sim.clock)
             sim.every_frame(feed.step)  # the camera loop, in lockstep with the frames: no thread
         robot = DynamixelRobot(sim.port, morph, safety=policy, clock=sim.clock)
@@ -182,7 +183,7 @@ def _realtime_dry_run(morphology_name: str, faults: Faults, policy: SafetyPolicy
         encoder = stack.enter_context(HubEncoder(handle.attachments[0]["port"], ENCODER_COUNTS_PER_LAP, morph.hub_radius))
         feed = None
         if camera:
-            cam_cal, marker_cal = synthetic_calibration()
+            cam_cal, marker_cal = _dry_run_calibration()
             frames = SyntheticCamera(_paced_truth(handle, CAMERA_FPS), drop=faults.lost_frames, seed=faults.seed)
             feed = CameraFeed(MarkerTracker(cam_cal, marker_cal), frames, morph.hub_radius)
             feed.start()
@@ -191,6 +192,12 @@ def _realtime_dry_run(morphology_name: str, faults: Faults, policy: SafetyPolicy
         robot = DynamixelRobot(handle.port, morph, safety=policy, margin_ms=20.0)
         next_trial = (lambda q0: handle.new_trial()) if is_varying_reality(reality) else None
         yield Rig(robot=robot, odometer=FusedOdometer(encoder=encoder, camera=feed), truth=handle.odometer(), handle=handle, prepare=next_trial)
+
+
+@functools.cache
+def _dry_run_calibration() -> tuple[CameraCal, MarkerCal]:
+    """The synthetic camera's calibration, as a user would fit it (1.5 s of rendering and fitting): the same every time, so made once."""
+    return synthetic_calibration()
 
 
 def _paced_truth(handle: RigHandle, fps: float) -> Callable[[], tuple[float, float, float] | None]:

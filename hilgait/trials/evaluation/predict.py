@@ -8,9 +8,10 @@ trial ~17 s), so the journal row gets ``extra["predicted_speed"]`` (m/s) at no
 cost to the rig's tick. A prediction not ready within ``wait_s`` after the
 trial, or one that failed, is left out of the row (``predicted_speed`` absent,
 ``prediction_error`` says why): the rig never waits on the twin for long.
-On simulated time (a dry run in process) ``wait_s=None`` waits for every
-prediction, as a quiet host would have it in time: the journal does not
-depend on the host's load.
+On simulated time (a dry run in process) ``inline=True`` walks each
+prediction in this process when it is submitted (no worker to spawn or wait
+for: a twin trial costs a fraction of the simulated trial), so every row has
+it whatever the host's load.
 """
 
 from __future__ import annotations
@@ -39,7 +40,11 @@ def twin_speed(morphology_name: str, config: TrialConfig, physics: TwinPhysics, 
     key = (morphology_name, json.dumps(physics.to_dict(), sort_keys=True, default=str))
     if key not in _TWINS:
         _TWINS[key] = TwinRobot(morphology(morphology_name), physics)
-    twin = _TWINS[key]
+    return walk_speed(_TWINS[key], config, genome)
+
+
+def walk_speed(twin: TwinRobot, config: TrialConfig, genome: np.ndarray) -> float:
+    """``genome``'s speed (m/s) on ``twin``, from rest in the gait's start pose."""
     start = joint_trajectory(genome, twin.morphology, np.zeros(1), config.timing).q[0]
     twin.reset(start)
     with twin:
@@ -58,12 +63,26 @@ def _lower_priority() -> None:
 class SpeedPredictor:
     """``submit(genome)`` returns a future of the twin's speed; ``speed(future)`` its value, or None with the reason."""
 
-    def __init__(self, morphology_name: str, config: TrialConfig, physics: TwinPhysics = TwinPhysics(), wait_s: float | None = 10.0) -> None:
+    def __init__(
+        self, morphology_name: str, config: TrialConfig, physics: TwinPhysics = TwinPhysics(), wait_s: float = 10.0, inline: bool = False,
+    ) -> None:
         self.morphology_name, self.config, self.physics, self.wait_s = morphology_name, config, physics, wait_s
-        self._pool = concurrent.futures.ProcessPoolExecutor(1, mp_context=multiprocessing.get_context("spawn"), initializer=_lower_priority)
+        self._twin = TwinRobot(morphology(morphology_name), physics) if inline else None
+        self._pool = None if inline else concurrent.futures.ProcessPoolExecutor(
+            1, mp_context=multiprocessing.get_context("spawn"), initializer=_lower_priority,
+        )
 
     def submit(self, genome: np.ndarray) -> Future:
-        return self._pool.submit(twin_speed, self.morphology_name, self.config, self.physics, np.asarray(genome, dtype=float))
+        genome = np.asarray(genome, dtype=float)
+        if self._pool is not None:
+            return self._pool.submit(twin_speed, self.morphology_name, self.config, self.physics, genome)
+        assert self._twin is not None
+        future: Future = Future()
+        try:
+            future.set_result(walk_speed(self._twin, self.config, genome))
+        except Exception as exc:  # as a broken worker's: it must not stop the rig session
+            future.set_exception(exc)
+        return future
 
     def extra(self, future: Future) -> dict[str, float | str]:
         """The journal's extra for a submitted prediction: ``predicted_speed``, or ``prediction_error``."""
@@ -76,4 +95,8 @@ class SpeedPredictor:
             return {"prediction_error": f"{type(exc).__name__}: {exc}"}
 
     def close(self) -> None:
-        self._pool.shutdown(wait=False, cancel_futures=True)
+        if self._pool is not None:
+            self._pool.shutdown(wait=False, cancel_futures=True)
+        if self._twin is not None:
+            self._twin.close()
+            self._twin = None
