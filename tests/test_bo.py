@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -252,3 +253,135 @@ def test_state_json_size_with_a_2000_point_prior():
     opt = BayesOpt(9, np.random.default_rng(0), pop=4, generations=5, prior=Prior(genomes, genomes.sum(axis=1)))
     full, bare = len(json.dumps(opt.state())), len(json.dumps(opt.state(prior_arrays=False)))
     assert 300_000 < full < 600_000 and bare < 5_000
+
+
+# ---------------------------------------------------------------- the prior's weight (issue 22 item 1)
+
+BEFORE_WEIGHT = Path(__file__).parent / "data" / "bo_state_before_weight.json"
+LAPACK_TOLERANCE = 1e-9  # the fixture was computed on another run (maybe another machine): genes compared within this
+
+
+@pytest.mark.parametrize("case", ["prior", "no_prior"])
+def test_a_state_saved_before_the_weight_and_observe_resumes_as_the_old_code_asked(case):
+    """The fixture: bo.py before the weight (commit 32ae2a3), 4 batches told; then two more, each next ask recorded.
+    Restored by today's code it asks the same, keeps a = 1 and b = the residuals' mean, and observes nothing."""
+    data = json.loads(BEFORE_WEIGHT.read_text())["cases"][case]
+    state = data["state"]
+    assert "learn_weight" not in state and "X_seen" not in state
+    bo = restore(state)
+    assert isinstance(bo, BayesOpt) and not bo.learn_weight and bo.observed is None
+    with pytest.raises(ValueError, match="before observe"):
+        bo.observe(bo.X[:1], bo.y[:1])
+    for k, asked in enumerate(data["asks"]):
+        np.testing.assert_allclose(bo.ask(), np.array(asked), rtol=0, atol=LAPACK_TOLERANCE)
+        m = bo._model
+        res = bo.y - (bo.prior.at(bo.X) if bo.prior is not None else 0.0)
+        assert m is not None and m.weight == 1.0 and m.offset == float(res.mean())  # for the whole session
+        if k < len(data["fitnesses"]):
+            bo.tell(np.array(asked), np.array(data["fitnesses"][k]))
+            again = json.loads(json.dumps(bo.state()))
+            assert again["learn_weight"] is False and "X_seen" not in again  # saved again, still a state from before
+    assert bo.best()[1] == pytest.approx(data["best"], abs=1e-9)
+    if case == "prior":
+        assert bo.prior_weight == 1.0 and bo.learn_weight is False
+
+
+def run_peak(prior: Prior | None, seed: int, budget: int = 40, **kw) -> BayesOpt:
+    """bo on the 6-d peak, noise sd 0.05, batches of 4."""
+    noise = np.random.default_rng(100 + seed)
+    bo = BayesOpt(6, np.random.default_rng(seed), pop=4, budget=budget, prior=prior, **kw)
+    while not bo.stop():
+        x = bo.ask()
+        bo.tell(x, peak(x) + 0.05 * noise.standard_normal(len(x)))
+    return bo
+
+
+def test_a_prior_that_is_noise_fades_to_weight_zero_and_bo_matches_no_prior():
+    """The prior: the peak's values shuffled over the candidates (the right range, no rank agreement; 3 seeds, 40 trials).
+    Both runs get the same 12-trial initial design size (the default without a prior), so the model is what differs."""
+    with_prior, without, weights = [], [], []
+    for seed in range(3):
+        genomes = np.random.default_rng(50 + seed).random((2000, 6))
+        shuffled = Prior(genomes, peak(genomes)[np.random.default_rng(70 + seed).permutation(len(genomes))])
+        bo = run_peak(shuffled, seed, initial=12)
+        plain = run_peak(None, seed)
+        assert plain.initial == 12
+        weights.append(bo.prior_weight)
+        with_prior.append(peak(bo.best()[0])[0])
+        without.append(peak(plain.best()[0])[0])
+    assert max(weights) < 0.3 and np.mean(weights) < 0.15, weights
+    assert abs(np.mean(with_prior) - np.mean(without)) < 0.1, (with_prior, without)  # the seeds' spread is ~0.05
+
+
+def test_a_perfect_prior_keeps_its_weight_and_an_old_one_keeps_a_equal_1():
+    """The prior: the truth minus 3 (2,000 candidates, noise sd 0.05, 3 seeds, 40 trials): a stays near 1."""
+    weights, found = [], []
+    for seed in range(3):
+        genomes = np.random.default_rng(50 + seed).random((2000, 6))
+        bo = run_peak(Prior(genomes, peak(genomes) - 3.0), seed)
+        weights.append(bo.prior_weight)
+        found.append(peak(bo.best()[0])[0])
+        assert bo.prior_rank_correlation() > 0.0
+    assert min(weights) > 0.6 and np.mean(weights) > 0.8, weights
+    assert min(found) > 0.85, found
+
+
+def test_the_weight_is_the_gls_solution_clipped_at_zero():
+    """prior_weight against the normal equations written out, and a prior anti-correlated with y gets a = 0."""
+    from hilgait.optimizer.bo import WEIGHT_PRIOR, make_kernel, prior_weight
+
+    rng = np.random.default_rng(0)
+    X = rng.random((15, 3))
+    K = make_kernel(3, [0.0, -0.5, -0.5, -0.5, np.log(0.05)])(X)
+    p = rng.standard_normal(15)
+    y = 0.6 * p + 2.0 + 0.1 * rng.standard_normal(15)
+    a, b, s = prior_weight(K, p, y)
+    H = np.column_stack([p, np.ones(15)])
+    Ki = np.linalg.inv(K + 1e-10 * np.eye(15)) / s**2
+    prec = np.diag([1.0 / WEIGHT_PRIOR[1] ** 2, 0.0])
+    expected = np.linalg.solve(H.T @ Ki @ H + prec, H.T @ Ki @ y + prec @ [WEIGHT_PRIOR[0], 0.0])
+    assert s == pytest.approx(float((y - a * p).std()), rel=1e-12)
+    np.testing.assert_allclose([a, b], expected, rtol=1e-6)  # the fixed point in s is reached
+    assert 0.4 < a < 0.8 and b == pytest.approx(2.0, abs=0.2)
+    a, b, _ = prior_weight(K, p, -3.0 * p + 0.1 * rng.standard_normal(15))
+    assert a == 0.0
+
+
+# ---------------------------------------------------------------- observe (issue 22 item 3)
+
+def test_observed_walks_join_at_the_next_tell_outside_the_budget_and_resume_exactly():
+    bo = BayesOpt(6, np.random.default_rng(2), pop=4, budget=16, initial=4)
+    x = bo.ask()
+    bo.tell(x, peak(x))
+    asked = bo.ask()
+    elite = bo.best()[0]
+    _, sd_before = bo.predict(elite)
+    bo.observe(np.vstack([elite, elite]), peak(np.vstack([elite, elite])))
+    assert bo.observed == 2 and bo.seen_told == 0
+    assert np.array_equal(bo.ask(), asked)  # the pending ask does not change (the session journaled it)
+    restored = round_trip(bo)  # mid-batch: the waiting walks are in the state
+    assert restored.observed == 2 and np.array_equal(restored.ask(), asked) and restored.state() == bo.state()
+    for opt in (bo, restored):
+        opt.tell(asked, peak(asked))
+    assert bo.trials == 8 and bo.seen_told == 2 and len(bo._model.gp.X_train_) == 10  # in the model, not in the budget
+    assert bo.predict(elite)[1] < sd_before
+    assert np.array_equal(restored.ask(), bo.ask()) and restored.state() == round_trip(bo).state()
+    with pytest.raises(ValueError, match="finite"):
+        bo.observe(elite[None], np.array([np.nan]))
+
+
+def test_a_drifting_reference_left_out_of_the_fit_does_not_inflate_the_noise():
+    """24 trials with noise sd 0.05 plus 12 walks of one reference gait drifting 0.2 -> 0.8 (a battery going flat)."""
+    rng = np.random.default_rng(4)
+    X = rng.random((24, 6))
+    y = peak(X) + 0.05 * rng.standard_normal(24)
+    ref = np.full((12, 6), 0.5)
+    drift = np.linspace(0.2, 0.8, 12)
+    noise = {}
+    for in_fit in (True, False):
+        bo = BayesOpt(6, np.random.default_rng(0), pop=24, budget=48, initial=24)
+        bo.inject(X)
+        bo.observe(ref, drift, noise=in_fit)
+        bo.tell(bo.ask(), y)
+        noise[in_fit] = bo.noise_std
+    assert noise[False] < 0.1 and noise[True] > 1.5 * noise[False], noise

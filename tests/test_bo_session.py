@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import math
 from collections.abc import Iterator, Sequence
 from pathlib import Path
 
@@ -18,7 +19,7 @@ from hilgait.trials.session.journal import Journal
 from hilgait.trials.session.loop import PRIOR, last_optimizer, run_session
 from hilgait.trials.session.rewalk import CANDIDATES, candidates, model_best
 from hilgait.trials.session.settings import SessionSettings
-from hilgait.trials.trial.outcome import Outcome
+from hilgait.trials.trial.outcome import Invalid, Outcome
 from hilgait.trials.trial.result import TrialResult
 
 
@@ -62,6 +63,7 @@ def test_bo_on_the_twin_with_a_twin_prior(tmp_path: Path, capsys: pytest.Capture
     play = f"walk it: hilgait play --morphology nofoot --genome {','.join(f'{g:.4f}' for g in top.genome)}"
     assert best_line in printed and play in printed
     assert best_line in summary and play in summary  # the report says the same
+    assert "twin's prior: weight " in summary and "(learned; 1 = as the twin predicts, 0 = not used), Spearman rho " in summary
     best = json.loads((out / "best.json").read_text())
     assert best["rule"] == "GP posterior mean" and best["genome"] == list(top.genome) and best["fitness"] == pytest.approx(top.mean, rel=1e-9)
     assert best["play"].endswith(play.split("walk it: ")[1]) and "fitness" in best["best_single_trial"]
@@ -128,3 +130,64 @@ def test_a_bo_session_rewalks_its_posterior_best_and_a_resumed_phase_the_same_ge
     distinct = np.array(list(dict.fromkeys(walked)))
     assert chosen == [tuple(distinct[i]) for i in _top_by(opt, distinct, 2)]
     assert true_fitness(chosen[0]) > true_fitness(luckiest["genome"])  # and it is the better gait
+
+
+class Stopped(Exception):
+    """The test's crash: the session stops mid-generation (a power cut)."""
+
+
+class CheckingRig:
+    """A rig-like evaluator, as ``RigEvaluator`` journals its checks: the reference gait every 3 trials (the third
+    one invalid), and ``elite`` walks the best trial again after each generation (once). Walks are a deterministic
+    function of the genome (so a resumed session walks what the first would have); the reference drifts."""
+
+    def __init__(self, journal: Journal, stop_after: int | None = None) -> None:
+        self.journal, self.stop_after, self.walks, self.generation = journal, stop_after, 0, 0
+        self.reference = np.full(genome_length(morphology("nofoot")), 0.5)
+
+    def evaluate(self, genomes: Sequence[np.ndarray]) -> Iterator[Outcome]:
+        for g in genomes:
+            if self.journal.trials_since("reference") >= 3:
+                refs = len(self.journal.checks("reference"))
+                outcome = Outcome.failed(Invalid.TRACKING_LOST, "test") if refs == 2 else walk(40.0 + 2.0 * refs)
+                self.journal.add_check(self.generation, "reference", self.reference, outcome)
+            self.walks += 1
+            if self.stop_after is not None and self.walks > self.stop_after:
+                raise Stopped
+            yield walk(true_fitness(g) + 5.0 * math.sin(1e3 * float(np.sum(g))))
+
+    def elite(self, g: int, stats: dict[str, float]) -> None:
+        self.generation = g + 1
+        best = self.journal.best()
+        if best is None or any(c["generation"] == g for c in self.journal.checks("elite")):
+            return
+        self.journal.add_check(g, "elite", np.array(best["genome"]), walk(true_fitness(best["genome"]) + 1.0))
+
+    def close(self) -> None:
+        pass
+
+
+def test_a_bo_session_observes_its_elite_and_reference_checks_and_resumes_them_exactly(tmp_path: Path) -> None:
+    s = SessionSettings(morphology="nofoot", optimizer="bo", pop=3, gens=4, seed=0, rewalk=0)
+    with Journal.create(tmp_path / "whole", s) as journal:
+        rig = CheckingRig(journal)
+        opt = run_session(journal, rig, on_generation=rig.elite)
+        checks = journal.checks()
+        final = journal.last_state()[1]
+    assert isinstance(opt, BayesOpt)
+    valid = [c for c in checks if c["valid"]]
+    assert len(checks) == 7 and len(valid) == 6  # 3 references (one invalid) and 4 elites
+    told = valid[:-1]  # the last generation's elite walks after the last tell: not observed
+    assert opt.observed == len(told) == len(final["y_seen"]) and final["seen_told"] == len(told)
+    assert final["y_seen"] == [c["fitness"] for c in told] and final["seen_in_fit"] == [c["kind"] == "elite" for c in told]
+    assert opt.trials == 12 and len(opt.y) == 12  # the checks do not spend the budget
+    with Journal.create(tmp_path / "cut", s) as journal:  # the same session, stopped twice mid-generation and resumed
+        for stop_after in (4, 5, None):
+            rig = CheckingRig(journal, stop_after)
+            rig.generation = len(journal.generations())
+            try:
+                resumed = run_session(journal, rig, on_generation=rig.elite)
+            except Stopped:
+                continue
+        assert journal.last_state()[1] == final
+    assert np.array_equal(resumed.ask(), opt.ask())

@@ -47,6 +47,22 @@ class Optimizer(Protocol):
         """A JSON-able dict from which ``restore`` rebuilds this optimizer exactly."""
 
 
+@runtime_checkable
+class Observer(Protocol):
+    """An optimizer that also learns from walks it did not ask for (bo: its GP), such as a rig session's elite and
+    reference re-walks. A capability, not part of ``Optimizer``: the GA's, CMA-ES's and random search's updates are
+    defined on their own populations, and a no-op ``observe`` would claim they use evidence they drop.
+    """
+
+    @property
+    def observed(self) -> int | None:
+        """Walks observed so far, in the order given (the session's cursor into its checks); None: observes nothing."""
+
+    def observe(self, genomes: np.ndarray, fitnesses: np.ndarray, *, noise: bool = True) -> None:
+        """Walks of known genomes, kept until the next ``tell`` (not counted in the budget, the pending ask unchanged);
+        ``noise=False``: not evidence on the trial-to-trial noise (a drifting reference gait)."""
+
+
 def rng_state(rng: np.random.Generator) -> dict[str, Any]:
     """The bit generator state of ``rng`` (JSON-able: ints and strings)."""
     return dict(rng.bit_generator.state)

@@ -23,10 +23,24 @@ feasible trials (the posterior uses all); there is no fit while the next batch
 is all initial design.
 
 **Prior (Intelligent Trial and Error, Cully et al. 2015).** With a ``Prior``
-(m genomes and the twin's predicted fitness of each), the GP models the
-residual ``r(x) = y(x) - prior(x)`` and the posterior mean is
-``prior(x) + mu_r(x)``: far from any trial the twin's ranking decides, near
-trials the robot's. The session never waits on the twin, so off the set the
+(m genomes and the twin's predicted fitness of each), the model is
+``y(x) = a prior(x) + b + GP residual`` and the posterior mean is
+``a prior(x) + b + mu_r(x)``: far from any trial the twin's ranking decides,
+near trials the robot's. The prior's **weight** ``a >= 0`` and the offset
+``b`` are learned (R&W sec. 2.7, explicit basis functions): given the kernel,
+their MAP under a hyperprior ``a ~ N(1, 1)`` (``WEIGHT_PRIOR``; ``b``
+flat) is the generalized least squares solution
+``[a b] = (H^T K^-1 H + B^-1)^-1 (H^T K^-1 y + B^-1 [1 0])``, ``H = [prior(X) 1]``,
+``K`` the GP's covariance (kernel plus noise, in fitness units), clipped at
+``a = 0`` (then ``b`` is the GLS mean). ``prior_weight`` solves it, a pure
+function of (X, y, theta), so resume stays exact; each fit takes the
+residual of the weight at the previous hyperparameters, and the posterior the
+weight at the new ones (one coordinate-ascent sweep per tell). A prior that
+ranks gaits like the robot keeps ``a`` near 1; one that ranks them no better
+than chance fades to ``a -> 0`` and bo behaves as without it (the candidate
+set aside). A state saved before the weight (no ``learn_weight`` key) keeps
+``a = 1`` and ``b`` the residuals' mean for the whole session, as it did.
+The session never waits on the twin, so off the set the
 prior is its nearest candidate's value (piecewise constant: near a walked
 genome the GP's residual, learned from the robot, decides). The candidates
 of each ask are the prior's set (without a prior: ``candidates`` uniform
@@ -54,9 +68,11 @@ Cholesky per pick, no refit), which shrinks sigma around it so the next pick
 goes elsewhere.
 
 **Initial design** (``initial`` trials, chosen without the model): without a
-prior a Latin hypercube (seeded); with a prior the best candidates of the
-prior, each at least ``0.1 * sqrt(n)`` from the others (ITE's first trial is
-the map's best). Defaults: without a prior max(2n, k) rounded up to whole
+prior a Latin hypercube (seeded); with a prior its best half of the
+candidates, each at least ``0.1 * sqrt(n)`` from the others (ITE's first
+trial is the map's best), and candidates at evenly spaced ranks of the rest
+(``prior_design``: the weight is learned only from gaits the prior rates
+differently). Defaults: without a prior max(2n, k) rounded up to whole
 batches, at most half the budget (and at least one batch); with a prior one
 batch. Injected genomes take the first slots of the next ask (at the start:
 the initial design's first points).
@@ -68,7 +84,18 @@ refuse NaN). Such genomes never reach the GP: they are kept in the state and
 no later candidate within ``infeasible_radius`` (Euclidean, genome units) of
 one is asked. They count against the budget.
 
-**Exact resume.** ``state()`` holds the observations (X, y), the infeasible
+**Walks it did not ask for** (``observe``): a rig session's elite and
+reference re-walks are walks of known genomes; ``observe`` keeps them and the
+next ``tell`` adds them to the GP's data (the budget counts told trials only;
+``ask`` does not change before that tell). ``noise=False`` keeps walks out of
+the hyperparameter fit (the reference gait: its spread over a session is the
+battery's and the servos' drift as much as a walk's noise, and drift is not
+modelled), in the posterior all the same. The claim (``best``), the
+incumbent and the local samples stay among the told trials. A state saved
+before ``observe`` (no ``X_seen`` key) observes nothing for the whole session
+(``observed`` is None).
+
+**Exact resume.** ``state()`` holds the observations (X, y), the observed walks, the infeasible
 genomes, the initial design, pending injections, the fitted hyperparameters
 theta (log scale, as scikit-learn's ``kernel.theta``), the seed of the next
 ask's candidates and the Generator's state. Every fit's random restarts take
@@ -104,6 +131,9 @@ MIN_FIT = 3  # feasible observations before the hyperparameters are fitted (thet
 FIT_MAX = 150  # the hyperparameters are fitted on the most recent FIT_MAX feasible observations (the posterior uses all)
 LOCAL_SIGMAS = (0.01, 0.03, 0.1)
 DESIGN_SPREAD = 0.1  # prior design: min distance between picks, per sqrt(gene)
+WEIGHT_PRIOR = (1.0, 1.0)  # Gaussian hyperprior on the prior's weight a: mean, std (b, the offset, has a flat one)
+WEIGHT_SWEEPS = 4  # fixed-point sweeps of (a, b) against the residual's scale s = std(y - a prior)
+JITTER = 1e-10  # GaussianProcessRegressor's alpha: added to K's diagonal, here too
 
 
 def make_kernel(dim: int, theta: Sequence[float] | None = None):
@@ -156,6 +186,34 @@ def posterior(X: np.ndarray, r: np.ndarray, theta: Sequence[float] | None):
     return gp
 
 
+def prior_weight(K: np.ndarray, p: np.ndarray, y: np.ndarray) -> tuple[float, float, float]:
+    """(a, b, s): the prior's weight a >= 0 and offset b in y = a p + b + s r, and s = std(y - a p) (1 if 0).
+
+    ``K`` is the residual's covariance in units of s^2 (the standardized kernel plus noise). Given s, (a, b)
+    is the MAP under a ~ N(``WEIGHT_PRIOR``), b flat: GLS, [a b] = (H^T (s^2 K)^-1 H + B^-1)^-1 (H^T (s^2 K)^-1 y
+    + B^-1 [1 0]); a < 0 is clipped to 0 (b is then the GLS mean). s depends on a: ``WEIGHT_SWEEPS`` fixed-point sweeps from a = 1.
+    """
+    from scipy.linalg import cho_factor, cho_solve
+
+    H = np.column_stack([p, np.ones_like(p)])
+    KiH = cho_solve(cho_factor(K + JITTER * np.eye(len(K)), lower=True), H)
+    A, c = H.T @ KiH, KiH.T @ y
+    centre, width = WEIGHT_PRIOR
+    a, b = centre, 0.0
+    for _ in range(WEIGHT_SWEEPS):
+        s2 = _spread(y - a * p) ** 2
+        a, b = np.linalg.solve(A / s2 + np.diag([1.0 / width**2, 0.0]), c / s2 + np.array([centre / width**2, 0.0]))
+        if a < 0.0:
+            a, b = 0.0, c[1] / A[1, 1]
+    return float(a), float(b), _spread(y - a * p)
+
+
+def _spread(res: np.ndarray) -> float:
+    """The std of residuals, or 1 when it is 0 (one observation, or all equal): the standardization's scale."""
+    scale = float(res.std()) if len(res) > 1 else 0.0
+    return scale if scale > 0 else 1.0
+
+
 def predict_latent(gp, Z: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Posterior mean and latent std at Z: var_f = var_y - s^2 (the White term is only on the diagonal)."""
     noise = float(np.exp(gp.kernel_.theta[-1]))
@@ -198,6 +256,22 @@ def spread_top(genomes: np.ndarray, score: np.ndarray, k: int, min_dist: float) 
     return np.array(taken + rest[: k - len(taken)], dtype=int)
 
 
+def prior_design(prior: Prior, n: int, learn_weight: bool = True) -> np.ndarray:
+    """The initial design with a prior: its best ceil(n/2) candidates, each >= ``DESIGN_SPREAD * sqrt(dim)`` from the
+    others (ITE's first trial is the map's best), then the candidates at n/2 evenly spaced ranks of the rest, so the
+    first batch already walks gaits the prior rates differently (else the weight is not identifiable: every walked
+    gait has the prior's top value). ``learn_weight=False``: the n best, as before the weight was learned."""
+    spread = DESIGN_SPREAD * math.sqrt(prior.dim)
+    if not learn_weight:
+        return prior.genomes[spread_top(prior.genomes, prior.mean, n, spread)].copy()
+    top = spread_top(prior.genomes, prior.mean, (n + 1) // 2, spread)
+    taken = set(top.tolist())
+    rest = np.array([i for i in np.argsort(-prior.mean, kind="stable") if int(i) not in taken], dtype=int)
+    k = n - len(top)
+    ranks = rest[np.round(np.arange(1, k + 1) * (len(rest) - 1) / (k + 1)).astype(int)] if k and len(rest) else np.empty(0, dtype=int)
+    return prior.genomes[np.concatenate([top, ranks])].copy()
+
+
 def default_initial(dim: int, pop: int, budget: int, prior: bool) -> int:
     """One batch with a prior; else max(2 dim, pop) rounded up to whole batches, <= half the budget, >= one batch."""
     if prior:
@@ -209,7 +283,8 @@ def default_initial(dim: int, pop: int, budget: int, prior: bool) -> int:
 @dataclass(frozen=True)
 class _Model:
     gp: Any  # GaussianProcessRegressor on the standardized residuals
-    offset: float  # y = prior(x) + offset + scale * r
+    weight: float  # y = weight * prior(x) + offset + scale * r (weight 1 without learning it; no prior: prior(x) = 0)
+    offset: float
     scale: float
     mean_at_obs: np.ndarray  # posterior mean (fitness units) at the observed genomes
 
@@ -234,8 +309,12 @@ class BayesOpt:
         local: int = 500,
         restarts: int = 1,
         infeasible_radius: float = 0.05,
+        learn_weight: bool = True,
     ) -> None:
-        """``pop`` is the batch size k; the budget is ``budget`` trials, else ``pop * generations``."""
+        """``pop`` is the batch size k; the budget is ``budget`` trials, else ``pop * generations``.
+
+        ``learn_weight=False``: the prior at full weight (a = 1, b the residuals' mean), as states from before the weight.
+        """
         if dim < 1 or pop < 1 or generations < 1:
             raise ValueError(f"dim, pop and generations must be >= 1, got {dim}, {pop}, {generations}")
         budget = pop * generations if budget is None else int(budget)
@@ -251,20 +330,26 @@ class BayesOpt:
         if candidates < 1 or local < 0 or restarts < 0 or infeasible_radius < 0:
             raise ValueError("candidates >= 1, local >= 0, restarts >= 0 and infeasible_radius >= 0 are required")
         self.dim, self.pop, self.budget, self.initial = dim, pop, budget, initial
+        self.learn_weight = bool(learn_weight)  # False for states saved before the prior's weight was learned
         self.generations = math.ceil(budget / pop)
         self.prior = prior
         self.candidates, self.local, self.restarts, self.infeasible_radius = int(candidates), int(local), int(restarts), float(infeasible_radius)
         self.local_with_prior = True  # False only for states saved before local samples joined a prior's set (their resume stays exact)
+        self.observes = True  # False for states saved before observe(): such a session observes nothing
         self.rng = rng
         if prior is None:
             self.design = latin_hypercube(initial, dim, rng)
         else:
-            self.design = prior.genomes[spread_top(prior.genomes, prior.mean, initial, DESIGN_SPREAD * math.sqrt(dim))].copy()
+            self.design = prior_design(prior, initial, self.learn_weight)
         self.generation = 0
         self.trials = 0  # told genomes, infeasible included (the budget counts rig trials)
         self.X = np.empty((0, dim))
         self.y = np.empty(0)
         self.X_infeasible = np.empty((0, dim))
+        self.X_seen = np.empty((0, dim))  # walks told by observe(), not asked: the first seen_told are in the model
+        self.y_seen = np.empty(0)
+        self.seen_in_fit = np.empty(0, dtype=bool)  # False: in the posterior, not in the hyperparameter fit (the reference gait)
+        self.seen_told = 0
         self.injected = np.empty((0, dim))
         self.theta: list[float] | None = None
         self.ask_seed = int(rng.integers(2**63))
@@ -290,22 +375,47 @@ class BayesOpt:
         self._pending, drift = check_adopt(self.ask(), genomes)
         return drift
 
+    @property
+    def observed(self) -> int | None:
+        """Walks told by ``observe`` so far (None: a state from before observe, which observes nothing)."""
+        return len(self.y_seen) if self.observes else None
+
+    def observe(self, genomes: np.ndarray, fitnesses: np.ndarray, *, noise: bool = True) -> None:
+        """Walks of known genomes outside ask/tell (a rig session's elite and reference re-walks): the next ``tell``
+        adds them to the GP's data; they do not count against the budget and do not change the pending ask.
+
+        ``noise=False``: in the posterior, not in the hyperparameter fit (walks whose spread is drift, not noise).
+        """
+        if not self.observes:
+            raise ValueError("this BO state was saved before observe(): its session observes nothing")
+        g = np.asarray(genomes, dtype=float).reshape(-1, self.dim)
+        f = np.asarray(fitnesses, dtype=float).reshape(-1)
+        if len(f) != len(g) or not np.isfinite(g).all() or g.min(initial=0.0) < 0.0 or g.max(initial=0.0) > 1.0 or not np.isfinite(f).all():
+            raise ValueError(f"observe() takes genomes of {self.dim} genes in [0, 1] and one finite fitness each, got {g.shape} and {f.shape}")
+        self.X_seen = np.vstack([self.X_seen, g])
+        self.y_seen = np.concatenate([self.y_seen, f])
+        self.seen_in_fit = np.concatenate([self.seen_in_fit, np.full(len(f), bool(noise))])
+
     def tell(self, genomes: np.ndarray, fitnesses: np.ndarray) -> None:
-        """The asked genomes and one fitness each; NaN marks an infeasible genome (never shown to the GP)."""
+        """The asked genomes and one fitness each; NaN marks an infeasible genome (never shown to the GP).
+
+        The walks observed since the last tell join the GP's data here.
+        """
         g = self.ask()
         f = check_tell(g, genomes, fitnesses, infeasible_ok=True)
         ok = np.isfinite(f)
         self.X = np.vstack([self.X, g[ok]])
         self.y = np.concatenate([self.y, f[ok]])
         self.X_infeasible = np.vstack([self.X_infeasible, g[~ok]])
+        self.seen_told = len(self.y_seen)
         self.trials += len(g)
         self.generation += 1
         self.injected = np.empty((0, self.dim))
         self.ask_seed = int(self.rng.integers(2**63))
         fit_seed = int(self.rng.integers(2**31))  # drawn every tell, so the stream does not depend on the data
         if len(self.y) >= MIN_FIT and self.trials + self.pop > self.initial:  # no fit while the next batch is all design
-            r, _, _ = self._targets()
-            self.theta = fit_theta(self.X[-FIT_MAX:], r[-FIT_MAX:], self.theta, self.restarts, fit_seed)
+            X, r, fit = self._targets(self.theta)  # the residual of the weight at the previous hyperparameters
+            self.theta = fit_theta(X[fit][-FIT_MAX:], r[fit][-FIT_MAX:], self.theta, self.restarts, fit_seed)
         self._refresh()
 
     def stop(self) -> list[str]:
@@ -337,13 +447,41 @@ class BayesOpt:
     def _prior_at(self, Z: np.ndarray) -> np.ndarray:
         return np.zeros(len(Z)) if self.prior is None else self.prior.at(Z)
 
-    def _targets(self) -> tuple[np.ndarray, float, float]:
-        """Standardized residuals r = (y - prior(X) - offset) / scale (offset: their mean, scale: their std or 1)."""
-        res = self.y - self._prior_at(self.X)
-        offset = float(res.mean())
-        scale = float(res.std()) if len(res) > 1 else 0.0
-        scale = scale if scale > 0 else 1.0
-        return (res - offset) / scale, offset, scale
+    @property
+    def prior_weight(self) -> float | None:
+        """The prior's weight a in the model (1 when not learned); None without a prior or a feasible trial."""
+        return None if self.prior is None or self._model is None else self._model.weight
+
+    def prior_rank_correlation(self) -> float:
+        """Spearman's rho of the prior and the walked fitness over the told trials (NaN without a prior, < 3 trials or no spread)."""
+        if self.prior is None or len(self.y) < 3:
+            return math.nan
+        p = self.prior.at(self.X)
+        if np.ptp(p) == 0 or np.ptp(self.y) == 0:
+            return math.nan
+        from scipy.stats import spearmanr
+
+        return float(spearmanr(p, self.y).statistic)
+
+    def _data(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The GP's data: the told feasible trials, then the walks observed before the last tell; and which are fitted on."""
+        k = self.seen_told
+        X, y = np.vstack([self.X, self.X_seen[:k]]), np.concatenate([self.y, self.y_seen[:k]])
+        return X, y, np.concatenate([np.ones(len(self.y), dtype=bool), self.seen_in_fit[:k]])
+
+    def _weights(self, X: np.ndarray, y: np.ndarray, theta: Sequence[float] | None) -> tuple[float, float, float]:
+        """(a, b, s) of y = a prior(x) + b + s r: learned (``prior_weight``) with a prior, else a = 1, b their mean, s their std."""
+        p = self._prior_at(X)
+        if self.prior is None or not self.learn_weight:
+            res = y - p
+            return 1.0, float(res.mean()), _spread(res)
+        return prior_weight(make_kernel(self.dim, theta)(X), p, y)
+
+    def _targets(self, theta: Sequence[float] | None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(X, r, fit): the GP's data and standardized residuals r = (y - a prior(X) - b) / s at ``theta``'s weight."""
+        X, y, fit = self._data()
+        a, b, s = self._weights(X, y, theta)
+        return X, (y - a * self._prior_at(X) - b) / s, fit
 
     def _refresh(self) -> None:
         """The posterior from (X, y, theta): after a tell and in ``from_state``, one code path."""
@@ -351,15 +489,17 @@ class BayesOpt:
         if len(self.y) == 0:
             self._model = None
             return
-        r, offset, scale = self._targets()
-        gp = posterior(self.X, r, self.theta)
-        mu = self._prior_at(self.X) + offset + scale * gp.predict(self.X)
-        self._model = _Model(gp, offset, scale, mu)
+        X, y, _ = self._data()
+        a, b, s = self._weights(X, y, self.theta)
+        gp = posterior(X, (y - a * self._prior_at(X) - b) / s, self.theta)
+        mu = a * self._prior_at(self.X) + b + s * gp.predict(self.X)
+        self._model = _Model(gp, a, b, s, mu)
 
     def _mean_std(self, gp, Z: np.ndarray, prior_z: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        assert self._model is not None
+        m = self._model
+        assert m is not None
         mu, sd = predict_latent(gp, Z)
-        return prior_z + self._model.offset + self._model.scale * mu, self._model.scale * sd
+        return m.weight * prior_z + m.offset + m.scale * mu, m.scale * sd
 
     # ---------------------------------------------------------------- acquisition
 
@@ -441,6 +581,7 @@ class BayesOpt:
             "candidates": self.candidates,
             "local": self.local,
             "local_with_prior": self.local_with_prior,
+            "learn_weight": self.learn_weight,
             "restarts": self.restarts,
             "infeasible_radius": self.infeasible_radius,
             "generation": self.generation,
@@ -448,6 +589,8 @@ class BayesOpt:
             "X": to_list(self.X),
             "y": to_list(self.y),
             "X_infeasible": to_list(self.X_infeasible),
+            **({"X_seen": to_list(self.X_seen), "y_seen": to_list(self.y_seen), "seen_in_fit": self.seen_in_fit.tolist(), "seen_told": self.seen_told}
+               if self.observes else {}),
             "design": to_list(self.design),
             "injected": to_list(self.injected),
             "theta": self.theta,
@@ -465,6 +608,8 @@ class BayesOpt:
         bo.candidates, bo.local, bo.restarts = int(state["candidates"]), int(state["local"]), int(state["restarts"])
         bo.infeasible_radius = float(state["infeasible_radius"])
         bo.local_with_prior = bool(state.get("local_with_prior", False))  # absent: a state from before (the prior's set only)
+        bo.learn_weight = bool(state.get("learn_weight", False))  # absent: from before the weight (a = 1, b the residuals' mean)
+        bo.observes = "X_seen" in state  # absent: from before observe() (this session observes nothing)
         bo.generation, bo.trials = int(state["generation"]), int(state["trials"])
 
         def rows(key: str) -> np.ndarray:
@@ -472,6 +617,10 @@ class BayesOpt:
 
         bo.X, bo.X_infeasible, bo.design, bo.injected = rows("X"), rows("X_infeasible"), rows("design"), rows("injected")
         bo.y = np.array(state["y"], dtype=float).reshape(-1)
+        bo.X_seen = rows("X_seen") if bo.observes else np.empty((0, dim))
+        bo.y_seen = np.array(state.get("y_seen", []), dtype=float).reshape(-1)
+        bo.seen_in_fit = np.array(state.get("seen_in_fit", []), dtype=bool).reshape(-1)
+        bo.seen_told = int(state.get("seen_told", 0))
         bo.theta = None if state["theta"] is None else [float(t) for t in state["theta"]]
         bo.ask_seed = int(state["ask_seed"])
         bo.rng = rng_from_state(state["rng"])
@@ -490,5 +639,7 @@ class BayesOpt:
             bo.prior = prior
         if len(bo.X) != len(bo.y) or len(bo.X) + len(bo.X_infeasible) != bo.trials:
             raise ValueError("BO state is inconsistent: observations do not add up to the trials told")
+        if not len(bo.X_seen) == len(bo.y_seen) == len(bo.seen_in_fit) or not 0 <= bo.seen_told <= len(bo.y_seen):
+            raise ValueError("BO state is inconsistent: the observed walks do not add up")
         bo._refresh()
         return bo

@@ -1,7 +1,8 @@
 """The operator's live view of an on-robot session (rich), and the keys that steer it.
 
 Shows the generation and trial, the running trial's phase, live distance and
-speed, every servo's temperature, the ETA and the last faults. Keys (when
+speed, every servo's temperature, the ETA, a bo session's twin prior (its
+weight and rank correlation so far) and the last faults. Keys (when
 stdin is a terminal): ``p`` pause, ``r`` resume, ``s`` skip the trial,
 ``a`` abort the session.
 """
@@ -36,7 +37,7 @@ def render(view: SessionView) -> Panel:
     eta = view.eta_s()
     head.add_row("best trial", _num(view.best_fitness, ".1f"), "fastest trial", _num(view.best_speed, ".3f", " m/s"), "ETA", "-" if eta != eta else _hms(eta))
     walks = f"{view.remaining_trials} walk{'' if view.remaining_trials == 1 else 's'}"
-    head.add_row("remaining", walks, "battery", _num(view.voltage, ".1f", " V"), "", "")
+    head.add_row("remaining", walks, "battery", _num(view.voltage, ".1f", " V"), *(("prior", view.prior) if view.prior else ("", "")))
     temps = Table(title="servos", show_edge=False)
     for name in view.joint_names:
         temps.add_column(name, justify="right")

@@ -25,9 +25,9 @@ from scipy.stats import spearmanr
 from hilgait.gait.genome import genes
 from hilgait.morphology import morphology
 from hilgait.trials.app.export import export_session
-from hilgait.trials.app.summary import best_lines, plural, walk_counts
+from hilgait.trials.app.summary import best_lines, plural, prior_line, walk_counts
 from hilgait.trials.session.journal import Journal
-from hilgait.trials.session.loop import last_optimizer
+from hilgait.trials.session.loop import last_optimizer, prior_stats
 from hilgait.trials.session.rewalk import rewalk_summary, session_best
 
 
@@ -132,9 +132,13 @@ def write_report(journal: Journal) -> tuple[Path | None, str]:
         lines.append(
             f"failed genome: generation {r['generation'] + 1} slot {r['slot'] + 1}, {attempts} failed attempts, scored as standing ({r['fitness']:.2f})"
         )
-    chosen = session_best(journal, last_optimizer(journal))
+    opt = last_optimizer(journal)
+    chosen = session_best(journal, opt)
     if chosen is not None:
         lines.extend(best_lines(chosen, morph))
+    explained = prior_line(prior_stats(opt))
+    if explained is not None:
+        lines.append(explained)
     if best is not None and (chosen is None or tuple(best["genome"]) != chosen.genome or chosen.rule != "best single trial"):
         lines.append(
             f"best single trial (the luckiest walk): fitness {best['fitness']:.2f}, {best['distance']:.3f} m at {best['speed']:.3f} m/s"

@@ -8,7 +8,7 @@ labelled the same way.
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from typing import Any
 
 from hilgait.gait.genome import decode, genes
@@ -39,6 +39,27 @@ def best_lines(best: SessionBest, morph: Morphology) -> list[str]:
         genes_line(best.genome, morph),
         f"      walk it: {best.play_line(morph.name)}",
     ]
+
+
+def prior_line(stats: Mapping[str, float]) -> str | None:
+    """How much the twin's prior explains (``loop.prior_stats``): its weight in bo's model and its rank correlation
+    with the walked fitness; None without a prior."""
+    if "prior_weight" not in stats:
+        return None
+    rho = stats["prior_spearman"]
+    how = "learned" if stats["prior_learned"] else "fixed: a session started before the weight was learned"
+    return (
+        f"twin's prior: weight {stats['prior_weight']:.2f} ({how}; 1 = as the twin predicts, 0 = not used), Spearman rho "
+        f"{'n/a' if math.isnan(rho) else f'{rho:.2f}'} of prior and walked fitness over {plural(int(stats['prior_trials']), 'trial')}"
+    )
+
+
+def prior_short(stats: Mapping[str, float]) -> str:
+    """The live view's cell: 'weight 0.42, rho 0.31' ('' without a prior)."""
+    if "prior_weight" not in stats:
+        return ""
+    rho = stats["prior_spearman"]
+    return f"weight {stats['prior_weight']:.2f}, rho {'n/a' if math.isnan(rho) else f'{rho:.2f}'}"
 
 
 def genes_line(genome: Sequence[float], morph: Morphology) -> str:

@@ -10,8 +10,8 @@ through the same runner). Around every trial it:
   start window (heat, battery);
 * walks the reference gait every ``reference_every`` trials and, once per
   generation, the best genome so far (for optimizers whose population does not
-  already re-walk it), journaled as checks the optimizer never sees, to see
-  drift from the battery, wear and heat;
+  already re-walk it), journaled as checks, to see drift from the battery,
+  wear and heat (bo is told them at its next tell: ``loop.observe_checks``);
 * hands the journal the trial's per-tick log (``Outcome.log``, saved as a
   sidecar file) and, given a ``SpeedPredictor``, the twin's predicted speed for
   the genome (``extra["predicted_speed"]``), computed in its worker process

@@ -29,6 +29,7 @@ class SessionView:
     voltage: float = float("nan")
     trial_seconds: deque[float] = field(default_factory=lambda: deque(maxlen=20))
     remaining_trials: int = 0
+    prior: str = ""  # a bo session's twin prior: "weight 0.42, rho 0.31" (its weight in the model, its rank correlation so far)
     faults: deque[str] = field(default_factory=lambda: deque(maxlen=5))
     echo: Callable[[str], None] | None = None  # without the live view: where the plain log lines go
 

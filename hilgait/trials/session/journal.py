@@ -12,9 +12,10 @@ Tables:
   before the first of its trials (what resume walks and tells, on any machine);
 - ``meta``: named JSON documents beside the settings (an on-robot session's
   rig config and calibration);
-- ``checks``: on-robot trials outside the population, which the optimizer
-  never sees: the elite re-walked once per generation and the reference gait
-  now and then, to see drift (battery, wear, heat).
+- ``checks``: on-robot trials outside the population: the elite re-walked
+  once per generation and the reference gait now and then, to see drift
+  (battery, wear, heat). bo is told them at its next tell (``loop.observe_checks``);
+  the other optimizers never see them, nor any optimizer the final re-walks.
 
 Trials and checks carry an ``extra`` JSON object: what the on-robot runner
 measured besides the score (distance uncertainty, peak temperature, lowest
@@ -233,7 +234,7 @@ class Journal:
         return None if row is None else json.loads(row[0])
 
     def add_check(self, generation: int, kind: str, genome: np.ndarray, outcome: Outcome) -> None:
-        """Record an elite or reference trial (not part of the population; the optimizer never sees it)."""
+        """Record an elite, reference or re-walk trial (not part of the population; bo observes elite and reference walks)."""
         last = self._db.execute("SELECT coalesce(max(id), 0) FROM trials").fetchone()[0]
         r = outcome.result if outcome.valid else None
         fit, dist, speed = (None, None, None) if r is None else (r.fitness, r.distance, r.speed)

@@ -9,7 +9,10 @@ same call on an existing journal: restore the last state, ask() again, and
 hand the optimizer the journaled batch (``adopt``): the journal wins, so a
 journal copied to another computer, whose CPU computes the ask in other last
 bits (or flips an eigenvector's sign), resumes without walking anything twice
-or losing anything; the drift is logged, never refused. Journals written
+or losing anything; the drift is logged, never refused. An optimizer that
+learns from walks it did not ask for (bo, ``Observer``) is told, just before
+each tell, the valid elite and reference checks journaled since its last
+state (``observe_checks``), so a resumed session tells it the same walks. Journals written
 before batches existed (schema 1, 2) can only be checked against a re-ask:
 their journaled trials must match it within ``OLD_JOURNAL_TOLERANCE``.
 """
@@ -25,6 +28,7 @@ import numpy as np
 from hilgait.errors import UserError
 from hilgait.morphology import morphology
 from hilgait.optimizer import BayesOpt, Optimizer, Prior, restore
+from hilgait.optimizer.base import Observer
 from hilgait.trials.session.journal import Journal, JournalError
 from hilgait.trials.session.rewalk import rewalk_phase
 from hilgait.trials.trial.outcome import Evaluator, Invalid, Outcome
@@ -46,6 +50,7 @@ TrialCallback = Callable[[int, int, Outcome], None]  # (generation, slot, outcom
 GenerationCallback = Callable[[int, dict[str, float]], None]  # (generation, statistics)
 
 
+OBSERVED = ("elite", "reference")  # the checks an Observer learns from (the final re-walks come after its last tell)
 PRIOR = "prior"  # journal meta: the bo prior's candidate set, stored once (the states keep only its digest)
 
 
@@ -141,12 +146,34 @@ def run_session(
         told = fitness.copy()
         if opt.accepts_infeasible:  # bo: a failed genome is an infeasible point, not a fitness value
             told[[k for k in failed_slots if k < len(told)]] = np.nan
+        observe_checks(journal, opt)
         opt.tell(genomes, told)
         stats = journal.finish_generation(g, fitness, optimizer_state(opt, prior))
         if on_generation is not None:
-            on_generation(g, stats)
+            on_generation(g, {**stats, **prior_stats(opt)})
     rewalk_phase(journal, evaluator, opt)  # the top candidates walked again (rig sessions; twin sessions do not, by default)
     return opt
+
+
+def observe_checks(journal: Journal, opt: Optimizer) -> None:
+    """Tell an ``Observer`` the valid elite and reference checks it has not seen: the journal's, in order, from its
+    ``observed`` count on (the count is in its state, so a resumed session observes the same walks). The reference
+    gait's walks are evidence on that gait, not on the noise (``noise=False``: its drift is not modelled). A state
+    from before observe (``observed`` None) observes nothing."""
+    if not isinstance(opt, Observer) or opt.observed is None:
+        return
+    walks = [c for c in journal.checks() if c["valid"] and c["kind"] in OBSERVED]
+    for c in walks[opt.observed :]:
+        opt.observe(np.array([c["genome"]], dtype=float), np.array([c["fitness"]], dtype=float), noise=c["kind"] != "reference")
+
+
+def prior_stats(opt: Optimizer | None) -> dict[str, float]:
+    """A bo prior's weight (1 when not learned), its Spearman rho with the walked fitness, the trials it rests on and
+    whether the weight is learned (1.0) or fixed (0.0); empty without a bo prior or a feasible trial."""
+    if not isinstance(opt, BayesOpt) or opt.prior_weight is None:
+        return {}
+    return {"prior_weight": opt.prior_weight, "prior_spearman": opt.prior_rank_correlation(), "prior_trials": float(len(opt.y)),
+            "prior_learned": float(opt.learn_weight)}
 
 
 def generation_batch(journal: Journal, opt: Optimizer, done: dict[int, tuple[np.ndarray, Any]]) -> np.ndarray:

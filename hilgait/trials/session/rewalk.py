@@ -4,7 +4,7 @@ A real robot walks the same gait differently each time (QuadraTot's champion,
 re-walked 11 times: 26 +/- 13 body lengths a minute), so the single best trial
 of a session is biased upward. After the optimizer stops, the ``rewalk_top``
 genomes with the best estimated mean are each walked ``rewalk`` more times,
-journaled as checks of kind ``rewalk`` (the optimizer never sees them). The
+journaled as checks of kind ``rewalk`` (after the optimizer's last tell: it never sees them). The
 estimate is a bo session's GP posterior mean at the walked genomes (it pools
 the neighbours' walks and knows the noise), else the mean fitness over each
 genome's walks so far. The candidates are fixed when the phase starts (stored
