@@ -144,7 +144,7 @@ def _journal_dump(folder: Path) -> dict[str, Any]:
             if row.get("extra"):
                 row["extra"] = {k: v for k, v in json.loads(row["extra"]).items() if k != "log_bytes"}  # the log's size holds its folder's name
             rows.append(row)
-        out[table] = rows
+        out[table] = json.dumps(rows, sort_keys=True)  # as text: NaN equals NaN, every float to its last bit
     db.close()
     logs = {}
     for path in sorted((folder / "logs").glob("*.npz")):
@@ -179,7 +179,7 @@ def test_the_same_seed_gives_the_same_journal_number_for_number(tmp_path: Path) 
                 assert arrays.keys() == other.keys() and all(np.array_equal(arrays[k], other[k], equal_nan=True) for k in arrays), name
         else:
             assert a[table] == b[table], table
-    assert len(a["trials"]) >= 5 and len(a["checks"]) == 2 and len(a["states"]) == 3
+    assert len(json.loads(a["trials"])) >= 5 and len(json.loads(a["checks"])) == 2 and len(json.loads(a["states"])) == 3
 
 
 def test_dropped_replies_are_retried_and_every_trial_is_valid(tmp_path: Path) -> None:

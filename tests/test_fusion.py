@@ -157,3 +157,43 @@ def test_fused_odometer_handles_late_camera_frames_and_goes_stale() -> None:
 def test_no_sensor_is_a_clear_error() -> None:
     with pytest.raises(ValueError, match="encoder, a camera"):
         FusedOdometer()
+
+
+def test_the_kept_replay_gives_the_numbers_of_a_replay_from_scratch_at_every_read() -> None:
+    """Encoder lines (one board reset, outliers), camera frames up to 50 ms late and out of order: the fused odometer, which
+    keeps its replay between reads, against the plain algorithm (commit what is older than now - lag, replay the rest on a
+    copy of the committed state) in the same run. Both do the same updates in the same order: equal to the last bit."""
+    rng = np.random.default_rng(3)
+    now = [0.0]
+    clock = type("C", (), {"now": lambda self: now[0], "sleep_until": lambda self, t: None})()
+    enc_q: list[EncoderSample] = []
+    cam_q: list[Measurement] = []
+    enc = type("E", (), {"sigma_angle": 0.001, "poll": lambda self: [enc_q.pop(0) for _ in range(len(enc_q))]})()
+    cam = type("K", (), {"poll": lambda self: [cam_q.pop(0) for _ in range(len(cam_q))]})()
+    odo = FusedOdometer(enc, cam, HubFilter(), clock=clock)
+    ref, pending = HubFilter(), []
+    t_enc, epoch = 0.0, 0
+    for k in range(500):
+        now[0] = k * 0.01
+        new: list[Measurement] = []
+        while t_enc <= now[0]:
+            epoch += k == 250 and epoch == 0  # the board resets once
+            s = EncoderSample(t_enc + rng.uniform(0, 0.002), 0.5 * t_enc + rng.normal(0, 0.001) + (0.3 if rng.random() < 0.01 else 0.0), epoch)
+            enc_q.append(s)
+            new.append(Measurement(s.t, s.angle, 0.001, ENCODER, s.epoch))
+            t_enc += 0.004
+        if k % 3 == 0 and rng.random() > 0.1:
+            tc = now[0] - rng.uniform(0.0, 0.05)
+            m = Measurement(tc, wrap(0.5 * tc + 0.2 + rng.normal(0, 0.003)), 0.003, CAMERA)
+            cam_q.append(m)
+            new.append(m)
+        pending = sorted(pending + new, key=lambda m: m.t)
+        while pending and pending[0].t <= now[0] - odo.lag:
+            ref.update(pending.pop(0))
+        snap = ref.snapshot()
+        for m in pending:
+            ref.update(m, record=False)
+        expected = ref.estimate(now[0])
+        ref.restore(snap)
+        assert odo.estimate() == expected, k
+    assert odo.filter.stats == ref.stats and ref.stats.rejected[ENCODER] > 5
