@@ -12,7 +12,8 @@ from hilgait.cli import main
 from hilgait.gait.genome import genome_length
 from hilgait.morphology import morphology
 from hilgait.optimizer.bo import latin_hypercube
-from hilgait.sim_twin.fit import FitError, FitSpec, LoggedReality, fit, format_report, make_twin, replay, split_by_genome
+from hilgait.sim_twin.fit import FitError, FitSpec, LoggedReality, fit, format_report, split_by_genome
+from hilgait.sim_twin.fit.replay import make_twin, replay
 from hilgait.sim_twin.physics import TwinPhysics, load_physics, save_physics
 from hilgait.trials.trial.log import TrialRecord, save_npz
 from hilgait.trials.trial.plan import TrialConfig

@@ -1,0 +1,165 @@
+"""What a fit found and how it is told: held-out metrics, the rig's repeatability, twin.toml's [fit] provenance, the printed summary.
+
+Validation on held-out gaits: the twin's speed over all scored periods when it
+replays each held-out trial's goals, against the measured speed: median
+absolute error (m/s), median relative error for gaits faster than
+``FAST_GAIT``, Spearman rank correlation, joint-tracking RMS (deg); and the
+rig's own repeatability from genomes walked more than once (Spearman of walk 1
+vs walk 2).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+import warnings
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+from scipy.stats import spearmanr
+
+from hilgait.sim_twin.fit.logs import MIN_HOLDOUT, genome_groups
+from hilgait.sim_twin.fit.spec import FitSpec, physics_value
+from hilgait.sim_twin.physics import TwinPhysics
+from hilgait.trials.trial.log import TrialRecord
+
+FAST_GAIT = 0.1  # m/s: relative errors only for gaits faster than this
+
+
+def metrics(predicted: np.ndarray, measured: np.ndarray, q_rms: np.ndarray) -> dict[str, float]:
+    """Speed errors and ranks of predicted against measured (m/s), and joint tracking (deg)."""
+    err = np.abs(predicted - measured)
+    fast = measured > FAST_GAIT
+    out = {
+        "median_abs_speed_error_m_s": float(np.median(err)),
+        "median_rel_speed_error_fast": float(np.median(err[fast] / measured[fast])) if fast.any() else math.nan,
+        "fast_gaits": int(fast.sum()),
+        "spearman": _spearman(predicted, measured),
+        "joint_rms_deg": float(np.degrees(np.sqrt(np.nanmean(q_rms**2)))),
+    }
+    return out
+
+
+def _spearman(a: np.ndarray, b: np.ndarray) -> float:
+    if len(a) < 3 or np.ptp(a) == 0 or np.ptp(b) == 0:
+        return math.nan
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        return float(spearmanr(a, b).statistic)
+
+
+def repeatability(records: Sequence[TrialRecord]) -> dict[str, float]:
+    """The rig's own spread: Spearman of walk 1 vs walk 2 of the genomes walked at least twice, and their median |difference|."""
+    pairs = [(records[g[0]].measured_speed, records[g[1]].measured_speed) for g in genome_groups(records) if len(g) >= 2]
+    if not pairs:
+        return {"rewalked_genomes": 0}
+    a = np.array(pairs)
+    return {
+        "rewalked_genomes": len(pairs), "spearman_walk1_walk2": _spearman(a[:, 0], a[:, 1]),
+        "median_abs_diff_m_s": float(np.median(np.abs(a[:, 0] - a[:, 1]))),
+    }
+
+
+@dataclass
+class LawFit:
+    servo: str
+    params: tuple[str, ...]
+    physics: TwinPhysics
+    train_loss_start: float
+    train_loss: float
+    evaluations: int
+    validation: dict[str, Any] = field(default_factory=dict)
+
+
+@dataclass
+class FitReport:
+    physics: TwinPhysics  # the better law's fitted physics, its [fit] provenance filled
+    laws: list[LawFit]
+    default: dict[str, Any]  # validation of the base (default) twin
+    repeatability: dict[str, float]
+    train: list[int]
+    test: list[int]
+    wall_time_s: float
+    notes: list[str]
+
+
+def _clean(x: Any) -> Any:
+    """TOML-able: no None (left out), floats as floats."""
+    if isinstance(x, dict):
+        return {k: _clean(v) for k, v in x.items() if v is not None}
+    if isinstance(x, (list, tuple)):
+        return [_clean(v) for v in x if v is not None]
+    if isinstance(x, (np.floating, float)):
+        return float(x)
+    if isinstance(x, (np.integer,)):
+        return int(x)
+    return x
+
+
+def provenance(report: FitReport, best: LawFit, records: Sequence[TrialRecord], sources: Sequence[str], spec: FitSpec) -> dict[str, Any]:
+    """The [fit] table of twin.toml: which logs, the loss, the budget, the split, the numbers before and after."""
+
+    def summary(v: dict[str, Any]) -> dict[str, Any]:
+        return {k: v[k] for k in ("median_abs_speed_error_m_s", "median_rel_speed_error_fast", "fast_gaits", "spearman", "joint_rms_deg", "loss")}
+
+    return _clean({
+        "date": time.strftime("%Y-%m-%dT%H:%M:%S"),
+        "morphology": records[0].morphology,
+        "logs": [str(s) for s in sources],
+        "trials": len(records), "train_trials": len(report.train), "test_trials": len(report.test),
+        "split": f"by genome: {spec.holdout:g} of the gaits (at least {MIN_HOLDOUT}) held out with all their walks, seed {spec.seed}",
+        "loss": f"mean over trials of {spec.weights[0]:g} (rms_q / 2 deg)^2 + {spec.weights[1]:g} (rms_d / 1 cm)^2, "
+        f"replaying the warm-up and {spec.periods} scored periods (validation: all)",
+        "budget": {"evaluations_per_law": spec.evaluations, "periods": spec.periods, "workers": spec.workers, "wall_time_s": round(report.wall_time_s, 1)},
+        "servo": best.servo,
+        "params": {k: physics_value(best.physics, k) for k in best.params},
+        "laws": {
+            f.servo: {"train_loss_start": f.train_loss_start, "train_loss": f.train_loss, "evaluations": f.evaluations, "test_loss": f.validation["loss"]}
+            for f in report.laws
+        },
+        "default": summary(report.default),
+        "fitted": summary(best.validation),
+        "repeatability": report.repeatability,
+    })
+
+
+def format_report(report: FitReport) -> str:
+    """The fit's summary, as printed."""
+    lines = [f"fit: {len(report.train)} training and {len(report.test)} held-out trials, {report.wall_time_s:.0f} s"]
+    for f in report.laws:
+        vals = ", ".join(f"{k} {physics_value(f.physics, k):.4g}" for k in f.params)
+        lines.append(
+            f"  {f.servo} law: training loss {f.train_loss_start:.3g} -> {f.train_loss:.3g} ({f.evaluations} evaluations), "
+            f"held-out loss {f.validation['loss']:.3g}: {vals}"
+        )
+    if len(report.laws) > 1:
+        best = min(report.laws, key=lambda f: f.validation["loss"])
+        lines.append(f"  the {best.servo} law fits the held-out logs better")
+    lines.append("  held-out gaits                       default twin   fitted twin")
+    rows = (
+        ("median |speed error| (m/s)", "median_abs_speed_error_m_s", "{:.3f}"),
+        (f"median rel. error (> {FAST_GAIT} m/s)", "median_rel_speed_error_fast", "{:.1%}"),
+        ("Spearman of speeds", "spearman", "{:.2f}"),
+        ("joint tracking RMS (deg)", "joint_rms_deg", "{:.2f}"),
+        ("loss", "loss", "{:.3g}"),
+    )
+    fitted = min(report.laws, key=lambda f: f.validation["loss"]).validation
+    for label, key, fmt in rows:
+        a, b = report.default.get(key, math.nan), fitted.get(key, math.nan)
+        lines.append(f"  {label:<36} {_fmt(fmt, a):>12}   {_fmt(fmt, b):>11}")
+    rep = report.repeatability
+    if rep.get("rewalked_genomes"):
+        lines.append(
+            f"  the rig's own repeatability ({rep['rewalked_genomes']} gaits walked twice): Spearman {_fmt('{:.2f}', rep['spearman_walk1_walk2'])}, "
+            f"median |walk 1 - walk 2| {rep['median_abs_diff_m_s']:.3f} m/s"
+        )
+    else:
+        lines.append("  the rig's own repeatability: no gait walked twice")
+    lines.extend(f"  note: {n}" for n in report.notes)
+    return "\n".join(lines)
+
+
+def _fmt(fmt: str, v: float) -> str:
+    return "-" if v is None or (isinstance(v, float) and not math.isfinite(v)) else fmt.format(v)
