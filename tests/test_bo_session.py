@@ -78,7 +78,7 @@ def test_bo_refuses_an_impossible_budget_and_writes_nothing(tmp_path: Path, caps
     assert not out.exists()
 
 
-def test_a_dry_run_with_bo_and_a_twin_prior(tmp_path: Path) -> None:
+def test_a_dry_run_with_bo_and_a_twin_prior(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     out = tmp_path / "dry"
     argv = ["dry-run", "--optimizer", "bo", "--prior", "twin", "--prior-candidates", "12", "--pop", "2", "--gens", "1", "--periods", "1",
             "--warmup", "0", "--rewalk", "0", "--no-live", "--out", str(out)]
@@ -86,6 +86,7 @@ def test_a_dry_run_with_bo_and_a_twin_prior(tmp_path: Path) -> None:
     with Journal.open(out) as journal:
         assert journal.settings.optimizer == "bo" and journal.meta(PRIOR) is not None
         assert journal.count_trials()[0] == 2
+    assert "twin's prior: weight " in capsys.readouterr().out  # the plain log's line after each generation (the live view's cell)
 
 
 def test_rewalk_candidates_of_a_bo_session_are_the_posterior_mean_best_not_the_luckiest_walk(tmp_path: Path) -> None:

@@ -30,13 +30,13 @@ from hilgait.trials.app.live import live_view
 from hilgait.trials.app.physics_files import read_reality, reality_meta, session_physics, stored_reality, with_config_twin
 from hilgait.trials.app.prior import twin_prior
 from hilgait.trials.app.rigs import DRY_RUN_FAULTS, Rig, open_dry_run, open_hardware, open_twin
-from hilgait.trials.app.summary import best_lines, walk_counts
+from hilgait.trials.app.summary import best_lines, prior_line, prior_short, walk_counts
 from hilgait.trials.evaluation.predict import SpeedPredictor
 from hilgait.trials.evaluation.rig import RigEvaluator, SessionStopped
 from hilgait.trials.evaluation.view import SessionView
 from hilgait.trials.session.config import Config, load_config, parse_config
 from hilgait.trials.session.journal import JOURNAL, Journal, check_new_folder
-from hilgait.trials.session.loop import PRIOR, TrialError, open_optimizer, run_session
+from hilgait.trials.session.loop import PRIOR, TrialError, open_optimizer, prior_stats, run_session
 from hilgait.trials.session.rewalk import session_best
 from hilgait.trials.session.settings import SessionSettings, on_robot_defaults
 from hilgait.trials.session.warmstart import with_seeds
@@ -71,11 +71,13 @@ def run_rig_session(journal: Journal, rig: Rig, cfg: Config, live: bool = True, 
     s = journal.settings
     valid, _ = journal.count_trials()
     where = f"dry run (virtual rig, {'simulated' if rig.simulated else 'real'} time)" if rig.handle is not None else f"on the {s.robot}"
-    gens = open_optimizer(journal).generations  # bo's from its trial budget, which may not be pop x gens
+    opt = open_optimizer(journal)
+    gens = opt.generations  # bo's from its trial budget, which may not be pop x gens
     view = SessionView(
         title=f"hilgait: {s.morphology}, {s.optimizer}, pop {s.pop} x {gens}, {where}",
         generations=gens, joint_names=rig.robot.morphology.joint_names, remaining_trials=max(0, s.pop * gens - valid),
         generation=min(len(journal.generations()), gens - 1),  # a resumed session in its re-walks: the last generation, not one past it
+        prior=prior_short(prior_stats(opt)),  # a bo prior's weight and rank correlation (a resumed session's so far)
     )
     commands = commands if commands is not None else queue.Queue()
     # the twin's prediction of every trial's speed, in a worker process beside the rig (not for a session on the twin itself)
@@ -92,6 +94,10 @@ def run_rig_session(journal: Journal, rig: Rig, cfg: Config, live: bool = True, 
 
     def on_generation(g: int, stats: dict[str, float]) -> None:
         view.generation = min(g + 1, gens - 1)
+        view.prior = prior_short(stats)
+        explained = prior_line(stats)
+        if explained is not None:
+            view.event(explained)  # without the live view: one line per generation
         evaluator.on_generation(g, s.optimizer)
 
     with live_view(view, commands, enabled=live):
