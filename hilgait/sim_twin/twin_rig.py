@@ -23,6 +23,7 @@ import numpy as np
 
 from hilgait.morphology import AX18_MAX_SPEED_RAD_S, AX18_STALL_TORQUE_NM, morphology
 from hilgait.robot import ax18
+from hilgait.robot.ax18 import REG
 from hilgait.robot.jointmap import JointMap
 from hilgait.sim_twin.faults import Faults
 from hilgait.sim_twin.physics import TwinPhysics
@@ -31,6 +32,7 @@ from hilgait.sim_twin.twin import PHYSICS_HZ, TwinRobot, pybullet  # pybullet im
 from hilgait.sim_twin.virtual_bus import Silence, VirtualBus, thermal_step
 
 CATCH_UP_S = 0.25  # a step this far behind (a long pause on the wall clock) skips ahead rather than races
+_TEMP_LIMIT = REG["temperature_limit"].address
 
 
 @runtime_checkable
@@ -68,6 +70,7 @@ class TwinRig:
         self.temps = np.array([float(s.get("present_temperature")) for s in self.bus.servos])
         self.attachments = list(attachments)
         self._last: bytes | None = None
+        self._stale = False  # physics stepped since the present registers were last written
         self.reset(q0, now)
         if faults.silent is not None:
             at, duration = faults.silent
@@ -109,6 +112,7 @@ class TwinRig:
 
     def _publish(self) -> None:
         """Twin state -> present registers."""
+        self._stale = False
         state = self.twin.read()
         sign = self.jmap.servo_sign()
         shut = self.bus.set_present(
@@ -134,13 +138,19 @@ class TwinRig:
             self.twin.step_until(now - self.t0)
             dt = self.twin.sim_time - before
             self.temps = thermal_step(self.temps, np.abs(self.twin.read().effort), dt, self.bus.torque())  # torque off: it only cools
-        self._publish()
+        # The present registers are written when the bus next needs them (a packet arrives: ``receive``), from this step's
+        # state: the same bytes as writing them now. Now only if a servo is about to cross its temperature limit (its shutdown).
+        self._stale = True
+        if self.temps.max() + 1.0 >= min(s.table[_TEMP_LIMIT] for s in self.bus.servos):
+            self._publish()
         yaw, pitch = self.twin.hub_angles()
         for a in self.attachments:  # a held robot is still: its sensors go on streaming
             a.on_tick(now, yaw, pitch)
 
     def receive(self, data: bytes, now: float) -> list[tuple[float, bytes]]:
         """The host's bytes at ``now`` -> the bus's replies ``[(due, bytes)]``; new goals and enables reach the twin at once."""
+        if self._stale:
+            self._publish()
         changes = self.bus.changes
         replies = self.bus.receive(data, now)
         if self.bus.changes != changes:
