@@ -11,11 +11,46 @@ from typing import Any
 
 from hilgait.errors import UserError
 
-# flag -> SessionSettings field, for the commands that start a session
+# flag (argparse dest) -> SessionSettings field, for the commands that start a session
 SETTING_FLAGS = {
     "morphology": "morphology", "optimizer": "optimizer", "pop": "pop", "gens": "gens", "mutation": "mutation", "seed": "seed",
-    "sigma0": "sigma0", "periods": "periods", "warmup": "warmup_periods", "seed_from": "seed_from", "rewalk": "rewalk",
+    "sigma0": "sigma0", "periods": "periods", "warmup_periods": "warmup_periods", "seed_from": "seed_from", "rewalk": "rewalk",
     "budget": "budget", "initial": "initial", "prior": "prior", "prior_candidates": "prior_candidates",
+}
+
+
+def add_session_flags(p: argparse.ArgumentParser, defaults: dict[str, str]) -> None:
+    """The session settings as flags, declared once for every command that starts a session; ``defaults``: what that
+    command does when a flag is left out (shown in its help), one entry per flag it takes (the others are not added)."""
+    from hilgait.morphology import MORPHOLOGIES
+    from hilgait.optimizer import OPTIMIZERS
+
+    def flag(name: str, *aliases: str, **kw: Any) -> None:
+        dest = name.replace("-", "_")
+        if dest in defaults:
+            kw["help"] = f"{kw['help']} (default {defaults[dest]})"
+            p.add_argument(f"--{name}", *aliases, dest=dest, default=None, **kw)
+
+    flag("morphology", choices=MORPHOLOGIES, help="the robot's feet: static, active (ankle driven) or nofoot")
+    flag("optimizer", choices=OPTIMIZERS, help="ga (the paper's), cmaes, random, bo (Bayesian optimization), optuna-tpe or optuna-cmaes")
+    flag("pop", type=int, help="trials per generation (bo: per batch)")
+    flag("gens", type=int, help="generations")
+    flag("mutation", type=float, help="GA mutation probability per gene (the paper tried 0.3, 0.5, 0.7)")
+    flag("seed", type=int, help="random seed")
+    flag("sigma0", type=float, help="CMA-ES initial step size, in genome units (genes are 0..1)")
+    flag("periods", type=int, help="scored gait periods per trial")
+    flag("warmup-periods", "--warmup", type=int, help="unscored warm-up periods per trial, before the scored ones")
+    flag("seed-from", type=Path, metavar="DIR", help="warm start: the best genomes of an earlier session (usually the twin's) are walked first")
+    flag("rewalk", type=int, metavar="K", help="at the end, walk each of the top candidates K more times, so the best is a mean, not a lucky walk")
+    flag("budget", type=int, metavar="TRIALS", help="bo: trials in all")
+    flag("initial", type=int, metavar="N", help="bo: the first N trials spread over the genome space before the model picks")
+    flag("prior", choices=["none", "twin"], help="bo: twin = start from the twin's predicted fitness and learn how far the robot differs")
+    flag("prior-candidates", type=int, metavar="M", help="bo --prior twin: gaits the twin walks before the session, to predict from")
+
+
+SESSION_DEFAULTS = {  # the defaults the session settings have (a rig config's or a command's own may differ)
+    "morphology": "active", "optimizer": "ga", "mutation": "0.5", "seed": "1", "sigma0": "0.25",
+    "budget": "pop x gens", "initial": "2 x the genes, or one batch with a prior", "prior": "none", "prior_candidates": "2000",
 }
 
 
@@ -24,15 +59,6 @@ def add_backend_flags(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--ray", nargs="?", const="local", default=None, metavar="ADDRESS", help="evaluate on Ray: a cluster ADDRESS, or a local Ray when no address is given",
     )
-
-
-def add_bo_flags(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--budget", type=int, default=None, metavar="TRIALS", help="bo: trials in all (default pop x gens)")
-    p.add_argument("--initial", type=int, default=None, metavar="N", help="bo: the initial design's size (default: 2 x genes, or one batch with a prior)")
-    p.add_argument(
-        "--prior", choices=["none", "twin"], default=None, help="bo: twin = the GP models the robot's residual from the twin's prediction (default none)",
-    )
-    p.add_argument("--prior-candidates", type=int, default=None, metavar="M", help="bo --prior twin: genomes the twin walks before the session (default 2000)")
 
 
 def add_twin_flag(p: argparse.ArgumentParser, what: str = "the twin's physics") -> None:
@@ -49,12 +75,6 @@ def add_reality_flag(p: argparse.ArgumentParser) -> None:
     )
 
 
-def add_rewalk_flag(p: argparse.ArgumentParser, default: str) -> None:
-    p.add_argument(
-        "--rewalk", type=int, default=None, metavar="K", help=f"at the end, walk the top 3 candidates K more times each (0 = none; default {default})",
-    )
-
-
 def given_settings(args: argparse.Namespace) -> dict[str, Any]:
     """The session settings given as flags (a flag not given is absent: it never overwrites a config or a default)."""
     given = {field: getattr(args, flag) for flag, field in SETTING_FLAGS.items() if getattr(args, flag, None) is not None}
@@ -67,11 +87,3 @@ def check_workers(workers: int | None) -> None:
     """Refuse ``--workers`` < 1 before anything is written (a session folder made for nothing would block the next run's --out)."""
     if workers is not None and workers < 1:
         raise UserError(f"--workers must be >= 1, got {workers}", "give 1 for serial, or leave it out for all cores")
-
-
-def check_baud(baud: int) -> None:
-    """Refuse a ``--baud`` the AX-18 cannot run at, listing the ones it can, before any port is opened."""
-    from hilgait.robot import ax18
-
-    if baud not in ax18.BAUD_REGISTER:
-        raise UserError(f"baud {baud} is not an AX-18 rate: choose one of {', '.join(map(str, ax18.BAUD_REGISTER))}")

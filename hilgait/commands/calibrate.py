@@ -35,7 +35,7 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from hilgait.calibration import workflow
+    from hilgait.trials.app import calibrate as workflow
 
     if args.what == "camera":
         return workflow.camera(args.out, args.images, args.pattern, args.square)

@@ -9,7 +9,7 @@ GROUP_KEYS = ("morphology", "optimizer", "seed", "twin")  # as hilgait.trials.ap
 
 
 def register(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("compare", help="compare sessions (rig, dry run, twin, study folders) by morphology: Tables 3 and 4, CIs, Mann-Whitney U, plots")
+    p = sub.add_parser("compare", help="compare sessions (rig, dry run, twin, study folders) by morphology: speeds, confidence intervals, a rank test, plots")
     p.add_argument("sessions", type=Path, nargs="+", metavar="SESSION", help="session folders, or study folders (their <morphology>/<run>/ sessions)")
     p.add_argument("--out", type=Path, default=None, help="output folder (default ./compare-<time>)")
     p.add_argument(

@@ -19,13 +19,6 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from hilgait.commands import check_baud
-    from hilgait.errors import UserError
-    from hilgait.robot.doctor import doctor
-    from hilgait.robot.faults import RobotError
+    from hilgait.trials.app.bus import doctor
 
-    check_baud(args.baud)
-    try:
-        return doctor(args.port, args.baud, args.morphology, args.joint_map)
-    except RobotError as exc:
-        raise UserError(str(exc)) from None
+    return doctor(args.port, args.baud, args.morphology, args.joint_map)

@@ -13,21 +13,14 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from hilgait.commands import add_bo_flags, add_reality_flag, add_rewalk_flag, add_twin_flag, given_settings
-from hilgait.morphology import MORPHOLOGIES
-from hilgait.optimizer import OPTIMIZERS
+from hilgait.commands import SESSION_DEFAULTS, add_reality_flag, add_session_flags, add_twin_flag, given_settings
 
 
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("dry-run", help="a short session through the real driver, reader, tracker, filter and runner, against the twin")
-    p.add_argument("--morphology", choices=MORPHOLOGIES, default=None, help="default active")
-    p.add_argument("--optimizer", choices=OPTIMIZERS, default=None, help="default ga")
-    p.add_argument("--pop", type=int, default=None, help="trials per generation (default 6)")
-    p.add_argument("--gens", type=int, default=None, help="generations (default 2)")
-    p.add_argument("--periods", type=int, default=None, help="scored periods per trial (default 4; the rig's default is 12)")
-    p.add_argument("--warmup", type=int, default=None, help="warm-up periods (default 1)")
-    p.add_argument("--seed", type=int, default=None, help="default 1")
-    p.add_argument("--seed-from", type=Path, default=None, metavar="DIR", help="warm start: the best genomes of an earlier session are walked first")
+    add_session_flags(p, {
+        **SESSION_DEFAULTS, "pop": "6", "gens": "2", "periods": "4; the robot's default is 12", "warmup_periods": "1", "seed_from": "none", "rewalk": "3",
+    })
     p.add_argument("--config", type=Path, default=None, help="take [safety] and [session] (and [rig].morphology) from this config; flags given win")
     p.add_argument("--faults", default="", help="e.g. drop=0.01,corrupt=0.01,heat=2:66,silent=20:2,encoder_dropout=5:0.3,lost_frames=0.05")
     p.add_argument(
@@ -40,8 +33,6 @@ def register(sub: argparse._SubParsersAction) -> None:
     )
     p.add_argument("--out", type=Path, default=None, help="session folder (default logs/<time>-dryrun-<morphology>)")
     p.add_argument("--no-live", action="store_true", help="plain output instead of the live operator view")
-    add_bo_flags(p)
-    add_rewalk_flag(p, "3")
     add_reality_flag(p)
     add_twin_flag(p, "the session's twin (predictions, a bo prior; overrides [twin].file)")
     p.set_defaults(func=run)

@@ -8,39 +8,26 @@ import signal
 from collections.abc import Iterator
 from pathlib import Path
 
-from hilgait.commands import SETTING_FLAGS, add_backend_flags, add_bo_flags, add_rewalk_flag, add_twin_flag, check_workers, given_settings
+from hilgait.commands import SESSION_DEFAULTS, SETTING_FLAGS, add_backend_flags, add_session_flags, add_twin_flag, check_workers, given_settings
 from hilgait.errors import UserError
-from hilgait.morphology import MORPHOLOGIES
-from hilgait.optimizer import OPTIMIZERS
 
 
 def register(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("evolve", help="evolve a gait on the twin or on the robot (the paper's GA, CMA-ES or random search)")
+    p = sub.add_parser("evolve", help="evolve a gait on the twin or on the robot (the paper's GA, CMA-ES, Bayesian optimization, ...)")
     p.add_argument(
         "--robot", choices=["twin", "dynamixel"], default=None,
         help="twin (default; parallel, faster than real time) or dynamixel (the rig, one trial at a time)",
     )
     p.add_argument("--config", type=Path, default=None, help="rig and session config (TOML, docs/config.md); needed for --robot dynamixel")
     p.add_argument("--port", default=None, help="servo bus port (overrides [rig].port)")
-    p.add_argument(
-        "--seed-from", type=Path, default=None, metavar="DIR",
-        help="warm start: the best genomes of an earlier session (usually the twin's) are walked first, in generation 0",
-    )
     p.add_argument("--no-live", action="store_true", help="on the robot: plain log lines instead of the live operator view")
-    p.add_argument("--morphology", choices=MORPHOLOGIES, default=None, help="default active")
-    p.add_argument("--optimizer", choices=OPTIMIZERS, default=None, help="default ga")
-    p.add_argument("--pop", type=int, default=None, help="population per generation (default 256, the paper's)")
-    p.add_argument("--gens", type=int, default=None, help="generations (default 50, the paper's)")
-    p.add_argument("--mutation", type=float, default=None, help="GA mutation probability p (default 0.5; the paper: 0.3, 0.5, 0.7)")
-    p.add_argument("--seed", type=int, default=None, help="random seed (default 1)")
-    p.add_argument("--sigma0", type=float, default=None, help="CMA-ES initial step size in genome units (default 0.25)")
-    p.add_argument("--periods", type=int, default=None, help="scored gait periods per trial (default 12)")
-    p.add_argument("--warmup", type=int, default=None, help="unscored warm-up periods per trial (default 2)")
     p.add_argument("--out", type=Path, default=None, help="session folder (default logs/<time>-<morphology>-<optimizer>-s<seed>)")
     p.add_argument("--resume", type=Path, default=None, metavar="DIR", help="continue the interrupted session in DIR with its own settings")
+    add_session_flags(p, {
+        **SESSION_DEFAULTS, "pop": "256, the paper's; 24 on the robot", "gens": "50, the paper's; 20 on the robot", "periods": "12",
+        "warmup_periods": "2", "seed_from": "none", "rewalk": "3 on the robot, 0 on the twin",
+    })
     add_backend_flags(p)
-    add_bo_flags(p)
-    add_rewalk_flag(p, "3 on the robot, 0 on the twin")
     add_twin_flag(p, "the twin the session evolves on (--robot twin) or predicts with (overrides [twin].file)")
     p.set_defaults(func=run)
 

@@ -29,9 +29,6 @@ def parse_ids(text: str) -> range:
 
 
 def run(args: argparse.Namespace) -> int:
-    from hilgait.commands import check_baud
-    from hilgait.robot.doctor import scan_bus
+    from hilgait.trials.app.bus import scan
 
-    ids = parse_ids(args.ids)
-    check_baud(args.baud)
-    return scan_bus(args.port, args.baud, ids)
+    return scan(args.port, args.baud, parse_ids(args.ids))

@@ -20,28 +20,6 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    import cv2
-    import numpy as np
+    from hilgait.trials.app.synth import synth
 
-    from hilgait.errors import UserError
-    from hilgait.sim_twin.synthetic_camera import checkerboard_images, lap_track, write_video
-
-    out = Path(args.out)
-    try:
-        out.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:  # a file of that name, no permission, ...
-        raise UserError(f"--out {out}: cannot make the directory ({exc.strerror})", "give a directory you may write to") from None
-    if args.what == "checkerboards":
-        if args.count < 1:
-            raise UserError(f"--count {args.count}: write at least 1 image")
-        for i, img in enumerate(checkerboard_images(args.count, seed=args.seed)):
-            cv2.imwrite(str(out / f"board_{i:03d}.png"), img)
-        print(f"wrote {args.count} images of a 9x6 checkerboard (25 mm squares) to {out}")
-        return 0
-    if not (args.laps > 0 and args.speed > 0 and args.fps > 0 and 0 <= args.drop < 1):
-        raise UserError("need --laps > 0, --speed > 0, --fps > 0 and 0 <= --drop < 1")
-    t, yaw, pitch = lap_track(args.laps, args.speed, args.fps, seed=args.seed)
-    n = write_video(out / "hub.avi", t, yaw, pitch, fps=args.fps, drop=args.drop, seed=args.seed)
-    np.savetxt(out / "truth.csv", np.column_stack([t, yaw, pitch]), delimiter=",", header="t_s,yaw_rad,pitch_rad", comments="")
-    print(f"wrote {n} frames ({args.laps} laps at {args.speed} m/s) to {out / 'hub.avi'}, ground truth in {out / 'truth.csv'}")
-    return 0
+    return synth(args.what, Path(args.out), args.count, args.laps, args.speed, args.fps, args.drop, args.seed)

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import argparse
-import signal
 from pathlib import Path
 
 from hilgait.commands import add_reality_flag
@@ -28,17 +27,6 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from hilgait.sim_twin.faults import parse_faults
-    from hilgait.sim_twin.physics import TwinPhysics
-    from hilgait.sim_twin.rehearsal import serve
-    from hilgait.trials.app.physics_files import read_reality
+    from hilgait.trials.app.rehearsal import virtual_bus
 
-    faults = parse_faults(args.faults + f",usb_latency_ms={args.usb_latency_ms}")
-    physics = read_reality(args.reality, "--reality") if args.reality is not None else TwinPhysics()
-
-    def on_term(signum: int, frame: object) -> None:
-        raise KeyboardInterrupt
-
-    signal.signal(signal.SIGTERM, on_term)  # stop cleanly on SIGTERM too
-    serve(args.morphology, faults, args.wire_time, args.link, say=lambda line: print(line, flush=True), physics=physics)
-    return 0
+    return virtual_bus(args.morphology, args.faults, args.wire_time, args.usb_latency_ms, args.link, args.reality)
