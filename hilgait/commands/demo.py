@@ -10,7 +10,7 @@ from hilgait.commands import add_twin_flag
 
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("demo", help="evolve the active morphology on the twin for a minute or two (GA, pop 24, 8 generations)")
-    p.add_argument("--workers", type=int, default=2, help="local worker processes (default 2)")
+    p.add_argument("--workers", type=int, default=None, help="local worker processes (default: all cores; 1 = serial)")
     p.add_argument("--out", type=Path, default=None, help="session folder (default logs/<time>-demo-active-ga-s1)")
     add_twin_flag(p, "the twin to evolve on")
     p.set_defaults(func=run)

@@ -20,7 +20,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--port", help="serial port of the servo bus (with --robot dynamixel), e.g. /dev/ttyUSB0")
     p.add_argument("--baud", type=int, default=1_000_000, help="bus baud rate (default 1000000)")
     p.add_argument("--joint-map", help="joint map JSON (default: IDs 1..6 = left hip/knee/ankle, right hip/knee/ankle)")
-    p.add_argument("--morphology", choices=MORPHOLOGIES, default="active")
+    p.add_argument("--morphology", choices=MORPHOLOGIES, default="active", help="the robot's feet (default active)")
     p.add_argument("--genome", help="comma-separated genes in [0, 1] (default: a hand-made gait)")
     p.add_argument("--periods", type=int, default=12, help="scored gait periods (default 12)")
     p.add_argument("--warmup", type=int, default=2, help="unscored warm-up periods (default 2)")

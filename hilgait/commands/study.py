@@ -22,7 +22,10 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--pop", type=int, default=256, help="population (default 256, the paper's)")
     p.add_argument("--gens", type=int, default=50, help="generations (default 50, the paper's)")
     p.add_argument("--seeds", type=int, nargs="+", default=[1, 2, 3], help="seeds per mutation probability (default 1 2 3)")
-    p.add_argument("--morphologies", nargs="+", default=list(STUDY_MORPHOLOGIES), choices=STUDY_MORPHOLOGIES)
+    p.add_argument(
+        "--morphologies", nargs="+", default=list(STUDY_MORPHOLOGIES), choices=STUDY_MORPHOLOGIES,
+        help=f"the morphologies to compare (default all: {' '.join(STUDY_MORPHOLOGIES)})",
+    )
     p.add_argument("--out", type=Path, default=None, help="study folder (default logs/<time>-study); run again to resume")
     add_backend_flags(p)
     add_twin_flag(p, "the twin every run evolves on (a study folder run on another twin is refused)")

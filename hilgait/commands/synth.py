@@ -15,7 +15,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--speed", type=float, default=0.5, help="video: walking speed, m/s (default 0.5)")
     p.add_argument("--fps", type=float, default=30.0, help="video: frame rate (default 30)")
     p.add_argument("--drop", type=float, default=0.05, help="video: fraction of frames dropped (written black; default 0.05)")
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--seed", type=int, default=0, help="noise and dropped frames' seed (default 0)")
     p.set_defaults(func=run)
 
 

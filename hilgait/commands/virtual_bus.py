@@ -11,12 +11,12 @@ from hilgait.morphology import MORPHOLOGIES
 
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("virtual-bus", help="emulate the robot: its AX-18 bus and hub encoder on ptys, driven by the twin (print the ports; run until Ctrl-C)")
-    p.add_argument("--morphology", choices=MORPHOLOGIES, default="active")
+    p.add_argument("--morphology", choices=MORPHOLOGIES, default="active", help="the stand-in robot's feet (default active)")
     p.add_argument("--faults", default="", help="e.g. drop=0.05,corrupt=0.01,heat=2:72,silent=10:2,voltage=11.1,seed=1")
     p.add_argument("--wire-time", action="store_true", help="delay replies by their wire time at the servos' baud")
     p.add_argument(
-        "--usb-latency-ms", type=float, default=0.0, metavar="MS",
-        help="delay every reply by MS more, as a USB adapter does (1-2 at a 1 ms latency timer, 16 at the FTDI default; default 0)",
+        "--usb-latency-ms", type=float, default=1.0, metavar="MS",
+        help="delay every reply by MS more, as a USB adapter does (1-2 at a 1 ms latency timer, 16 at the FTDI default; default 1, as dry-run's; 0 = none)",
     )
     p.add_argument(
         "--link", type=Path, default=None, metavar="DIR",

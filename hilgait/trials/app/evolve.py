@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 import time
 from pathlib import Path
 
@@ -100,11 +101,12 @@ def evolve_twin(settings: SessionSettings | None, resume: Path | None, out: Path
 DEMO = SessionSettings(morphology="active", optimizer="ga", pop=24, gens=8, mutation=0.5, seed=1)
 
 
-def demo(out: Path | None, workers: int, twin: Path | None = None) -> int:
+def demo(out: Path | None, workers: int | None, twin: Path | None = None) -> int:
     """``hilgait demo``: the main job on its embedded default, the twin: a 1-2 minute GA session (on ``twin``'s physics if given)."""
     settings = with_twin_file(DEMO, twin)
     folder = out or Path("logs") / f"{time.strftime('%Y%m%d-%H%M%S')}-demo-active-ga-s1"
-    print(f"hilgait demo: the paper's GA on the PyBullet twin, active morphology, pop {DEMO.pop} x {DEMO.gens} generations, {workers} workers")
+    n = workers or os.cpu_count() or 1
+    print(f"hilgait demo: the paper's GA on the PyBullet twin, active morphology, pop {DEMO.pop} x {DEMO.gens} generations, {n} worker{'s' if n != 1 else ''}")
     journal, _, files = evolve(folder, settings, workers=workers)
     with journal:
         gens = journal.generations()
