@@ -206,3 +206,19 @@ def test_a_refused_session_leaves_no_folder(argv, tmp_path, monkeypatch, capsys)
     (tmp_path / "rig.toml").write_text("[session]\npopp = 4\n")
     assert main([*argv, "--out", "s"]) == 2
     assert not (tmp_path / "s").exists()
+
+
+def test_a_session_for_another_robot_than_the_linked_virtual_rig_is_refused(tmp_path, monkeypatch, capsys) -> None:
+    """virtual-bus --link DIR says which robot the stand-in is: static and active both have six servos, nothing else would tell."""
+    monkeypatch.chdir(tmp_path)
+    rig = tmp_path / "virtual-rig"
+    rig.mkdir()
+    for name in ("servos", "encoder"):
+        (rig / name).symlink_to("/dev/null")  # a live pty in a rehearsal; any device that exists here
+    (rig / "virtual-rig.json").write_text('{"morphology": "active"}\n')
+    (tmp_path / "rig.toml").write_text('[rig]\nrobot = "dynamixel"\nmorphology = "static"\nport = "virtual-rig/servos"\nencoder_port = "virtual-rig/encoder"\n')
+    assert main(["evolve", "--config", "rig.toml", "--out", "s"]) == 2
+    err = capsys.readouterr().err
+    assert "[rig].port virtual-rig/servos is a virtual rig of the active robot, the session is for the static robot" in err
+    assert "hilgait virtual-bus --morphology static --link virtual-rig" in err and err.count("\n") == 1
+    assert not (tmp_path / "s").exists()

@@ -10,12 +10,14 @@ the path radius. ``examples/virtual-rig.toml`` names exactly those paths, so
 
 from __future__ import annotations
 
+import json
 import os
 import time
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
+from hilgait.atomic import write_atomic
 from hilgait.calibration.file import Calibration, HubCal, save_calibration
 from hilgait.errors import UserError
 from hilgait.morphology import morphology
@@ -24,6 +26,7 @@ from hilgait.sim_twin.virtual_rig import AttachmentSpec, RigHandle, start_rig
 
 ENCODER_COUNTS_PER_LAP = 2400.0  # the virtual encoder's (a 600-line quadrature encoder)
 LINKS = ("servos", "encoder")
+RIG_FILE = "virtual-rig.json"  # in the link folder: which robot the stand-in is (``linked_morphology``)
 
 
 def encoder_spec(counts_per_lap: float = ENCODER_COUNTS_PER_LAP, dropouts: tuple[tuple[float, float], ...] = (), seed: int = 0) -> AttachmentSpec:
@@ -36,8 +39,21 @@ def encoder_kwargs(counts_per_lap: float, dropouts: tuple[tuple[float, float], .
     return {"counts_per_lap": counts_per_lap, "noise_counts": 0.3, "dropouts": tuple((at, at + d) for at, d in dropouts), "seed": seed}
 
 
+def linked_morphology(port: str) -> str | None:
+    """The morphology of the virtual rig whose link ``port`` is (its folder's ``virtual-rig.json``), None for any other port."""
+    path = Path(port)
+    if not path.is_symlink():
+        return None
+    try:
+        value = json.loads((path.parent / RIG_FILE).read_text()).get("morphology")
+    except (OSError, ValueError, AttributeError):
+        return None
+    return value if isinstance(value, str) else None
+
+
 def make_links(rig: RigHandle, folder: Path) -> None:
-    """``folder/servos`` and ``folder/encoder`` pointing at the rig's ptys, and the matching ``folder/calibration.toml``."""
+    """``folder/servos`` and ``folder/encoder`` pointing at the rig's ptys, the matching ``folder/calibration.toml`` and
+    ``folder/virtual-rig.json`` (the stand-in's morphology)."""
     try:
         folder.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
@@ -50,6 +66,7 @@ def make_links(rig: RigHandle, folder: Path) -> None:
             link.unlink()  # a link of an earlier run: its pty is gone
         os.symlink(target, link)
     radius = morphology(rig.morphology.name).hub_radius
+    write_atomic(folder / RIG_FILE, json.dumps({"morphology": rig.morphology.name}) + "\n", backup=False)  # a session on another robot is refused
     save_calibration(Calibration(hub=HubCal(path_radius=radius, counts_per_lap=ENCODER_COUNTS_PER_LAP)), folder / "calibration.toml", backup=False)
 
 

@@ -22,6 +22,7 @@ import math
 import time
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass, replace
+from pathlib import Path
 
 import numpy as np
 
@@ -39,7 +40,7 @@ from hilgait.sim_twin.faults import Faults
 from hilgait.sim_twin.odometry_trial import synthetic_calibration
 from hilgait.sim_twin.physics import TwinPhysics
 from hilgait.sim_twin.reality import Reality, is_varying_reality
-from hilgait.sim_twin.rehearsal import ENCODER_COUNTS_PER_LAP, encoder_spec
+from hilgait.sim_twin.rehearsal import ENCODER_COUNTS_PER_LAP, encoder_spec, linked_morphology
 from hilgait.sim_twin.simrig import SimRig
 from hilgait.sim_twin.synthetic_camera import SyntheticCamera
 from hilgait.sim_twin.twin import TwinRobot
@@ -104,6 +105,12 @@ def open_hardware(cfg: Config, port: str | None = None, calibration_text: str | 
     if not rig.encoder_port and not rig.camera:
         raise ConfigError("[rig]: no hub sensor: set encoder_port and/or camera, so trials can be measured")
     require_port(port, "servo bus", "[rig].port")
+    stand_in = linked_morphology(port)
+    if stand_in is not None and stand_in != cfg.session.morphology:  # static and active both have six servos: nothing else would tell
+        raise ConfigError(
+            f"[rig].port {port} is a virtual rig of the {stand_in} robot, the session is for the {cfg.session.morphology} robot",
+            f"start  hilgait virtual-bus --morphology {cfg.session.morphology} --link {Path(port).parent}  or set [rig].morphology = \"{stand_in}\"",
+        )
     if rig.encoder_port:
         require_port(rig.encoder_port, "hub encoder", "[rig].encoder_port")
     morph = morphology(cfg.session.morphology)
