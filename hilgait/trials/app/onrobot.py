@@ -201,6 +201,7 @@ def run(folder: Path, cfg: Config, opener: RigOpener, live: bool, create: Callab
     The rig is opened first: a missing port, sensor or calibration is refused before any folder exists.
     """
     opened: list[Rig] = []
+    started = time.monotonic()
     try:
         with opener(cfg) as rig:
             opened.append(rig)
@@ -229,6 +230,9 @@ def run(folder: Path, cfg: Config, opener: RigOpener, live: bool, create: Callab
             print(f"interrupted, torque off; continue with  hilgait evolve --resume {folder}")
         raise
     print(f"stopped: {'; '.join(opt.stop())}; {counts}")
+    if opened and isinstance(opened[0].handle, SimRig):
+        simulated, wall = opened[0].handle.clock.now(), time.monotonic() - started
+        print(f"simulated time: {simulated:.0f} s in {wall:.0f} s of wall time ({simulated / max(wall, 1e-9):.1f}x real time)")
     if best is not None:
         print("\n".join(best_lines(best, morph)))
     print(f"session folder: {folder}")
