@@ -12,7 +12,7 @@ from hilgait.cli import main
 from hilgait.gait.genome import genome_length
 from hilgait.morphology import morphology
 from hilgait.optimizer.bo import latin_hypercube
-from hilgait.sim_twin.fit import FitError, FitSpec, LoggedReality, fit, format_report, split_by_genome
+from hilgait.sim_twin.fit import FitError, FitSpec, LoggedReality, fit, format_report, physics_value, split_by_genome
 from hilgait.sim_twin.fit.replay import make_twin, replay
 from hilgait.sim_twin.physics import TwinPhysics, load_physics, save_physics
 from hilgait.trials.trial.log import TrialRecord, save_npz
@@ -100,7 +100,7 @@ def test_twin_fit_from_an_earlier_twin_keeps_what_it_does_not_fit_and_holds_out_
     save_physics(TwinPhysics().with_values(**{"masses.body_scale": 1.3}), earlier)
     out = tmp_path / "twin.toml"
     args = ["twin", "fit", str(folder), "--from", str(earlier), "--holdout", "0.5", "--out", str(out), "--params", ",".join(PARAMS),
-            "--evaluations", "4", "--periods", "1", "--workers", "1", "--quiet"]
+            "--servo", "stiff", "--evaluations", "4", "--periods", "1", "--workers", "1", "--quiet"]
     assert main(args) == 0
     assert f"twin written to {out}" in capsys.readouterr().out
     assert load_physics(out).masses.body_scale == 1.3
@@ -144,3 +144,68 @@ def test_an_interrupted_fit_leaves_the_twin_file_as_it_was(
     monkeypatch.setattr(identify, "fit", ctrl_c)
     assert main(["twin", "fit", str(folder), "--out", str(out), "--params", "contact.ground_friction", "--quiet"]) == 130
     assert "nothing written" in capsys.readouterr().out and out.read_text() == "version = 1\n"
+
+
+def _save(logs: list[TrialRecord], folder: Path) -> Path:
+    for i, r in enumerate(logs):
+        save_npz(r, folder / f"trial-{i + 1}.npz")
+    return folder
+
+
+def test_a_fit_worse_on_held_out_gaits_than_its_start_is_written_only_with_force(
+    tmp_path: Path, logs: list[TrialRecord], capsys: pytest.CaptureFixture[str]
+) -> None:
+    """The logs' rig runs the default twin's (stiff) servo law: the ax18 law fitted to them predicts held-out gaits worse than the default twin.
+
+    The logs hold 2 scored periods; --periods is left at its default (4): [fit] says what was replayed.
+    """
+    folder = _save(logs, tmp_path / "logs")
+    out = tmp_path / "twin.toml"
+    args = ["twin", "fit", str(folder), "--out", str(out), "--params", ",".join(PARAMS), "--servo", "ax18", "--evaluations", "6", "--workers", "1", "--quiet"]
+    assert main(args) == 2
+    refused = capsys.readouterr()
+    default_loss, fitted_loss = next(line.split()[1:] for line in refused.out.splitlines() if line.split()[:1] == ["loss"])  # the table's loss row
+    assert float(fitted_loss) > float(default_loss)
+    assert f"worse than the default twin: held-out loss {fitted_loss} (fitted, ax18 law) against {default_loss} (the default twin)" in refused.err
+    assert "nothing written" in refused.err and "--force" in refused.err and not out.exists()
+    assert "note: --periods 4: the training logs hold 2 scored periods, so 2 were replayed" in refused.out
+
+    assert main([*args, "--force"]) == 0  # the same seed: the same fit
+    forced = capsys.readouterr().out
+    assert f"--force: written although it predicts the held-out gaits worse: held-out loss {fitted_loss}" in forced and f"twin written to {out}" in forced
+    table = tomllib.loads(out.read_text())["fit"]
+    assert table["budget"]["periods"] == 2 and "the warm-up and 2 scored periods" in table["loss"]
+    assert f"{table['fitted']['loss']:.3g}" == fitted_loss and f"{table['default']['loss']:.3g}" == default_loss
+
+
+def _fitted_on(path: Path, morph: str, params: tuple[str, ...]) -> Path:
+    """A twin file as ``twin fit`` writes it for ``morph``'s logs, with ``params`` fitted (their values the default twin's)."""
+    save_physics(TwinPhysics().with_values(fit={"morphology": morph, "params": {k: physics_value(TwinPhysics(), k) for k in params}}), path)
+    return path
+
+
+def test_a_twin_fitted_on_another_morphology_is_refused_unless_only_its_servos_were_fitted(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    body = _fitted_on(tmp_path / "body.toml", "active", ("ax18.latency_s", "masses.body_scale", "contact.ground_friction", "hub.yaw_coulomb_nm"))
+    servo = _fitted_on(tmp_path / "servo.toml", "active", ("ax18.latency_s", "ax18.punch_fraction"))
+    walk = ["--periods", "1", "--warmup", "0"]
+
+    assert main(["play", "--twin", str(body), "--morphology", "static", *walk]) == 2
+    err = capsys.readouterr().err
+    assert f"--twin {body} was fitted on the active robot, not the static one" in err
+    assert "contact.ground_friction, hub.yaw_coulomb_nm, masses.body_scale" in err and "ax18.latency_s" not in err.split("belong")[0]
+    assert "fit a twin on the static robot's logs" in err
+
+    session = tmp_path / "session"
+    evolve = ["evolve", "--robot", "twin", "--morphology", "nofoot", "--pop", "4", "--gens", "1", "--periods", "1", "--warmup", "0", "--workers", "1"]
+    assert main([*evolve, "--twin", str(body), "--out", str(session)]) == 2
+    assert "was fitted on the active robot, not the nofoot one" in capsys.readouterr().err and not session.exists()
+    study = tmp_path / "study"
+    assert main(["study", "--morphologies", "active", "static", "--twin", str(body), "--pop", "4", "--gens", "1", "--seeds", "1", "--out", str(study)]) == 2
+    assert "not the static one" in capsys.readouterr().err and not study.exists()
+
+    assert main(["play", "--twin", str(servo), "--morphology", "static", *walk]) == 0  # the servos' constants carry over
+    assert f"--twin {servo}: fitted on the active robot; its fitted ax18.latency_s, ax18.punch_fraction (the servos' only) carry over" in capsys.readouterr().out
+    assert main(["play", "--twin", str(body), "--morphology", "active", *walk]) == 0  # its own robot
+    assert "fitted on" not in capsys.readouterr().out

@@ -26,6 +26,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     f.add_argument("--from", dest="base", type=Path, default=None, metavar="TWIN", help="start from this twin file (default: the default twin)")
     f.add_argument("--workers", type=int, default=None, help="worker processes (default 2)")
     f.add_argument("--quiet", action="store_true", help="no progress bar")
+    f.add_argument("--force", action="store_true", help="write the fitted twin even when it predicts the held-out gaits worse than the twin it started from")
     f.set_defaults(func=run_fit)
 
     r = tsub.add_parser("record", help="walk a Latin-hypercube design of gaits on the rig (journaled and logged) to fit the twin from")
@@ -52,8 +53,6 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def run_fit(args: argparse.Namespace) -> int:
-    from hilgait.sim_twin.fit import FitSpec
-    from hilgait.sim_twin.physics import TwinPhysics, load_physics
     from hilgait.trials.app.identify import fit_twin
 
     check_workers(args.workers)
@@ -63,9 +62,7 @@ def run_fit(args: argparse.Namespace) -> int:
         params = tuple(p.strip() for p in args.params.split(",") if p.strip())
         if not params:
             raise UserError("--params: give at least one dotted key, e.g. ax18.latency_s,contact.ground_friction")
-    spec = FitSpec(servo=args.servo, params=params, **given)
-    base = load_physics(args.base) if args.base is not None else TwinPhysics()
-    return fit_twin(args.logs, args.out, spec, base, quiet=args.quiet)
+    return fit_twin(args.logs, args.out, {"servo": args.servo, "params": params, **given}, args.base, quiet=args.quiet, force=args.force)
 
 
 def run_record(args: argparse.Namespace) -> int:

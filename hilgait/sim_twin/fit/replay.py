@@ -65,11 +65,15 @@ class Replay:
         return float(np.sqrt(np.mean(e**2))) if len(e) else math.nan
 
 
+def scored_periods(rec: TrialRecord, periods: int | None = None) -> int:
+    """The scored periods a replay of ``rec`` covers: ``periods`` (None: all), at most the ones the log holds."""
+    held = len(rec.boundaries()) - 1
+    return held if periods is None else min(periods, held)
+
+
 def replay(twin: TwinRobot, rec: TrialRecord, periods: int | None = None) -> Replay:
     """Command ``rec``'s goals on ``twin`` from rest at its start pose, through the warm-up and ``periods`` scored periods (None: all)."""
-    bounds = rec.boundaries()
-    if periods is not None:
-        bounds = bounds[: periods + 1]
+    bounds = rec.boundaries()[: scored_periods(rec, periods) + 1]
     last = int(bounds[-1])
     t = rec.t[: last + 1].astype(float)
     goal = rec.goal.astype(float)

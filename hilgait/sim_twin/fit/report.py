@@ -21,6 +21,7 @@ import numpy as np
 from scipy.stats import spearmanr
 
 from hilgait.sim_twin.fit.logs import MIN_HOLDOUT, genome_groups
+from hilgait.sim_twin.fit.replay import scored_periods
 from hilgait.sim_twin.fit.spec import FitSpec, physics_value
 from hilgait.sim_twin.physics import TwinPhysics
 from hilgait.trials.trial.log import TrialRecord
@@ -64,6 +65,8 @@ def repeatability(records: Sequence[TrialRecord]) -> dict[str, float]:
 
 @dataclass
 class LawFit:
+    """One servo law's fit: the constants fitted, the physics found, its training losses and its held-out validation."""
+
     servo: str
     params: tuple[str, ...]
     physics: TwinPhysics
@@ -75,14 +78,35 @@ class LawFit:
 
 @dataclass
 class FitReport:
+    """A fit's outcome: the twin it keeps, every law's fit, the starting twin's validation, the split and the notes."""
+
     physics: TwinPhysics  # the better law's fitted physics, its [fit] provenance filled
     laws: list[LawFit]
-    default: dict[str, Any]  # validation of the base (default) twin
+    default: dict[str, Any]  # validation of the base twin (the default one, or --from's): where the fit started
     repeatability: dict[str, float]
     train: list[int]
     test: list[int]
     wall_time_s: float
     notes: list[str]
+    periods: list[int] = field(default_factory=list)  # the scored periods the training replays covered (each value once, ascending)
+
+    def best(self) -> LawFit:
+        """The law kept: the lower held-out loss."""
+        return min(self.laws, key=lambda f: f.validation["loss"])
+
+    def held_out_losses(self) -> tuple[float, float]:
+        """(the kept fit's held-out loss, the starting twin's): a fit is worse than its start when the first is larger."""
+        return self.best().validation["loss"], self.default["loss"]
+
+
+def replayed_periods(records: Sequence[TrialRecord], train: Sequence[int], periods: int) -> list[int]:
+    """The scored periods the training replays cover: ``periods``, or fewer where a log holds fewer (each value once, ascending)."""
+    return sorted({scored_periods(records[i], periods) for i in train})
+
+
+def periods_text(periods: Sequence[int]) -> str:
+    """'2', or '2-4' when the logs differ."""
+    return str(periods[0]) if len(periods) == 1 else f"{periods[0]}-{periods[-1]}"
 
 
 def _clean(x: Any) -> Any:
@@ -111,8 +135,10 @@ def provenance(report: FitReport, best: LawFit, records: Sequence[TrialRecord], 
         "trials": len(records), "train_trials": len(report.train), "test_trials": len(report.test),
         "split": f"by genome: {spec.holdout:g} of the gaits (at least {MIN_HOLDOUT}) held out with all their walks, seed {spec.seed}",
         "loss": f"mean over trials of {spec.weights[0]:g} (rms_q / 2 deg)^2 + {spec.weights[1]:g} (rms_d / 1 cm)^2, "
-        f"replaying the warm-up and {spec.periods} scored periods (validation: all)",
-        "budget": {"evaluations_per_law": spec.evaluations, "periods": spec.periods, "workers": spec.workers, "wall_time_s": round(report.wall_time_s, 1)},
+        f"replaying the warm-up and {periods_text(report.periods)} scored periods (validation: all)",
+        "budget": {
+            "evaluations_per_law": spec.evaluations, "periods": report.periods[-1], "workers": spec.workers, "wall_time_s": round(report.wall_time_s, 1),
+        },
         "servo": best.servo,
         "params": {k: physics_value(best.physics, k) for k in best.params},
         "laws": {
@@ -135,8 +161,7 @@ def format_report(report: FitReport) -> str:
             f"held-out loss {f.validation['loss']:.3g}: {vals}"
         )
     if len(report.laws) > 1:
-        best = min(report.laws, key=lambda f: f.validation["loss"])
-        lines.append(f"  the {best.servo} law fits the held-out logs better")
+        lines.append(f"  the {report.best().servo} law fits the held-out logs better")
     lines.append("  held-out gaits                       default twin   fitted twin")
     rows = (
         ("median |speed error| (m/s)", "median_abs_speed_error_m_s", "{:.3f}"),
@@ -145,7 +170,7 @@ def format_report(report: FitReport) -> str:
         ("joint tracking RMS (deg)", "joint_rms_deg", "{:.2f}"),
         ("loss", "loss", "{:.3g}"),
     )
-    fitted = min(report.laws, key=lambda f: f.validation["loss"]).validation
+    fitted = report.best().validation
     for label, key, fmt in rows:
         a, b = report.default.get(key, math.nan), fitted.get(key, math.nan)
         lines.append(f"  {label:<36} {_fmt(fmt, a):>12}   {_fmt(fmt, b):>11}")

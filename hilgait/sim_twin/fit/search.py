@@ -20,7 +20,7 @@ import numpy as np
 from hilgait.optimizer.cmaes import CMAES
 from hilgait.sim_twin.fit.logs import MIN_HOLDOUT, genome_groups, required_genomes, split_by_genome
 from hilgait.sim_twin.fit.replay import Replayer, speed_of, trial_loss
-from hilgait.sim_twin.fit.report import FitReport, LawFit, metrics, provenance, repeatability
+from hilgait.sim_twin.fit.report import FitReport, LawFit, metrics, periods_text, provenance, repeatability, replayed_periods
 from hilgait.sim_twin.fit.spec import FitError, FitSpec, candidate, params_for, physics_value, to_unit
 from hilgait.sim_twin.physics import TwinPhysics
 from hilgait.trials.trial.log import TrialRecord
@@ -105,7 +105,10 @@ def fit(
             f"(2 per parameter to fit, {MIN_HOLDOUT} held out)", "record more (hilgait twin record) or fit fewer --params",
         )
     train, test = split_by_genome(records, spec.holdout, spec.seed)
+    periods = replayed_periods(records, train, spec.periods)
     notes: list[str] = []
+    if periods[-1] < spec.periods:
+        notes.append(f"--periods {spec.periods}: the training logs hold {periods_text(periods)} scored periods, so {periods_text(periods)} were replayed")
     with Replayer(records, spec.workers) as rep:
         default = validate(rep, base, test, spec.weights, progress, "default twin")
         fits = []
@@ -113,8 +116,8 @@ def fit(
             lf = fit_law(rep, base, law, law_params[law], train, spec, progress)
             lf.validation = validate(rep, lf.physics, test, spec.weights, progress, f"fitted {law} twin")
             fits.append(lf)
-    best = min(fits, key=lambda f: f.validation["loss"])
     wall = time.monotonic() - started
-    report = FitReport(best.physics, fits, default, repeatability(records), train, test, wall, notes)
+    report = FitReport(fits[0].physics, fits, default, repeatability(records), train, test, wall, notes, periods)
+    best = report.best()
     report.physics = best.physics.with_values(fit=provenance(report, best, records, sources, spec))
     return report

@@ -8,7 +8,9 @@
   gives the fit the rig's own repeatability. ``--dry-run`` rehearses it on the
   virtual rig.
 * ``fit``: ``hilgait.sim_twin.fit`` on the logs given, with a progress bar;
-  the twin file is written (atomically) only when the fit has finished.
+  the twin file is written (atomically) only when the fit has finished, and
+  only when the fitted twin predicts the held-out gaits at least as well as
+  the twin it started from (else refused, naming both losses, unless ``force``).
 * ``export-logs``: a session's sidecar logs in the exchange format (CSV + JSON
   header per trial, docs/trial-logs.md).
 """
@@ -29,6 +31,7 @@ from hilgait.optimizer.bo import latin_hypercube
 from hilgait.sim_twin.fit import FitError, FitSpec, collect_logs, fit, format_report, load_logs
 from hilgait.sim_twin.physics import TwinPhysics, save_physics
 from hilgait.trials.app import onrobot
+from hilgait.trials.app.physics_files import read_physics
 from hilgait.trials.session.journal import Journal
 from hilgait.trials.session.settings import SessionSettings
 from hilgait.trials.trial.log import export_record, load_npz
@@ -99,8 +102,13 @@ class _Bar:
             self.progress.advance(self.task, n)
 
 
-def fit_twin(logs: list[Path], out: Path, spec: FitSpec, base: TwinPhysics = TwinPhysics(), quiet: bool = False) -> int:
-    """``hilgait twin fit``: load and check every log (refused before any work), fit, print, then write ``out``."""
+def fit_twin(logs: list[Path], out: Path, flags: dict[str, Any], from_twin: Path | None = None, quiet: bool = False, force: bool = False) -> int:
+    """``hilgait twin fit``: load and check every log (refused before any work), fit, print, then write ``out`` (a worse twin: ``force`` only).
+
+    ``flags``: ``FitSpec``'s fields as given; ``from_twin``: the twin file to start from (``--from``; None: the default twin).
+    """
+    spec = FitSpec(**flags)
+    base = read_physics(from_twin, "--from") if from_twin is not None else TwinPhysics()
     paths = collect_logs(logs)
     records, used, notes = load_logs(paths)
     if out.suffix != ".toml":
@@ -116,9 +124,19 @@ def fit_twin(logs: list[Path], out: Path, spec: FitSpec, base: TwinPhysics = Twi
         raise
     report.notes.extend(notes)
     print(format_report(report))
+    fitted, start = report.held_out_losses()
+    start_name = "the default twin" if base == TwinPhysics() else "the --from twin it started from"
+    worse = f"held-out loss {fitted:.3g} (fitted, {report.physics.servo} law) against {start:.3g} ({start_name})"
+    if fitted > start and not force:
+        raise FitError(
+            f"the fitted twin predicts the held-out gaits worse than {start_name}: {worse}; nothing written to {out}",
+            "keep the twin you have; or record more gaits, fit fewer --params or give more --evaluations; --force writes it anyway",
+        )
     try:
         save_physics(report.physics, out)
     except OSError as exc:
         raise FitError(f"--out {out}: cannot write it ({exc.strerror})") from None
+    if fitted > start:
+        print(f"--force: written although it predicts the held-out gaits worse: {worse}")
     print(f"twin written to {out} (servo {report.physics.servo}); use it with --twin {out}, or [twin] file = \"{out}\" in the rig config")
     return 0

@@ -7,10 +7,16 @@ session starts: its physics is stored in the session's settings
 (``twin_physics``) or, for a dry run's reality, in the journal's meta
 (``REALITY``), so resume never reads the file again. Errors name the flag or
 the config key, then the file and its key.
+
+A twin that ``hilgait twin fit`` fitted on one morphology's logs is refused for
+another when it fitted the robot's or the rig's constants (masses, contact,
+hub: they absorbed that robot's legs); a servo-only twin (the servo laws, the
+servo model, reading noise) carries over, and is said to.
 """
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
@@ -21,14 +27,39 @@ from hilgait.trials.session.journal import Journal
 from hilgait.trials.session.settings import SessionSettings
 
 REALITY = "reality_physics"  # journal meta of a dry run: the virtual rig's physics (physics_setting form)
+SERVO_SECTIONS = ("stiff", "ax18", "servo_model", "noise")  # fitted constants of the servos: the same servos walk every morphology
 
 
-def read_physics(path: Path | str, where: str, kind: str = "twin") -> TwinPhysics:
-    """The physics in ``path``; a ``PhysicsError`` starting with ``where`` (``--twin``, ``rig.toml: [twin].file``)."""
+def read_physics(path: Path | str, where: str, kind: str = "twin", morphologies: Sequence[str] = ()) -> TwinPhysics:
+    """The physics in ``path``; a ``PhysicsError`` starting with ``where`` (``--twin``, ``rig.toml: [twin].file``).
+
+    ``morphologies``: the robots it will walk; a twin fitted on another one is checked (``check_fitted_on``).
+    """
     try:
-        return load_physics(path, kind)
+        physics = load_physics(path, kind)
     except PhysicsError as exc:
         raise PhysicsError(f"{where}: {exc.message}", exc.hint) from None
+    for m in dict.fromkeys(morphologies):
+        note = check_fitted_on(physics, m, f"{where} {path}")
+        if note:
+            print(note)
+    return physics
+
+
+def check_fitted_on(physics: TwinPhysics, morphology: str, where: str) -> str | None:
+    """Refuse a twin fitted on another morphology whose fitted keys are not the servos' only; a note when they are (it carries over)."""
+    fit = physics.fit or {}
+    fitted_on = fit.get("morphology")
+    if not fitted_on or fitted_on == morphology:
+        return None
+    keys = sorted(fit.get("params") or {})
+    robot = [k for k in keys if k.partition(".")[0] not in SERVO_SECTIONS]
+    if robot:
+        raise PhysicsError(
+            f"{where} was fitted on the {fitted_on} robot, not the {morphology} one: its fitted {', '.join(robot)} belong to the robot it was fitted on",
+            f"fit a twin on the {morphology} robot's logs (hilgait twin fit), or fit the servos' constants only (--params ax18...), which carry over",
+        )
+    return f"{where}: fitted on the {fitted_on} robot; its fitted {', '.join(keys) or 'nothing'} (the servos' only) carry over to the {morphology} robot"
 
 
 def read_reality(path: Path | str, where: str = "--reality") -> Reality:
@@ -39,11 +70,12 @@ def read_reality(path: Path | str, where: str = "--reality") -> Reality:
         raise PhysicsError(f"{where}: {exc.message}", exc.hint) from None
 
 
-def with_twin_file(settings: SessionSettings, path: Path | str | None, where: str = "--twin") -> SessionSettings:
-    """``settings`` with the physics of ``path`` stored in them (unchanged for None)."""
+def with_twin_file(settings: SessionSettings, path: Path | str | None, where: str = "--twin", morphologies: Sequence[str] | None = None) -> SessionSettings:
+    """``settings`` with the physics of ``path`` stored in them (unchanged for None), checked for the robots it will walk (default: the session's)."""
     if path is None or path == "":
         return settings
-    return settings.with_values(twin_physics=physics_setting(read_physics(path, where)))
+    robots = (settings.morphology,) if morphologies is None else morphologies
+    return settings.with_values(twin_physics=physics_setting(read_physics(path, where, morphologies=robots)))
 
 
 def with_config_twin(cfg: Config, source: str, twin: Path | None = None) -> Config:

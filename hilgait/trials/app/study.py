@@ -36,7 +36,7 @@ def run_study(
     A run folder walked on another twin's physics is another session: refused, not resumed.
     """
     out = out or Path("logs") / f"{time.strftime('%Y%m%d-%H%M%S')}-study"
-    physics = with_twin_file(SessionSettings(), twin).twin_physics  # read (and checked) once, before any run
+    physics = with_twin_file(SessionSettings(), twin, morphologies=morphs).twin_physics  # read (and checked for each robot) once, before any run
     runs = [(m, p, s) for m in morphs for p in MUTATIONS for s in seeds]
     for i, (m, p, s) in enumerate(runs, 1):
         folder = run_folder(out, m, p, s)
