@@ -54,13 +54,13 @@ def _trial_text(s: SessionSettings) -> str:
     return f"{s.warmup_periods} warm-up + {s.periods} scored periods of {s.gait_period:g} s (duty {s.duty:g}), {s.tick_hz:g} Hz ticks"
 
 
+def _columns(*names: str) -> list[str]:
+    """A Markdown table's header and rule."""
+    return ["| " + " | ".join(names) + " |", "|---" * len(names) + "|"]
+
+
 def _sessions(c: Comparison, t: Tables) -> list[str]:
-    lines = [
-        "## Sessions",
-        "",
-        "| group | session | walked on | optimizer | seed | generations | best gait's walks | speed (m/s) |",
-        "|---|---|---|---|---|---|---|---|",
-    ]
+    lines = ["## Sessions", "", *_columns("group", "session", "walked on", "optimizer", "seed", "generations", "best gait's walks", "speed (m/s)")]
     for r in t.sessions:
         done = f"{r['generations_done']}/{r['generations']}" + ("" if r["generations_done"] >= r["generations"] else " (unfinished)")
         walked = f"{_n(r['walks'], 'walks')} ({r['best_source']})"
@@ -80,8 +80,7 @@ def _table4(c: Comparison, t: Tables) -> list[str]:
     lines = [
         "## Table 4: the re-walked best gait",
         "",
-        "| group | sessions | over | distance (m) | time (s) | speed (m/s) | trials (valid / invalid / checks) | time spent |",
-        "|---|---|---|---|---|---|---|---|",
+        *_columns("group", "sessions", "over", "distance (m)", "time (s)", "speed (m/s)", "trials (valid / invalid / checks)", "time spent"),
     ]
     for r in t.table4:
         lines.append(
@@ -155,14 +154,13 @@ def _statistics(c: Comparison, t: Tables) -> list[str]:
         "",
         f"Unit compared: {c.unit_text}.",
         "",
-        "| group | n | mean best speed (m/s) | bootstrap 95 % CI |",
-        "|---|---|---|---|",
+        *_columns("group", "n", "mean best speed (m/s)", "bootstrap 95 % CI"),
     ]
     groups = [r for r in t.stats if r["what"] == GROUP_STAT]
     pairs = [r for r in t.stats if r["what"] != GROUP_STAT]
     lines += [f"| {r['group_a']} | {_n(r['n_a'], c.unit)} | {r['estimate_m_s']:.3f} | {_ci_text(r['ci_low_m_s'], r['ci_high_m_s'])} |" for r in groups]
     if pairs:
-        lines += ["", "| difference | n | mean difference (m/s) | bootstrap 95 % CI | Mann-Whitney U (two-sided) |", "|---|---|---|---|---|"]
+        lines += ["", *_columns("difference", "n", "mean difference (m/s)", "bootstrap 95 % CI", "Mann-Whitney U (two-sided)")]
         lines += [
             f"| {p['group_a']} - {p['group_b']} | {p['n_a']} vs {p['n_b']} {c.unit} | {p['estimate_m_s']:+.3f} | "
             f"{_ci_text(p['ci_low_m_s'], p['ci_high_m_s'])} | {p['verdict']} |"
@@ -183,11 +181,10 @@ def _predictions(c: Comparison) -> list[str]:
     lines = ["## Twin predictions against measurements", ""]
     if not any(len(p) for _, p in pred):
         return [*lines, "No trial of these sessions carries a twin prediction (extra predicted_speed)."]
-    lines += [
-        "| group | trials with a prediction | predicted speed (m/s) | measured speed (m/s) | measured - predicted (m/s) "
-        "| best gait: predicted / re-walked (m/s) |",
-        "|---|---|---|---|---|---|",
-    ]
+    lines += _columns(
+        "group", "trials with a prediction", "predicted speed (m/s)", "measured speed (m/s)", "measured - predicted (m/s)",
+        "best gait: predicted / re-walked (m/s)",
+    )
     for g, p in pred:
         bests = [(s.best.predicted_speed, float(np.mean(s.best.speed))) for s in g.sessions if s.best.predicted_speed is not None]
         best_txt = ", ".join(f"{a:.3f} / {b:.3f}" for a, b in bests) or "-"
