@@ -30,6 +30,8 @@ TRIAL_SETTINGS = ("periods", "warmup_periods", "tick_hz", "gait_period", "duty")
 
 @dataclass
 class Group:
+    """The sessions that share a key (a morphology, an optimizer, a seed, what walked them)."""
+
     name: str
     sessions: list[Session]
 
@@ -49,6 +51,8 @@ class Group:
 
 @dataclass
 class Comparison:
+    """The groups in the order they are shown, and what one value of a group is (a walk, or a session's mean)."""
+
     by: str
     groups: list[Group]
     unit: str  # "walks" or "sessions"
