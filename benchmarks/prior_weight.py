@@ -7,7 +7,8 @@ session's default is 2,000, 400 here to stay within minutes on one core),
 3 seeds, 30 rig trials. "full" is ``BayesOpt(learn_weight=False)``: the
 prior at weight 1 and the old initial design (the prior's best 4), exactly
 the optimizer of a state saved before the weight; "learned" is today's
-default. At every batch boundary the claimed best (``BayesOpt.best``) is
+default. ``--twin`` takes another twin for the prior (e.g. the one fitted to
+this rig by ``rig_efficiency.py``). At every batch boundary the claimed best (``BayesOpt.best``) is
 walked 5 times on the rig (trial numbers of their own, the same five for
 every gait, cached per genome), as in ``rig_efficiency.py``.
 
@@ -33,6 +34,7 @@ from hilgait.optimizer import Prior
 from hilgait.optimizer.bo import BayesOpt
 from hilgait.sim_twin.evaluate import RealityEvaluator
 from hilgait.sim_twin.fit import LoggedReality
+from hilgait.sim_twin.physics import load_physics, physics_setting
 from hilgait.trials.app.prior import twin_prior
 from hilgait.trials.session.settings import SessionSettings
 from hilgait.trials.trial.plan import TrialConfig
@@ -40,12 +42,13 @@ from hilgait.trials.trial.plan import TrialConfig
 PRIOR_SEED = 7
 
 
-def default_prior(morph: str, candidates: int, out: Path) -> Prior:
-    """The default twin's fitness over ``candidates`` Latin-hypercube genomes (cached as JSON in ``out``)."""
-    path = out / f"prior-default-{morph}-{candidates}.json"
+def twin_prior_of(twin: Path | None, morph: str, candidates: int, out: Path) -> Prior:
+    """A twin's fitness (the default twin, or a twin.toml) over ``candidates`` Latin-hypercube genomes (cached as JSON in ``out``)."""
+    path = out / f"prior-{'default' if twin is None else twin.stem}-{morph}-{candidates}.json"
     if path.exists():
         return Prior.from_json(json.loads(path.read_text()))
-    settings = SessionSettings(morphology=morph, optimizer="bo", prior="twin", seed=PRIOR_SEED, prior_candidates=candidates)
+    physics = {} if twin is None else physics_setting(load_physics(twin))
+    settings = SessionSettings(morphology=morph, optimizer="bo", prior="twin", seed=PRIOR_SEED, prior_candidates=candidates, twin_physics=physics)
     prior = twin_prior(settings, workers=1, show=False)
     path.write_text(json.dumps(prior.to_json()))
     return prior
@@ -89,14 +92,15 @@ def main() -> None:
     ap.add_argument("--candidates", type=int, default=400)
     ap.add_argument("--rig", default="soft")
     ap.add_argument("--morphology", default="active")
+    ap.add_argument("--twin", type=Path, help="the prior's twin.toml (default: the default twin), e.g. results/rig_efficiency/fitted-soft-active.toml")
     ap.add_argument("--out", type=Path, default=RESULTS / "prior_weight")
     args = ap.parse_args()
     args.out.mkdir(parents=True, exist_ok=True)
-    path = args.out / "runs.json"
+    path = args.out / ("runs.json" if args.twin is None else f"runs-{args.twin.stem}.json")
     results: dict[str, Any] = json.loads(path.read_text()) if path.exists() else {}
     started = time.process_time()
     with threadpool_limits(1):
-        prior = default_prior(args.morphology, args.candidates, args.out)
+        prior = twin_prior_of(args.twin, args.morphology, args.candidates, args.out)
         cache: dict = {}
         for seed in args.seeds:
             for learn in (False, True):

@@ -10,6 +10,10 @@ SIMD kernels and LAPACK are chosen by CPU) or more (an eigenvector's sign).
 So the session journals every batch when it is asked, and on resume hands
 the journaled batch back with ``adopt``: from then on ``ask`` returns it and
 ``tell`` takes it. What was walked is what is told, on any machine.
+
+``Observer`` is a capability beside the boundary: an optimizer with a model
+(bo) also takes walks it did not ask for (``observe``), a rig session's elite
+and reference checks.
 """
 
 from __future__ import annotations
