@@ -41,6 +41,7 @@ from hilgait.trials.session.journal import Journal
 from hilgait.trials.trial.outcome import Invalid
 
 SHORT = {"periods": 2, "warmup_periods": 1, "move_s": 0.5, "rewalk": 0, "reference_every": 0}
+BRIEF = {"periods": 1, "warmup_periods": 0}  # a fault test's trials: 0.5 s into the pose, 1 s of walking (trial 2 walks at ~1.8-3.3 s)
 # A policy with a narrow band: a hot servo's rests take seconds of (simulated) time, not minutes.
 NARROW = SafetyPolicy(start_max_c=60.0, warm_c=59.0, cool_c=58.5, stop_c=61.0)
 
@@ -79,7 +80,7 @@ def when_walking(sim: SimRig, after_s: float, fn: Callable[[], Any]) -> None:
 def _session(tmp_path: Path, faults: Faults, pop: int = 2, gens: int = 1, policy: SafetyPolicy = SafetyPolicy(), camera: bool = True,
              during: Callable[[SimRig], None] | None = None, **session: object) -> tuple[Journal, dict[str, Any]]:
     """A random-search dry run on simulated time (no elite walks unless asked); returns the journal (closed) and what the rig saw."""
-    cfg = replace(_config(pop, gens, **{"optimizer": "random", "reevaluate_elite": False, **session}), safety=policy)
+    cfg = replace(_config(pop, gens, **{"optimizer": "random", "reevaluate_elite": False, **BRIEF, **session}), safety=policy)
     journal = start_session(tmp_path / "s", cfg)
     with journal, open_dry_run("active", faults, policy, camera=camera) as rig:
         sim = _sim(rig)
@@ -205,7 +206,7 @@ def test_a_servo_that_starts_hot_is_rested_and_one_that_overheats_mid_trial_stop
     assert seen["kinds"] == [Invalid.OVERHEAT]
     _all_valid_once(seen, 2)
     assert max(seen["truth"].temperature) < NARROW.warm_c
-    assert seen["sim_time"] > 2 * 3.5 + 8.0  # the rests took simulated time: cooling 60.5 -> 58.5 C alone is ~9 s
+    assert seen["sim_time"] > 3 * 1.5 + 8.0  # the rests took simulated time: cooling 60.5 -> 58.5 C alone is ~9 s
 
 
 def test_a_battery_that_sags_mid_trial_stops_it_and_then_the_session(tmp_path: Path) -> None:
@@ -222,7 +223,7 @@ def test_a_bus_that_goes_silent_mid_trial_loses_that_trial_and_the_session_waits
 
 
 def test_the_silent_fault_of_the_spec_starts_on_the_rigs_clock(tmp_path: Path) -> None:
-    journal, seen = _session(tmp_path, replace(DRY_RUN_FAULTS, silent=(2.5, 2.0)))  # the first trial walks from ~0.3 s to ~3.8 s
+    journal, seen = _session(tmp_path, replace(DRY_RUN_FAULTS, silent=(2.5, 2.0)))  # in the second trial
     assert seen["kinds"] == [Invalid.BUS_LOST]
     _all_valid_once(seen, 2)
 
@@ -238,7 +239,7 @@ def test_an_encoder_dropout_of_the_spec_is_ridden_over_by_the_camera(tmp_path: P
     journal, seen = _session(tmp_path, replace(DRY_RUN_FAULTS, encoder_dropouts=((2.0, 0.3),), lost_frames=0.0))
     assert not seen["kinds"]
     _all_valid_once(seen, 2)
-    assert seen["filter"].accepted["camera"] > 100 and seen["filter"].accepted["encoder"] > 1000
+    assert seen["filter"].accepted["camera"] > 50 and seen["filter"].accepted["encoder"] > 500
     lines = seen["encoder"].lines
     assert lines < 250 * seen["sim_time"] - 0.25 * 250  # 0.3 s of 250 Hz lines never came
 
