@@ -123,32 +123,41 @@ class SyntheticCamera:
         self._tex_corners = np.array([[0, 0], [n, 0], [n, n], [0, n]], dtype=np.float32) - 0.5
         # Sensor noise from this camera's own seeded stream (not OpenCV's process-wide RNG): one field twice the frame,
         # of which each frame takes a window at a random offset (drawing a new field per frame costs more than the render).
+        # Stored as uint8 around 128, so that gain, noise and clipping are one saturating OpenCV call per frame.
         w, h = camera.size
-        self._noise_field = np.rint(self._rng.normal(0.0, noise, (2 * h, 2 * w))).astype(np.int16) if noise > 0 else None
+        field = np.clip(np.rint(self._rng.normal(0.0, noise, (2 * h, 2 * w))), -127, 127) + 128 if noise > 0 else np.full((2 * h, 2 * w), 128.0)
+        self._noise_field = field.astype(np.uint8)
+        # The floor, blurred once: a frame blurs only the window around the marker (what blurring all of it gives there).
+        self._floor_blurred = cv2.GaussianBlur(self._floor, (0, 0), blur) if blur > 0 else self._floor
+        self._blur_pad = 2 * (int(round(blur * 6 + 1)) | 1)  # twice the kernel size OpenCV takes for this sigma on 8-bit images
 
     def render(self, yaw: float, pitch: float = 0.0) -> np.ndarray:
         """One clean-geometry frame (with the current exposure, blur and noise applied)."""
-        img = self._floor.copy()
+        img = self._floor_blurred.copy()
         px = self.camera.project(marker_corners_world(self.scene, yaw, pitch, self._side)).astype(np.float32)
         x0, y0 = np.floor(px.min(axis=0)).astype(int) - 2
         x1, y1 = np.ceil(px.max(axis=0)).astype(int) + 2
         w, h = self.camera.size
         x0, y0, x1, y1 = max(x0, 0), max(y0, 0), min(x1, w), min(y1, h)
         if x1 > x0 and y1 > y0:
-            H = cv2.getPerspectiveTransform(self._tex_corners, px - np.array([x0, y0], dtype=np.float32))
-            roi = img[y0:y1, x0:x1]
-            cv2.warpPerspective(self._texture, H, (x1 - x0, y1 - y0), dst=roi, flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_TRANSPARENT)
-        if self.blur > 0:
-            img = cv2.GaussianBlur(img, (0, 0), self.blur)
+            # The marker into the unblurred floor around it, blurred there: a window `pad` wider than the blur's reach,
+            # of which only the part at least `pad / 2` from the window's edges (or at the image's own edges) is kept.
+            pad = self._blur_pad if self.blur > 0 else 0
+            X0, Y0, X1, Y1 = max(x0 - 2 * pad, 0), max(y0 - 2 * pad, 0), min(x1 + 2 * pad, w), min(y1 + 2 * pad, h)
+            window = self._floor[Y0:Y1, X0:X1].copy()
+            H = cv2.getPerspectiveTransform(self._tex_corners, px - np.array([X0, Y0], dtype=np.float32))
+            cv2.warpPerspective(self._texture, H, (X1 - X0, Y1 - Y0), dst=window, flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_TRANSPARENT)
+            if self.blur > 0:
+                window = cv2.GaussianBlur(window, (0, 0), self.blur)
+            k0, l0, k1, l1 = max(x0 - pad, 0), max(y0 - pad, 0), min(x1 + pad, w), min(y1 + pad, h)
+            img[l0:l1, k0:k1] = window[l0 - Y0 : l1 - Y0, k0 - X0 : k1 - X0]
         self._gain *= math.exp(self._rng.normal(0.0, self.exposure))
         if self._rng.random() < 0.01:
             self._gain = self._rng.uniform(0.7, 1.3)
         self._gain = min(max(self._gain, 0.5), 1.6)
-        out = cv2.addWeighted(img, self._gain, img, 0.0, 0.0, dtype=cv2.CV_16S)
-        if self._noise_field is not None:
-            r, c = self._rng.integers(0, h), self._rng.integers(0, w)
-            out += self._noise_field[r : r + h, c : c + w]
-        return np.clip(out, 0, 255).astype(np.uint8)
+        r, c = self._rng.integers(0, h), self._rng.integers(0, w)
+        # gain x image + noise, rounded and clipped to 0..255 (OpenCV saturates 8-bit results)
+        return cv2.addWeighted(img, self._gain, self._noise_field[r : r + h, c : c + w], 1.0, -128.0)
 
     def read(self) -> Frame | None:
         truth = self.truth()
