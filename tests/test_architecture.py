@@ -100,3 +100,24 @@ def test_no_import_cycles() -> None:
     for m in sorted(MODULES):
         if m not in state:
             visit(m, [m])
+
+
+COMMANDS = sorted(m for m in MODULES if m.startswith("hilgait.commands"))
+SESSION_COMMANDS = ("hilgait.commands.evolve", "hilgait.commands.dry_run")
+
+
+@pytest.mark.parametrize("module", COMMANDS)
+def test_commands_parse_and_call_the_app_layer(module: str) -> None:
+    """A command module parses arguments and calls trials/app: it never reaches past it to the robot or the twin."""
+    top, nested = GRAPH[module]
+    below = sorted(m for m in top | nested if m.startswith(("hilgait.robot", "hilgait.sim_twin", "hilgait.calibration")))
+    assert not below, f"{module} imports {below}: move that work into a function of hilgait.trials.app"
+
+
+@pytest.mark.parametrize("module", SESSION_COMMANDS)
+def test_session_flags_are_declared_once(module: str) -> None:
+    """The commands that start a session take their setting flags from add_session_flags, never declare their own."""
+    source = MODULES[module].read_text()
+    assert "add_session_flags(" in source
+    for flag in ("--morphology", "--optimizer", "--pop", "--gens", "--periods", "--warmup", "--seed", "--rewalk", "--budget", "--prior"):
+        assert f'"{flag}"' not in source, f"{module} declares {flag} itself: add_session_flags has it"

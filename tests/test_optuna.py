@@ -90,7 +90,7 @@ def test_a_state_that_does_not_replay_is_a_clear_value_error():
     run(opt, 2)
     state = json.loads(json.dumps(opt.state()))
     state["asked"][1][0][0] = 0.123  # as if another Optuna had sampled it
-    with pytest.raises(ValueError, match=r"does not replay: Optuna .* generation 1"):
+    with pytest.raises(ValueError, match=r"does not replay: Optuna .* generation 2 "):  # counted from 1, as everywhere a person reads
         restore(state)
     state = json.loads(json.dumps(opt.state()))
     state["told"].pop()

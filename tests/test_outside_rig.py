@@ -20,8 +20,8 @@ from hilgait.sim_twin.outside.spec import OutsidePhysics, load_outside, outside_
 from hilgait.sim_twin.physics import AX18Servo, PhysicsError, TwinPhysics
 from hilgait.sim_twin.reality import load_reality, reality_from_setting
 from hilgait.sim_twin.twin import TwinRobot
-from hilgait.trials.app.onrobot import dry_run
 from hilgait.trials.app.physics_files import REALITY
+from hilgait.trials.app.session import SessionSpec, launch
 from hilgait.trials.session.journal import Journal
 from hilgait.trials.trial.plan import TrialConfig
 
@@ -147,7 +147,7 @@ def test_torque_off_is_limp(rig1: OutsidePhysics) -> None:
 def test_a_dry_run_through_the_real_driver_walks_on_the_outside_rig(tmp_path: Path, rig1: OutsidePhysics) -> None:
     out = tmp_path / "s"
     given = {"optimizer": "random", "pop": 2, "gens": 1, "periods": 2, "warmup_periods": 1, "rewalk": 0, "reference_every": 0}
-    assert dry_run(None, given, "", out, live=False, reality=OUTSIDE) == 0
+    assert launch(SessionSpec.dry_run(None, given, "", out, reality=OUTSIDE), live=False) == 0
     with Journal.open(out) as journal:
         assert journal.count_trials() == (2, 0)
         assert reality_from_setting(journal.meta(REALITY), "journal") == rig1  # a resume faces the same rig

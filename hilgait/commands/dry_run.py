@@ -31,7 +31,7 @@ def register(sub: argparse._SubParsersAction) -> None:
         "--realtime", action="store_true",
         help="walk in real time: the virtual rig in its own process, on ptys (default: in process, on simulated time, same results at any host load)",
     )
-    p.add_argument("--out", type=Path, default=None, help="session folder (default logs/<time>-dryrun-<morphology>)")
+    p.add_argument("--out", type=Path, default=None, help="session folder (default logs/<time>-dryrun-<morphology>-<optimizer>-s<seed>)")
     p.add_argument("--no-live", action="store_true", help="plain output instead of the live operator view")
     add_reality_flag(p)
     add_twin_flag(p, "the session's twin (predictions, a bo prior; overrides [twin].file)")
@@ -39,7 +39,8 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from hilgait.trials.app.onrobot import dry_run
+    from hilgait.trials.app.session import SessionSpec, launch
 
     faults = args.faults if args.usb_latency_ms is None else ",".join(filter(None, (args.faults, f"usb_latency_ms={args.usb_latency_ms:g}")))
-    return dry_run(args.config, given_settings(args), faults, args.out, live=not args.no_live, twin=args.twin, reality=args.reality, realtime=args.realtime)
+    spec = SessionSpec.dry_run(args.config, given_settings(args), faults, args.out, args.twin, args.reality, args.realtime)
+    return launch(spec, live=not args.no_live)

@@ -21,7 +21,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--config", type=Path, default=None, help="rig and session config (TOML, docs/config.md); needed for --robot dynamixel")
     p.add_argument("--port", default=None, help="servo bus port (overrides [rig].port)")
     p.add_argument("--no-live", action="store_true", help="on the robot: plain log lines instead of the live operator view")
-    p.add_argument("--out", type=Path, default=None, help="session folder (default logs/<time>-<morphology>-<optimizer>-s<seed>)")
+    p.add_argument("--out", type=Path, default=None, help="session folder (default logs/<time>-<twin or dynamixel>-<morphology>-<optimizer>-s<seed>)")
     p.add_argument("--resume", type=Path, default=None, metavar="DIR", help="continue the interrupted session in DIR with its own settings")
     add_session_flags(p, {
         **SESSION_DEFAULTS, "pop": "256, the paper's; 24 on the robot", "gens": "50, the paper's; 20 on the robot", "periods": "12",
@@ -33,10 +33,7 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from hilgait.trials.app import onrobot
-    from hilgait.trials.app.evolve import evolve_twin
-    from hilgait.trials.app.physics_files import with_twin_file
-    from hilgait.trials.session.settings import SessionSettings
+    from hilgait.trials.app.session import TWIN, SessionSpec, launch
 
     given = given_settings(args)
     check_workers(args.workers)
@@ -44,14 +41,14 @@ def run(args: argparse.Namespace) -> int:
         extra = [f"--{flag.replace('_', '-')}" for flag in (*SETTING_FLAGS, "out", "config", "twin") if getattr(args, flag) is not None]
         if extra:
             raise UserError(f"--resume takes the settings stored in the session; drop {', '.join(extra)}")
-        if onrobot.is_rig_session(args.resume):
-            return onrobot.resume(args.resume, args.port, live=not args.no_live)
-        with _sigterm_as_interrupt():
-            return evolve_twin(None, args.resume, None, args.workers, args.ray)
-    if args.robot == "dynamixel" or args.config is not None:
-        return onrobot.new_session(args.config, {**given, "robot": args.robot}, args.port, args.out, live=not args.no_live, twin=args.twin)
-    with _sigterm_as_interrupt():
-        return evolve_twin(with_twin_file(SessionSettings().with_values(**given), args.twin), None, args.out, args.workers, args.ray)
+        spec = SessionSpec.resume(args.resume, args.port, args.workers, args.ray)
+    elif args.robot == "dynamixel" or args.config is not None:
+        spec = SessionSpec.rig(args.config, {**given, "robot": args.robot}, args.port, args.out, args.twin)
+    else:
+        spec = SessionSpec.twin(given, args.twin, args.out, args.workers, args.ray)
+    # the robot's path has its own SIGTERM (the driver turns it into SystemExit, torque off first)
+    with _sigterm_as_interrupt() if spec.walker == TWIN else contextlib.nullcontext():
+        return launch(spec, live=not args.no_live)
 
 
 @contextlib.contextmanager

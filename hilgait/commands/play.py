@@ -30,15 +30,6 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from hilgait.errors import UserError
-    from hilgait.sim_twin.physics import TwinPhysics
-    from hilgait.trials.app.bus import check_baud
-    from hilgait.trials.app.physics_files import read_physics
     from hilgait.trials.app.play import play
 
-    if args.robot == "dynamixel":
-        check_baud(args.baud)
-        if args.twin is not None:
-            raise UserError("--twin is the twin's physics: it goes with --robot twin, not the robot")
-    physics = read_physics(args.twin, "--twin", morphologies=(args.morphology,)) if args.twin is not None else TwinPhysics()
-    return play(args.morphology, args.genome, args.periods, args.warmup, args.robot, args.port, args.baud, args.joint_map, args.gui, physics)
+    return play(args.morphology, args.genome, args.periods, args.warmup, args.robot, args.port, args.baud, args.joint_map, args.gui, args.twin)

@@ -3,22 +3,18 @@
 from __future__ import annotations
 
 import os
-import time
 from pathlib import Path
 
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
 
 from hilgait.errors import UserError
-from hilgait.morphology import morphology
 from hilgait.optimizer import Optimizer
 from hilgait.trials.app.export import export_session
 from hilgait.trials.app.physics_files import session_physics, with_twin_file
 from hilgait.trials.app.prior import twin_prior
-from hilgait.trials.app.summary import best_lines
 from hilgait.trials.evaluation.twin import make_evaluator
-from hilgait.trials.session.journal import Journal, check_new_folder
+from hilgait.trials.session.journal import Journal, check_new_folder, session_folder
 from hilgait.trials.session.loop import PRIOR, TrialError, run_session
-from hilgait.trials.session.rewalk import session_best
 from hilgait.trials.session.settings import SessionSettings
 from hilgait.trials.session.warmstart import with_seeds
 from hilgait.trials.trial.outcome import Outcome
@@ -78,33 +74,13 @@ def evolve(
     return journal, opt, export_session(journal)
 
 
-def evolve_twin(settings: SessionSettings | None, resume: Path | None, out: Path | None, workers: int | None, ray: str | None) -> int:
-    """``hilgait evolve --robot twin``: a new session (``settings``) or ``resume``; prints the best and where the files are."""
-    if resume is not None:
-        folder, settings = resume, None
-    else:
-        assert settings is not None
-        folder = out or Path("logs") / f"{time.strftime('%Y%m%d-%H%M%S')}-{settings.morphology}-{settings.optimizer}-s{settings.seed}"
-    journal, opt, files = evolve(folder, settings, workers, ray)
-    with journal:
-        best = session_best(journal, opt)
-        morph = morphology(journal.settings.morphology)
-    print(f"stopped: {'; '.join(opt.stop())}")
-    if best is not None:
-        print("\n".join(best_lines(best, morph)))
-    print(f"session folder: {folder}")
-    print(f"plot: {files['fitness.png']}")
-    print(f"best genome: {files['best.json']}")
-    return 0
-
-
 DEMO = SessionSettings(morphology="active", optimizer="ga", pop=24, gens=8, mutation=0.5, seed=1)
 
 
 def demo(out: Path | None, workers: int | None, twin: Path | None = None) -> int:
     """``hilgait demo``: the main job on its embedded default, the twin: a 1-2 minute GA session (on ``twin``'s physics if given)."""
     settings = with_twin_file(DEMO, twin)
-    folder = out or Path("logs") / f"{time.strftime('%Y%m%d-%H%M%S')}-demo-active-ga-s1"
+    folder = session_folder(out, settings, "demo")
     n = workers or os.cpu_count() or 1
     print(f"hilgait demo: the paper's GA on the PyBullet twin, active morphology, pop {DEMO.pop} x {DEMO.gens} generations, {n} worker{'s' if n != 1 else ''}")
     journal, _, files = evolve(folder, settings, workers=workers)

@@ -2,7 +2,7 @@
 
 * ``record``: a session that walks a fixed, space-filling design of gaits (a
   seeded Latin hypercube over the genome, default 30) through the normal
-  on-robot path (``onrobot.new_session``: random search whose first and only
+  on-robot path (``SessionSpec.rig``: random search whose first and only
   generation is the design, injected as a warm start is), so every trial is
   journaled and logged; then the best ``rewalk`` gaits walk once more, which
   gives the fit the rig's own repeatability. ``--dry-run`` rehearses it on the
@@ -30,8 +30,9 @@ from hilgait.morphology import morphology
 from hilgait.optimizer.bo import latin_hypercube
 from hilgait.sim_twin.fit import FitError, FitSpec, collect_logs, fit, format_report, load_logs
 from hilgait.sim_twin.physics import TwinPhysics, save_physics
-from hilgait.trials.app import onrobot
+from hilgait.trials.app.onrobot import Design
 from hilgait.trials.app.physics_files import read_physics
+from hilgait.trials.app.session import SessionSpec, launch
 from hilgait.trials.session.journal import Journal
 from hilgait.trials.session.settings import SessionSettings
 from hilgait.trials.trial.log import export_record, load_npz
@@ -40,7 +41,7 @@ RECORD_GAITS = 30
 RECORD_REWALK = 10
 
 
-def design(gaits: int, seed: int) -> onrobot.Design:
+def design(gaits: int, seed: int) -> Design:
     """The record session's genomes: a Latin hypercube of ``gaits`` points over the morphology's genome, seeded."""
 
     def genomes(s: SessionSettings) -> tuple[tuple[float, ...], ...]:
@@ -64,10 +65,10 @@ def record(
         flags["seed"] = seed
     lhs = design(gaits, 1 if seed is None else seed)
     if dry_run:
-        return onrobot.dry_run(config, flags, "", out, live, design=lhs, twin=twin, reality=reality)
+        return launch(SessionSpec.dry_run(config, flags, "", out, twin, reality, design=lhs), live)
     if config is None:
         raise UserError("twin record walks the robot: give --config rig.toml", "or rehearse it on the virtual rig with --dry-run")
-    return onrobot.new_session(config, {**flags, "robot": "dynamixel"}, port, out, live, design=lhs, twin=twin)
+    return launch(SessionSpec.rig(config, {**flags, "robot": "dynamixel"}, port, out, twin, design=lhs), live)
 
 
 def export_logs(session: Path, out: Path) -> int:

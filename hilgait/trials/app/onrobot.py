@@ -18,28 +18,25 @@ from pathlib import Path
 from typing import Any
 
 from hilgait.errors import UserError
-from hilgait.morphology import morphology
 from hilgait.optimizer import Optimizer
 from hilgait.robot.readplan import BusTooSlow
-from hilgait.sim_twin.faults import Faults, parse_faults
+from hilgait.sim_twin.faults import Faults
 from hilgait.sim_twin.physics import TwinPhysics
-from hilgait.sim_twin.reality import Reality, describe_reality
+from hilgait.sim_twin.reality import Reality
 from hilgait.sim_twin.simrig import SimRig
 from hilgait.trials.app.export import export_session
 from hilgait.trials.app.live import live_view
-from hilgait.trials.app.physics_files import read_reality, reality_meta, session_physics, stored_reality, with_config_twin
+from hilgait.trials.app.physics_files import session_physics
 from hilgait.trials.app.prior import twin_prior
-from hilgait.trials.app.rigs import DRY_RUN_FAULTS, Rig, open_dry_run, open_hardware, open_twin
-from hilgait.trials.app.summary import best_lines, prior_line, prior_short, walk_counts
+from hilgait.trials.app.rigs import Rig, open_dry_run, open_hardware, open_twin
+from hilgait.trials.app.summary import print_summary, prior_line, prior_short
 from hilgait.trials.evaluation.predict import SpeedPredictor
 from hilgait.trials.evaluation.rig import RigEvaluator, SessionStopped
 from hilgait.trials.evaluation.view import SessionView
-from hilgait.trials.session.config import Config, load_config, parse_config
-from hilgait.trials.session.journal import JOURNAL, Journal, check_new_folder
+from hilgait.trials.session.config import Config, parse_config
+from hilgait.trials.session.journal import JOURNAL, Journal
 from hilgait.trials.session.loop import PRIOR, TrialError, open_optimizer, prior_stats, run_session
-from hilgait.trials.session.rewalk import session_best
 from hilgait.trials.session.settings import SessionSettings, on_robot_defaults
-from hilgait.trials.session.warmstart import with_seeds
 
 RigOpener = Callable[[Config], contextlib.AbstractContextManager[Rig]]
 CLOCK, SIMULATED, WALL = "clock", "simulated", "wall"  # the journal meta of a dry run: which clock it runs on (it resumes on the same)
@@ -59,11 +56,6 @@ def config_of(journal: Journal) -> Config:
     if stored is None:
         raise UserError(f"{journal.folder} is a twin session (no rig config stored)", f"resume it with plain `hilgait evolve --resume {journal.folder}`")
     return parse_config(stored, f"{journal.folder} (stored config)", base=journal.settings)
-
-
-def is_rig_session(folder: Path) -> bool:
-    with Journal.open(folder) as journal:
-        return journal.meta("config") is not None
 
 
 def run_rig_session(journal: Journal, rig: Rig, cfg: Config, live: bool = True, commands: queue.Queue[str] | None = None) -> Optimizer:
@@ -128,71 +120,9 @@ def opener_for(
 Design = Callable[[SessionSettings], tuple[tuple[float, ...], ...]]  # a fixed design of genomes for the settings (``twin record``)
 
 
-def new_session(
-    config: Path | None, given: dict[str, Any], port: str | None, out: Path | None, live: bool, design: Design | None = None, twin: Path | None = None,
-) -> int:
-    """``evolve --config`` / ``--robot dynamixel``: a new on-robot session; flags given (``--twin`` too) win over the config file.
-
-    ``design``: the genomes the session walks (injected as its first generation's, like a warm start's).
-    """
-    cfg = load_config(config) if config else Config()
-    cfg = _with_flags(cfg, given, port)
-    cfg = with_config_twin(cfg, str(config) if config else "config", twin)
-    if cfg.session.robot == "dynamixel" and not cfg.rig.port:
-        raise UserError("the robot needs its servo bus", "give --port PORT or [rig].port in --config")
-    cal_text = _calibration_text(cfg)
-    cfg = Config(cfg.rig, cfg.safety, _designed(with_seeds(cfg.session), design), cfg.twin)
-    s = cfg.session
-    folder = out or Path("logs") / f"{time.strftime('%Y%m%d-%H%M%S')}-{s.robot}-{s.morphology}-{s.optimizer}-s{s.seed}"
-    check_new_folder(folder)
-    return run(folder, cfg, opener_for(cfg, port, calibration_text=cal_text), live, create=lambda: start_session(folder, cfg, cal_text))
-
-
-def resume(folder: Path, port: str | None, live: bool) -> int:
-    """``evolve --resume DIR`` of an on-robot session: its stored settings, config, calibration and faults (``--port`` may move)."""
-    with Journal.open(folder) as journal:
-        cfg = config_of(journal)
-        dry = journal.meta("dry_run")
-        cal_text = journal.meta("calibration") or None
-        reality = stored_reality(journal)
-        clock = journal.meta(CLOCK)
-    # A dry run resumes on the path it started on (journals from before the simulated path were real time).
-    if dry is not None:
-        print(f"resuming the dry run in {folder} on {'simulated' if clock == SIMULATED else 'real'} time, as it started")
-    opener = opener_for(cfg, port, Faults.from_dict(dry) if dry is not None else None, cal_text, reality, realtime=clock != SIMULATED)
-    return run(folder, cfg, opener, live, create=None)
-
-
-def _designed(s: SessionSettings, design: Design | None) -> SessionSettings:
+def designed(s: SessionSettings, design: Design | None) -> SessionSettings:
+    """The settings with ``design``'s genomes as the first generation's (``twin record``), or as they are."""
     return s if design is None else s.with_values(seed_genomes=design(s))
-
-
-def dry_run(
-    config: Path | None, given: dict[str, Any], faults_text: str, out: Path | None, live: bool, design: Design | None = None,
-    twin: Path | None = None, reality: Path | None = None, realtime: bool = False,
-) -> int:
-    """``hilgait dry-run``: a short session through the real driver, reader, tracker, filter and runner, on the virtual rig.
-
-    ``reality``: the virtual rig's physics file (stored in the journal, so a resumed dry run faces the same rig);
-    ``twin``: the session's twin (its predictions and a bo prior), as ``[twin] file`` in the config;
-    ``realtime``: the rig process on ptys in wall time instead of the in-process rig on simulated time (journaled as ``clock``).
-    """
-    faults = parse_faults(faults_text, DRY_RUN_FAULTS)
-    rig_physics = read_reality(reality, "--reality") if reality is not None else None
-    cfg = load_config(config, base=DRY_RUN_DEFAULTS) if config else Config(session=DRY_RUN_DEFAULTS)
-    cfg = _with_flags(cfg, {**given, "robot": "dynamixel"}, "virtual")
-    cfg = with_config_twin(cfg, str(config) if config else "config", twin)
-    cfg = Config(cfg.rig, cfg.safety, _designed(with_seeds(cfg.session), design), cfg.twin)
-    s = cfg.session
-    folder = out or Path("logs") / f"{time.strftime('%Y%m%d-%H%M%S')}-dryrun-{s.morphology}"
-    check_new_folder(folder)
-    print(f"dry run: {s.describe()}, {s.periods} scored periods a trial, faults: {faults_text or 'none'}, "
-          + ("real time (the rig process on ptys)" if realtime else "simulated time")
-          + (f", reality: {describe_reality(rig_physics)}" if rig_physics is not None else ""))
-    return run(
-        folder, cfg, opener_for(cfg, dry_run=faults, reality=rig_physics, realtime=realtime), live,
-        create=lambda: start_session(folder, cfg, dry_run=faults.to_dict(), **{CLOCK: WALL if realtime else SIMULATED}, **reality_meta(rig_physics)),
-    )
 
 
 def run(folder: Path, cfg: Config, opener: RigOpener, live: bool, create: Callable[[], Journal] | None) -> int:
@@ -213,9 +143,11 @@ def run(folder: Path, cfg: Config, opener: RigOpener, live: bool, create: Callab
                     _export_quietly(journal)  # the CSVs and best.json as far as the session got; the error goes on
                     raise
                 export_session(journal)
-                best = session_best(journal, opt)
-                counts = walk_counts(journal.trial_rows(), journal.checks())
-                morph = morphology(journal.settings.morphology)
+                more = [f"report: hilgait report {folder}"]
+                if opened and isinstance(opened[0].handle, SimRig):
+                    simulated, wall = opened[0].handle.clock.now(), time.monotonic() - started
+                    more.insert(0, f"simulated time: {simulated:.0f} s in {wall:.0f} s of wall time ({simulated / max(wall, 1e-9):.1f}x real time)")
+                print_summary(journal, opt, more)
     except (SessionStopped, TrialError) as exc:
         raise UserError(str(exc), f"session kept in {folder}: continue with  hilgait evolve --resume {folder}") from None
     except BusTooSlow as exc:
@@ -229,14 +161,6 @@ def run(folder: Path, cfg: Config, opener: RigOpener, live: bool, create: Callab
         if (folder / JOURNAL).exists():
             print(f"interrupted, torque off; continue with  hilgait evolve --resume {folder}")
         raise
-    print(f"stopped: {'; '.join(opt.stop())}; {counts}")
-    if opened and isinstance(opened[0].handle, SimRig):
-        simulated, wall = opened[0].handle.clock.now(), time.monotonic() - started
-        print(f"simulated time: {simulated:.0f} s in {wall:.0f} s of wall time ({simulated / max(wall, 1e-9):.1f}x real time)")
-    if best is not None:
-        print("\n".join(best_lines(best, morph)))
-    print(f"session folder: {folder}")
-    print(f"report: hilgait report {folder}")
     return 0
 
 
@@ -267,7 +191,7 @@ def _is_pty(port: str | None) -> bool:
     return bool(port) and os.path.realpath(str(port)).startswith("/dev/pts/")
 
 
-def _with_flags(cfg: Config, given: dict[str, Any], port: str | None) -> Config:
+def with_flags(cfg: Config, given: dict[str, Any], port: str | None) -> Config:
     """Flags given on the command line over the config file (a flag not given never overwrites it), validated as a whole."""
     d = cfg.to_dict()
     for key in ("robot", "morphology"):
@@ -279,7 +203,8 @@ def _with_flags(cfg: Config, given: dict[str, Any], port: str | None) -> Config:
     return parse_config(d, "command line", base=cfg.session)
 
 
-def _calibration_text(cfg: Config) -> str:
+def calibration_text(cfg: Config) -> str:
+    """The calibration file's text, journaled with the session (a resume uses its copy, wherever it runs)."""
     if not cfg.rig.calibration:
         return ""
     try:

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from pathlib import Path
 
 import numpy as np
 
@@ -16,6 +17,8 @@ from hilgait.robot.jointmap import load_joint_map
 from hilgait.robot.latency import latency_advice
 from hilgait.sim_twin.evaluate import TwinEvaluator
 from hilgait.sim_twin.physics import TwinPhysics
+from hilgait.trials.app.bus import check_baud
+from hilgait.trials.app.physics_files import read_physics
 from hilgait.trials.trial.loop import run_trial
 from hilgait.trials.trial.plan import TrialConfig
 from hilgait.trials.trial.result import TrialResult
@@ -75,9 +78,14 @@ class _Tracking:
 
 def play(
     morphology_name: str, genome_text: str | None, periods: int, warmup: int, robot: str = "twin",
-    port: str | None = None, baud: int = 1_000_000, joint_map: str | None = None, gui: bool = False, physics: TwinPhysics = TwinPhysics(),
+    port: str | None = None, baud: int = 1_000_000, joint_map: str | None = None, gui: bool = False, twin: Path | None = None,
 ) -> int:
-    """``hilgait play``: walk one gait (the default, or ``genome_text``) on the twin (``physics``: ``--twin FILE``) or the robot; print the result."""
+    """``hilgait play``: walk one gait (the default, or ``genome_text``) on the twin (``twin``: its physics file) or the robot; print the result."""
+    if robot == "dynamixel":
+        check_baud(baud)
+        if twin is not None:
+            raise UserError("--twin is the twin's physics: it goes with --robot twin, not the robot")
+    physics = read_physics(twin, "--twin", morphologies=(morphology_name,)) if twin is not None else TwinPhysics()
     morph = morphology(morphology_name)
     genome = parse_genome(genome_text, morph) if genome_text else default_genome(morph)
     config = TrialConfig(periods=periods, warmup_periods=warmup)

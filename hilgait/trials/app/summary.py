@@ -12,8 +12,10 @@ from collections.abc import Mapping, Sequence
 from typing import Any
 
 from hilgait.gait.genome import decode, genes
-from hilgait.morphology import Morphology
-from hilgait.trials.session.rewalk import SessionBest
+from hilgait.morphology import Morphology, morphology
+from hilgait.optimizer import Optimizer
+from hilgait.trials.session.journal import Journal
+from hilgait.trials.session.rewalk import SessionBest, session_best
 
 
 def plural(n: int, word: str) -> str:
@@ -67,3 +69,14 @@ def genes_line(genome: Sequence[float], morph: Morphology) -> str:
     p = decode(genome, morph)
     scale = {g.name: 1000 if g.unit == "mm" else (180 / math.pi if "deg" in g.unit else 100) for g in genes(morph)}
     return "      " + ", ".join(f"{g.name} {getattr(p, g.name) * scale[g.name]:.0f} {g.unit}" for g in genes(morph))
+
+
+def print_summary(journal: Journal, opt: Optimizer, more: list[str]) -> None:
+    """The end of every session: why it stopped, every walk counted, the session's best (one rule), where the files are."""
+    best = session_best(journal, opt)
+    print(f"stopped: {'; '.join(opt.stop())}; {walk_counts(journal.trial_rows(), journal.checks())}")
+    if best is not None:
+        print("\n".join(best_lines(best, morphology(journal.settings.morphology))))
+    print(f"session folder: {journal.folder}")
+    for line in more:
+        print(line)

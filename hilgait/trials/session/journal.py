@@ -89,6 +89,11 @@ class JournalError(UserError):
     """The journal is missing, from another program, too new, or inconsistent."""
 
 
+def session_folder(out: Path | None, s: SessionSettings, kind: str) -> Path:
+    """``out``, else ``logs/<time>-<kind>-<morphology>-<optimizer>-s<seed>`` (kind: twin, dynamixel, dryrun, demo): one formula."""
+    return out or Path("logs") / f"{time.strftime('%Y%m%d-%H%M%S')}-{kind}-{s.morphology}-{s.optimizer}-s{s.seed}"
+
+
 def check_new_folder(folder: Path) -> None:
     """Refuse, before anything is written, a folder that cannot take a new session: one that holds a session,
     a path that is a file (or under one), or one this user cannot create."""
