@@ -1,6 +1,7 @@
 """The docs run as written: every command block marked ``<!-- doc-test -->`` in README.md and docs/ is run here.
 
-A marked block is the indented code block after the marker. Each ``hilgait ...``
+A marked block is the indented code block after the marker (in a list item,
+indented deeper). Each ``hilgait ...``
 line runs through the real CLI in a scratch folder holding a copy of
 ``examples/``; what a reader types as a placeholder (``logs/<session>``) is
 filled in, and a session line gets the small budget and ``--no-live`` a test
@@ -57,7 +58,9 @@ def marked_blocks(path: Path) -> list[list[str]]:
 
 def argv_of(line: str) -> list[str]:
     argv = line.replace("logs/<session>", SESSION).split()[1:]
-    starts = (argv[0] == "evolve" and "--resume" not in argv) or argv[0] == "dry-run" or argv[:3] == ["twin", "record", "--dry-run"]
+    if argv[:2] == ["twin", "record"]:  # its design is its budget: the docs' is small already
+        return [*argv, "--no-live", "--out", SESSION]
+    starts = (argv[0] == "evolve" and "--resume" not in argv) or argv[0] == "dry-run"
     return [*argv, *SMALL, "--out", SESSION] if starts else argv
 
 
@@ -107,6 +110,14 @@ def test_the_operators_rehearsal_runs_as_written(scratch: Path, capsys: pytest.C
         rig.wait(30)
     assert not (scratch / "virtual-rig" / "servos").exists()  # the stand-in removes its links when stopped
     assert (scratch / SESSION / "report.png").is_file()  # the evening's last line: the report
+
+
+@pytest.mark.realtime  # simulated time, but ~a minute of CPU (8 gaits walked, then a fit)
+def test_the_twin_fit_rehearsal_runs_as_written_and_ends_with_a_twin(scratch: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    (block,) = marked_blocks(ROOT / "docs" / "twin.md")
+    assert [line.split()[1:3] for line in block] == [["twin", "record"], ["twin", "fit"]]
+    run_lines(block, capsys)
+    assert "[fit]" in (scratch / "twin.toml").read_text()  # a rehearsal ends with a fitted twin, however rough
 
 
 def test_the_config_reference_parses_key_for_key() -> None:

@@ -34,11 +34,12 @@ def register(sub: argparse._SubParsersAction) -> None:
     r.add_argument("--port", default=None, help="servo bus port (overrides [rig].port)")
     r.add_argument("--gaits", type=int, default=30, help="gaits in the design (default 30)")
     r.add_argument(
-        "--rewalk", type=int, default=None, help="the best N gaits walk once more, for the rig's repeatability (default 10, at most --gaits; 0 = none)",
+        "--rewalk-top", "--rewalk", dest="rewalk_top", type=int, default=None, metavar="N",
+        help="the best N gaits walk once more, for the rig's repeatability (default 10, at most --gaits; 0 = none)",
     )
     r.add_argument("--seed", type=int, default=None, help="the design's seed (default 1)")
     r.add_argument("--periods", type=int, default=None, help="scored periods per trial (default: the config's, 12)")
-    r.add_argument("--warmup", type=int, default=None, help="warm-up periods (default: the config's, 2)")
+    r.add_argument("--warmup-periods", "--warmup", dest="warmup_periods", type=int, default=None, help="warm-up periods (default: the config's, 2)")
     r.add_argument("--out", type=Path, default=None, help="session folder (default logs/<time>-...)")
     r.add_argument("--dry-run", action="store_true", help="rehearse on the virtual rig (the twin behind the real driver), not the robot")
     r.add_argument("--twin", type=Path, default=None, metavar="FILE", help="the twin predicting each trial's speed (default: [twin] file, or the default)")
@@ -68,10 +69,10 @@ def run_fit(args: argparse.Namespace) -> int:
 def run_record(args: argparse.Namespace) -> int:
     from hilgait.trials.app.identify import record
 
-    given = {k: v for k, v in (("periods", args.periods), ("warmup_periods", args.warmup)) if v is not None}
+    given = {k: v for k, v in (("periods", args.periods), ("warmup_periods", args.warmup_periods)) if v is not None}
     if args.reality is not None and not args.dry_run:
         raise UserError("--reality is the virtual rig's physics: only with --dry-run")
-    rewalk = min(10, args.gaits) if args.rewalk is None else args.rewalk  # a default never exceeds the gaits given
+    rewalk = min(10, args.gaits) if args.rewalk_top is None else args.rewalk_top  # a default never exceeds the gaits given
     return record(args.config, args.gaits, rewalk, args.seed, args.port, args.out, not args.no_live, args.dry_run, given, args.twin, args.reality)
 
 

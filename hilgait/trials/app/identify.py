@@ -59,7 +59,7 @@ def record(
     if gaits < 2:
         raise UserError(f"--gaits must be >= 2, got {gaits}")
     if not 0 <= rewalk <= gaits:
-        raise UserError(f"--rewalk must be in 0 .. --gaits ({gaits}), got {rewalk}")
+        raise UserError(f"--rewalk-top must be in 0 .. --gaits ({gaits}), got {rewalk}")
     flags = {**given, "optimizer": "random", "pop": gaits, "gens": 1, "rewalk": 1 if rewalk else 0, "rewalk_top": max(rewalk, 1)}
     if seed is not None:
         flags["seed"] = seed
