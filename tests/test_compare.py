@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import re
+
 import csv
 import math
 from pathlib import Path
@@ -244,7 +246,20 @@ def test_mixed_trial_settings_are_refused_unless_allowed(twin_study: Path, tmp_p
         run_compare([twin_study / "active", tmp_path / "rig"], out)
     assert "--allow-mixed" in str(exc.value) and not out.exists()
     assert run_compare([twin_study / "active", tmp_path / "rig"], out, allow_mixed=True) == 0
-    assert "**Mixed trial settings** (periods, warmup_periods differ" in (out / "compare.md").read_text()
+    assert "**Mixed settings** (periods, walked by, warmup_periods differ" in (out / "compare.md").read_text()  # the twin vs the rig, too
+
+
+def test_a_comparison_by_optimizer_refuses_groups_that_mix_morphologies(tmp_path: Path, capsys) -> None:
+    """--by optimizer over a static and an active session would credit the optimizer with the feet: refused, as mixed settings are."""
+    rig_session(tmp_path / "a", "static", [0.2, 0.3], rewalks={1: [0.25, 0.27]}, periods=12)
+    rig_session(tmp_path / "b", "active", [0.1, 0.2], rewalks={1: [0.15, 0.17]}, periods=12)
+    out = tmp_path / "out"
+    assert main(["compare", str(tmp_path / "a"), str(tmp_path / "b"), "--by", "optimizer", "--out", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert re.search(r"the sessions differ in more than their optimizer: morphology static \(\S*a\) vs active \(\S*b\)", err) and "--allow-mixed" in err
+    assert not out.exists()
+    assert main(["compare", str(tmp_path / "a"), str(tmp_path / "b"), "--by", "optimizer", "--allow-mixed", "--out", str(out)]) == 0
+    assert "**Mixed settings** (morphology differ" in (out / "compare.md").read_text()
 
 
 def test_not_a_session_and_an_empty_group_are_refused(tmp_path: Path, capsys) -> None:

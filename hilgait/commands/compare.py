@@ -18,7 +18,10 @@ def register(sub: argparse._SubParsersAction) -> None:
         default="morphology",
         help="group sessions by morphology (default), optimizer, seed, or twin (what walked the trials: twin, dry run, rig)",
     )
-    p.add_argument("--allow-mixed", action="store_true", help="compare sessions whose trials differ (periods, warm-up, tick, gait period, duty)")
+    p.add_argument(
+        "--allow-mixed", action="store_true",
+        help="compare sessions that differ in more than --by (trial settings; morphology, optimizer or robot but for the one compared)",
+    )
     p.set_defaults(func=run)
 
 

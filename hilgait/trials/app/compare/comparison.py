@@ -5,8 +5,9 @@
   mean of its best gait's walks. A twin session is deterministic (a re-walk
   repeats the number), so the twin's unit is always the session.
 - **Refused** (``UserError``, before anything is written): a folder that is not
-  a session, a group without a valid trial, or trial settings that differ
-  between the sessions without ``allow_mixed``.
+  a session, a group without a valid trial, or trial settings or grouping
+  factors other than the one compared (morphology, optimizer, what walked
+  them) that differ between the sessions, without ``allow_mixed``.
 """
 
 from __future__ import annotations
@@ -25,6 +26,7 @@ from hilgait.trials.app.compare.stats import pooled_std
 GROUP_KEYS = ("morphology", "optimizer", "seed", "twin")
 MORPHOLOGY_ORDER = ("active", "static", "nofoot")  # the paper's column order
 TRIAL_SETTINGS = ("periods", "warmup_periods", "tick_hz", "gait_period", "duty")
+CONTROLLED = ("morphology", "optimizer", "twin")  # held fixed between the groups, but for the one compared (``by``)
 
 
 
@@ -75,12 +77,13 @@ def compare(paths: Sequence[Path], by: str = "morphology", allow_mixed: bool = F
         grouped.setdefault(s.key(by), []).append(s)
     order = sorted(grouped, key=lambda k: (MORPHOLOGY_ORDER.index(k) if by == "morphology" and k in MORPHOLOGY_ORDER else 99, k))
     groups = [Group(k, grouped[k]) for k in order]
-    mixed = _mixed_settings(sessions)
+    mixed = _mixed_settings(sessions) | _mixed_factors(sessions, by)
     if mixed and not allow_mixed:
         detail = "; ".join(f"{name} " + " vs ".join(f"{v} ({', '.join(n)})" for v, n in values.items()) for name, values in mixed.items())
         raise UserError(
-            f"the sessions' trials differ: {detail}",
-            "compare sessions walked with the same trial settings, or pass --allow-mixed (their speeds then measure different trials)",
+            f"the sessions differ in more than their {by}: {detail}",
+            f"compare sessions that differ only in their {by} (the same trial settings and, but for the one compared, the same morphology,"
+            " optimizer and robot), or pass --allow-mixed (a difference is then not only theirs)",
         )
     noisy_single = all(len(g.sessions) == 1 and not g.deterministic for g in groups)
     return Comparison(by, groups, "walks" if noisy_single else "sessions", sorted(mixed))
@@ -94,6 +97,19 @@ def _mixed_settings(sessions: list[Session]) -> dict[str, dict[Any, list[str]]]:
             values.setdefault(getattr(s.settings, name), []).append(s.name)
         if len(values) > 1:
             out[name] = values
+    return out
+
+
+def _mixed_factors(sessions: list[Session], by: str) -> dict[str, dict[Any, list[str]]]:
+    """The grouping factors other than ``by`` that differ between sessions: a comparison by optimizer over a static and
+    an active session would credit the optimizer with the feet. Seeds are replicates, never a factor held fixed."""
+    out: dict[str, dict[Any, list[str]]] = {}
+    for factor in (f for f in CONTROLLED if f != by):
+        values: dict[Any, list[str]] = {}
+        for s in sessions:
+            values.setdefault(s.key(factor), []).append(s.name)
+        if len(values) > 1:
+            out[factor if factor != "twin" else "walked by"] = values
     return out
 
 

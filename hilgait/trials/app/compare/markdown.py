@@ -199,7 +199,10 @@ def markdown(c: Comparison, t: Tables, files: dict[str, Path]) -> str:
     """compare.md: sessions, Table 4, Table 3, the statistics, the twin's predictions, and the files beside it."""
     lines = [f"# Comparison by {c.by}: {', '.join(g.name for g in c.groups)}", ""]
     if c.mixed:
-        lines += [f"**Mixed trial settings** ({', '.join(c.mixed)} differ; compared with --allow-mixed): the speeds measure different trials.", ""]
+        lines += [
+            f"**Mixed settings** ({', '.join(c.mixed)} differ; compared with --allow-mixed): a difference between the groups is not only"
+            f" their {c.by}'s.", "",
+        ]
     lines += _sessions(c, t) + _table4(c, t) + [""] + _table3(c, t) + [""] + _statistics(c, t) + [""] + _predictions(c)
     lines += ["", "## Files", ""] + [f"- {k}: {v.name}" for k, v in files.items()]
     if "best_so_far.png" in files:
