@@ -12,6 +12,7 @@ import json
 
 import numpy as np
 
+from hilgait.trials.app.compare.sessions import read_session
 from hilgait.trials.app.export import export_session
 from hilgait.trials.app.report import write_report
 from hilgait.trials.session.journal import Journal
@@ -65,6 +66,8 @@ def test_re_walks_decide_the_best_and_best_json_says_so(tmp_path):
     assert lines[at + 2].strip() == f"walk it: {doc['play']}"
     assert any(line.startswith("best single trial (the luckiest walk): ") for line in lines)
     assert any(line.startswith("re-walked candidate 1: 0.920 +/- 0.028 m/s, fitness 92.00 (2 walks)") for line in lines)
+    compared = read_session(journal.folder).best  # compare walks the same best: the one best.json names
+    assert compared.genome == tuple(doc["genome"]) and list(compared.fitness) == [90.0, 94.0]
 
 
 def test_invalid_checks_and_re_walks_count_in_the_report(tmp_path):

@@ -23,7 +23,7 @@ def export_session(journal: Journal) -> dict[str, Path]:
     s = journal.settings
     names = tuple(g.name for g in genes(morphology(s.morphology)))
     out = journal.export(names)
-    best = session_best(journal, last_optimizer(journal))
+    best = session_best(journal, last_optimizer(journal) if s.optimizer == "bo" else None)  # only bo's model decides the best
     if best is not None:
         single = json.loads(out["best.json"].read_text())
         doc = {**best.to_json(), "genes": dict(zip(names, best.genome)), "play": best.play_line(s.morphology), "best_single_trial": single}

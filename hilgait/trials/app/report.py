@@ -132,7 +132,7 @@ def write_report(journal: Journal) -> tuple[Path | None, str]:
         lines.append(
             f"failed genome: generation {r['generation'] + 1} slot {r['slot'] + 1}, {attempts} failed attempts, scored as standing ({r['fitness']:.2f})"
         )
-    opt = last_optimizer(journal)
+    opt = last_optimizer(journal) if settings.optimizer == "bo" else None  # only bo's model decides the best and has a prior
     chosen = session_best(journal, opt)
     if chosen is not None:
         lines.extend(best_lines(chosen, morph))

@@ -27,6 +27,8 @@ from hilgait.errors import UserError
 from hilgait.gait.genome import genes
 from hilgait.morphology import morphology
 from hilgait.trials.session.journal import JOURNAL, Journal
+from hilgait.trials.session.loop import last_optimizer
+from hilgait.trials.session.rewalk import session_best
 from hilgait.trials.session.settings import SessionSettings
 
 POPULATION_OPTIMIZERS = ("ga", "cmaes", "random", "optuna-cmaes")  # a generation is a population (optuna-cmaes: popsize = pop); others: the last pop trials
@@ -129,7 +131,8 @@ def read_session(folder: Path) -> Session:
         valid, invalid = j.count_trials()
         if best_trial is None:
             raise UserError(f"{folder} has no valid trial: its group would be empty", "drop it, or resume it first (hilgait evolve --resume)")
-        walks = _best_walks(s, rows, checks, best_trial)
+        chosen = session_best(j, last_optimizer(j) if s.optimizer == "bo" else None)  # the one rule: the gait compared is best.json's
+        walks = _best_walks(s, rows, checks, best_trial, None if chosen is None else chosen.genome)
         label, pop_fit, pop_genes = _population(j, s, rows, gens)
     durations = _durations(s, kind, rows, checks)
     ends = np.cumsum([d for _, d, _ in durations])
@@ -158,17 +161,20 @@ def read_session(folder: Path) -> Session:
     )
 
 
-def _best_walks(s: SessionSettings, rows: list[dict[str, Any]], checks: list[dict[str, Any]], best_trial: dict[str, Any]) -> Walks:
+def _best_walks(
+    s: SessionSettings, rows: list[dict[str, Any]], checks: list[dict[str, Any]], best_trial: dict[str, Any], chosen: tuple[float, ...] | None = None,
+) -> Walks:
+    """The walks of the session's best (``chosen``, by ``session_best``'s rule): its re-walks, else its later walks, else its one trial."""
     walk_time = s.periods * s.gait_period
     rewalks = [c for c in checks if c["kind"] == "rewalk" and c["valid"]]
-    if rewalks:
-        by_genome: dict[tuple[float, ...], list[dict[str, Any]]] = {}
-        for c in rewalks:
-            by_genome.setdefault(tuple(c["genome"]), []).append(c)
-        genome, walked = max(by_genome.items(), key=lambda kv: float(np.mean([c["fitness"] for c in kv[1]])))
-        note = f"the best (by mean fitness) of {len(by_genome)} re-walked candidates" if len(by_genome) > 1 else ""
-        return _walks("re-walk phase", genome, walked, walk_time, note, _prediction(rows, checks, genome))
-    genome = tuple(best_trial["genome"])
+    by_genome: dict[tuple[float, ...], list[dict[str, Any]]] = {}
+    for c in rewalks:
+        by_genome.setdefault(tuple(c["genome"]), []).append(c)
+    if by_genome and (chosen is None or chosen in by_genome):
+        genome = chosen if chosen is not None else max(by_genome, key=lambda g: float(np.mean([c["fitness"] for c in by_genome[g]])))
+        note = f"the session's best of {len(by_genome)} re-walked candidates" if len(by_genome) > 1 else ""
+        return _walks("re-walk phase", genome, by_genome[genome], walk_time, note, _prediction(rows, checks, genome))
+    genome = chosen if chosen is not None else tuple(best_trial["genome"])
     same = [r for r in rows if r["valid"] and not r.get("failed") and r["genome"] == genome]
     same += [c for c in checks if c["kind"] == "elite" and c["valid"] and tuple(c["genome"]) == genome]
     same.sort(key=lambda w: w["wall_time"])
@@ -184,7 +190,7 @@ def _best_walks(s: SessionSettings, rows: list[dict[str, Any]], checks: list[dic
     return _walks(
         "best trial",
         genome,
-        [best_trial],
+        same[:1] or [best_trial],
         walk_time,
         "not re-walked: the best trial alone (the luckiest walk, biased upward)",
         _prediction(rows, checks, genome),
