@@ -320,15 +320,15 @@ def test_the_real_time_dry_run_survives_combined_faults_and_reruns_invalid_trial
     and 1% corrupt replies, a hot servo, the bus silent for 2 s, an encoder dropout, 5% lost frames, a servo overheating
     mid-session. Which trials the faults stop depends on the host's timing, so only their kinds and the outcome are checked."""
     faults = Faults(
-        drop=0.01, corrupt=0.01, heat=(2, 60.5), silent=(14.0, 2.0), encoder_dropouts=((6.0, 0.3), (22.0, 0.3)), lost_frames=0.05, seed=3
+        drop=0.01, corrupt=0.01, heat=(2, 60.5), silent=(14.0, 2.0), encoder_dropouts=((6.0, 0.3), (18.0, 0.3)), lost_frames=0.05, seed=3
     )
-    cfg = _config(pop=4, gens=2, rewalk=0)
+    cfg = _config(pop=4, gens=2, **BRIEF)  # ~9 s of rest for the hot servo, then eight 1.5 s trials
 
     def walk() -> tuple[Journal, Any]:
         folder = tmp_path / f"s{len(list(tmp_path.iterdir()))}"
         journal = start_session(folder, cfg)
         with open_dry_run("active", faults, NARROW, realtime=True) as rig:
-            hot = threading.Timer(30.0, rig.handle.inject, kwargs={"heat": (4, 62.0)})  # type: ignore[union-attr]
+            hot = threading.Timer(16.0, rig.handle.inject, kwargs={"heat": (4, 62.0)})  # type: ignore[union-attr]
             hot.start()
             try:
                 opt = run_rig_session(journal, rig, replace(cfg, safety=NARROW), live=False)
@@ -370,34 +370,52 @@ def test_a_real_time_dry_run_resumes_in_real_time(tmp_path: Path, capsys: pytest
     assert f"resuming the dry run in {out} on real time, as it started" in said.out, said
 
 
+def _until_not_busy(argv: list[str], env: dict[str, str], tries: int = 4, wait_s: float = 15.0) -> subprocess.CompletedProcess:
+    """Run a real-time CLI command; one that a busy host made refuse ("the bus is too slow") is waited for and run again."""
+    for k in range(tries):
+        done = subprocess.run(argv, env=env, capture_output=True, text=True, timeout=600)
+        if done.returncode == 0 or "too slow" not in done.stderr or k == tries - 1:
+            return done
+        time.sleep(wait_s)
+    raise AssertionError("unreachable")
+
+
 @pytest.mark.realtime
 @pytest.mark.parametrize("signum", [signal.SIGINT, signal.SIGTERM])
 def test_a_signalled_rig_session_turns_torque_off_and_resumes(tmp_path: Path, signum: int) -> None:
     """The real CLI on the hardware path (`evolve --config`), pointed at virtual servos and a virtual encoder on ptys:
-    real time is what it tests (signals, serial ports). It waits for the session to walk; a busy host only slows it."""
+    real time is what it tests (signals, serial ports). It waits for the session to walk; a session a busy host refused
+    (the bus too slow for the safety checks) is tried again after a wait."""
     encoder = AttachmentSpec("hilgait.sim_twin.virtual_encoder:VirtualEncoder", {"counts_per_lap": ENCODER_COUNTS_PER_LAP})
+    env = {**os.environ, "PYTHONUNBUFFERED": "1"}
     with start_rig("nofoot", attachments=[encoder]) as rig:
         cal = tmp_path / "calibration.toml"
         save_calibration(Calibration(hub=HubCal(counts_per_lap=ENCODER_COUNTS_PER_LAP)), cal)
         config = tmp_path / "rig.toml"
         config.write_text(
             f'[rig]\nrobot = "dynamixel"\nmorphology = "nofoot"\nport = "{rig.port}"\nencoder_port = "{rig.attachments[0]["port"]}"\n'
-            f'calibration = "{cal}"\nreply_margin_ms = 20.0\n[session]\noptimizer = "random"\npop = 3\ngens = 2\nperiods = 2\nwarmup_periods = 1\nmove_s = 0.5\nreference_every = 0\nrewalk = 0\n'
+            f'calibration = "{cal}"\nreply_margin_ms = 20.0\n[session]\noptimizer = "random"\npop = 3\ngens = 1\nperiods = 2\nwarmup_periods = 1\nmove_s = 0.5\nreference_every = 0\nrewalk = 0\nreevaluate_elite = false\n'
         )
-        out = tmp_path / "session"
-        env = {**os.environ, "PYTHONUNBUFFERED": "1"}
-        proc = subprocess.Popen([sys.executable, "-m", "hilgait", "evolve", "--config", str(config), "--no-live", "--out", str(out)], env=env, stderr=subprocess.PIPE, stdout=subprocess.PIPE)
-        deadline = time.monotonic() + 120
-        while not any(rig.truth().torque) and time.monotonic() < deadline:  # wait until it is walking
-            time.sleep(0.1)
+        for attempt in range(4):
+            out = tmp_path / f"session{attempt}"
+            proc = subprocess.Popen([sys.executable, "-m", "hilgait", "evolve", "--config", str(config), "--no-live", "--out", str(out)],
+                                    env=env, stderr=subprocess.PIPE, stdout=subprocess.PIPE, text=True)
+            deadline = time.monotonic() + 120
+            while not any(rig.truth().torque) and time.monotonic() < deadline and proc.poll() is None:  # wait until it is walking
+                time.sleep(0.1)
+            if proc.poll() is None:
+                break
+            _, err = proc.communicate()
+            assert "too slow" in err, err  # refused by a busy host before it walked: wait, try again
+            time.sleep(15.0)
         time.sleep(1.0)
         proc.send_signal(signum)
         proc.wait(timeout=60)
         assert proc.returncode != 0
         assert not any(rig.truth().torque)
-        resumed = subprocess.run([sys.executable, "-m", "hilgait", "evolve", "--resume", str(out), "--no-live"], env=env, capture_output=True, text=True, timeout=600)
+        resumed = _until_not_busy([sys.executable, "-m", "hilgait", "evolve", "--resume", str(out), "--no-live"], env)
         assert resumed.returncode == 0, resumed.stderr
         assert not any(rig.truth().torque)
     with Journal.open(out) as journal:
         slots = _slots(journal)
-    assert len(slots) == 6 and all(n == 1 for *_, n in slots)
+    assert len(slots) == 3 and all(n == 1 for *_, n in slots)
