@@ -37,8 +37,9 @@ def robot(rig):
 
 @pytest.mark.realtime
 def test_scan_lists_six_ax18s(rig) -> None:
+    """On the rig process's pty (real time): a loaded host can stall it for ms, so the replies get a 20 ms margin."""
     rig.reset()
-    bus = Bus(rig.port)
+    bus = Bus(rig.port, margin_ms=20.0)
     bus.open()
     try:
         found = scan(bus, range(0, 10))
@@ -93,8 +94,10 @@ def test_missing_servo_is_named(rig) -> None:
 
 @pytest.mark.realtime
 def test_dropped_and_corrupt_replies_are_retried(rig) -> None:
+    """On the rig process's pty (real time): a loaded host can stall it for ms, so the replies get a 20 ms margin
+    (a reply late beyond it would be one more lost reply than the faults injected)."""
     rig.reset()
-    robot = DynamixelRobot(rig.port, ACTIVE, read_speed_load=True, retries=6)
+    robot = DynamixelRobot(rig.port, ACTIVE, read_speed_load=True, retries=6, margin_ms=20.0)
     with robot:
         rig.inject(drop=0.1, corrupt=0.05)
         for _ in range(20):
