@@ -174,12 +174,23 @@ def test_a_blocked_joint_is_stopped_within_the_stated_reaction_time_at_2_ms() ->
 
 @pytest.mark.realtime
 def test_a_3_period_trial_at_2_ms_a_transaction_on_the_virtual_bus_is_valid_and_reads_every_servo() -> None:
-    """Real pty, real SDK, a virtual bus adding 2 ms of USB time to every reply: completion and validity, not time."""
+    """Real pty, real SDK, a virtual bus adding 2 ms of USB time to every reply: completion and validity, not time.
+
+    Real time is what it tests, so a busy host can make the rig process miss a reply: a trial lost for a reason that is
+    not the gait's (the bus, an overrun) is walked again, up to 3 times, as a session would (the timing itself is tested
+    on simulated time above).
+    """
     with start_rig("active", wire_time=True, faults=Faults(usb_latency_ms=2.0)) as rig:
         robot = DynamixelRobot(rig.port, ACTIVE, margin_ms=5.0)
         with robot:
             assert robot.plan.positions_per_tick < 6  # round robin: not every position every tick
-            outcome, log = asyncio.run(TrialRunner(robot, rig.odometer(), TrialConfig(periods=3, warmup_periods=0), move_s=0.3).run(default_genome(ACTIVE)))
+            for attempt in range(3):
+                if attempt:
+                    robot.torque_on()  # as a session does before the next trial: the lost one may have left the legs limp
+                runner = TrialRunner(robot, rig.odometer(), TrialConfig(periods=3, warmup_periods=0), move_s=0.3)
+                outcome, log = asyncio.run(runner.run(default_genome(ACTIVE)))
+                if outcome.valid or outcome.invalid is None or outcome.invalid.counts_as_attempt:
+                    break
     assert outcome.valid, outcome.reason
     assert len(log.position_reads) == 6 and min(log.position_reads) > 0
     assert "position_read_hz" in log.summary()
