@@ -31,13 +31,15 @@ def run(opt, gens: int) -> list[np.ndarray]:
 
 @pytest.mark.parametrize("kind", KINDS)
 def test_resume_from_json_at_every_generation_is_bit_for_bit(kind):
-    reference = make_optimizer(kind, 9, seed=11, pop=12, generations=8)
-    asked = run(reference, 8)
-    for cut in range(8):
-        opt = make_optimizer(kind, 9, seed=11, pop=12, generations=8)
+    # bo refits its GP for every pick of a batch: a smaller run (its initial design is 12 of the 24 trials: 3 batches of GP picks)
+    pop, gens = (4, 6) if kind == "bo" else (12, 8)
+    reference = make_optimizer(kind, 9, seed=11, pop=pop, generations=gens)
+    asked = run(reference, gens)
+    for cut in range(gens):
+        opt = make_optimizer(kind, 9, seed=11, pop=pop, generations=gens)
         run(opt, cut)
         opt = restore(json.loads(json.dumps(opt.state())))
-        rest = run(opt, 8 - cut)
+        rest = run(opt, gens - cut)
         assert all(np.array_equal(a, b) for a, b in zip(asked[cut:], rest))
         assert opt.state() == reference.state()
         assert opt.stop() and reference.stop()
