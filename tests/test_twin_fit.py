@@ -209,3 +209,13 @@ def test_a_twin_fitted_on_another_morphology_is_refused_unless_only_its_servos_w
     assert f"--twin {servo}: fitted on the active robot; its fitted ax18.latency_s, ax18.punch_fraction (the servos' only) carry over" in capsys.readouterr().out
     assert main(["play", "--twin", str(body), "--morphology", "active", *walk]) == 0  # its own robot
     assert "fitted on" not in capsys.readouterr().out
+
+
+def test_fit_workers_leave_the_terminals_ctrl_c_to_the_fit() -> None:
+    """Ctrl-C reaches the whole process group: a pool worker that took it would print 'Process SpawnPoolWorker-1:' and a traceback."""
+    import subprocess
+    import sys
+
+    probe = "import signal; from hilgait.sim_twin.fit import replay; replay._init_worker([]); print(signal.getsignal(signal.SIGINT) is signal.SIG_IGN)"
+    out = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True, check=True, timeout=120).stdout  # its own process: it renices
+    assert out.strip() == "True"

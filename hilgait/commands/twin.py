@@ -24,7 +24,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     f.add_argument("--holdout", type=float, default=None, help="fraction of the gaits held out for validation (default 0.3, at least 3)")
     f.add_argument("--seed", type=int, default=None, help="CMA-ES and split seed (default 1)")
     f.add_argument("--from", dest="base", type=Path, default=None, metavar="TWIN", help="start from this twin file (default: the default twin)")
-    f.add_argument("--workers", type=int, default=None, help="worker processes (default 2)")
+    f.add_argument("--workers", type=int, default=None, help="worker processes (default: all cores; 1 = serial)")
     f.add_argument("--quiet", action="store_true", help="no progress bar")
     f.add_argument("--force", action="store_true", help="write the fitted twin even when it predicts the held-out gaits worse than the twin it started from")
     f.set_defaults(func=run_fit)

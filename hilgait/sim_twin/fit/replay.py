@@ -25,6 +25,7 @@ import json
 import math
 import multiprocessing
 import os
+import signal
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Any
@@ -119,6 +120,7 @@ _TWIN: dict[str, Any] = {"key": None, "twin": None}
 def _init_worker(records: list[TrialRecord]) -> None:
     global _RECORDS
     _RECORDS = records
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # the terminal's Ctrl-C is the parent's to handle: no worker traceback
     try:
         os.nice(5)
     except OSError:

@@ -9,8 +9,9 @@ stiff law's gain) plus the body's (``BODY_PARAMS``).
 from __future__ import annotations
 
 import math
+import os
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -106,7 +107,7 @@ class FitSpec:
     periods: int = 4  # scored periods replayed per training trial (validation replays all)
     holdout: float = 0.3  # fraction of genomes held out for validation
     seed: int = 1
-    workers: int = 2
+    workers: int = field(default_factory=lambda: os.cpu_count() or 1)  # all cores, as evolve and study (results do not depend on it)
     sigma0: float = 0.3  # CMA-ES initial step, in the [0, 1] parameter box
     popsize: int | None = None  # None: pycma's 4 + 3 ln(n)
     weights: tuple[float, float] = (1.0, 1.0)  # (w_q, w_d) of the loss

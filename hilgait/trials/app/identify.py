@@ -118,7 +118,8 @@ def fit_twin(logs: list[Path], out: Path, flags: dict[str, Any], from_twin: Path
         raise UserError(f"--out {out}: the folder {out.parent} does not exist")
     started = time.monotonic()
     try:
-        with Progress(TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(), TimeRemainingColumn(), disable=quiet) as bar:
+        columns = (TextColumn("{task.description}"), BarColumn(bar_width=16), MofNCompleteColumn(), TimeElapsedColumn(), TimeRemainingColumn())
+        with Progress(*columns, disable=quiet) as bar:  # a 16-wide bar: the line fits 80 columns
             report = fit(records, [str(p) for p in used], spec, base, _Bar(bar))
     except KeyboardInterrupt:
         print(f"interrupted after {time.monotonic() - started:.0f} s: nothing written ({out} is as it was)")
