@@ -56,9 +56,7 @@ class SessionSpec:
     def twin(cls, given: dict[str, Any], twin: Path | None, out: Path | None, workers: int | None, ray: str | None) -> SessionSpec:
         """A new session on the twin's evaluators (``evolve --robot twin``), flags over the defaults."""
         s = with_twin_file(SessionSettings().with_values(**given), twin)
-        folder = session_folder(out, s, "twin")
-        check_new_folder(folder)
-        return cls(folder, Config(session=s), TWIN, workers=workers, ray=ray)
+        return cls(session_folder(out, s, "twin"), Config(session=s), TWIN, workers=workers, ray=ray)  # evolve() checks the folder first
 
     @classmethod
     def rig(

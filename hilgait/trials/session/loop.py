@@ -185,7 +185,7 @@ def generation_batch(journal: Journal, opt: Optimizer, done: dict[int, tuple[np.
     """
     g = opt.generation
     asked = opt.ask()
-    batch = journal.batch(g)
+    stored = batch = journal.batch(g)
     if batch is None and done:  # a schema 1 or 2 journal, cut in this generation
         batch = asked.copy()
         for slot, (genome, _) in sorted(done.items()):
@@ -209,7 +209,7 @@ def generation_batch(journal: Journal, opt: Optimizer, done: dict[int, tuple[np.
         log.warning(
             "generation %d: the journaled batch differs from this machine's re-ask by up to %.3g per gene; the journal's is walked and told", g + 1, drift,
         )
-    if journal.batch(g) is None:
+    if stored is None:  # an old journal's batch, made of its walked trials: journaled from now on
         journal.save_batch(g, batch)
     return opt.ask()
 
