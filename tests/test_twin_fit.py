@@ -216,6 +216,9 @@ def test_fit_workers_leave_the_terminals_ctrl_c_to_the_fit() -> None:
     import subprocess
     import sys
 
-    probe = "import signal; from hilgait.sim_twin.fit import replay; replay._init_worker([]); print(signal.getsignal(signal.SIGINT) is signal.SIG_IGN)"
+    probe = (
+        "import signal; from hilgait.sim_twin.fit import replay; replay._init_worker([]); a = signal.getsignal(signal.SIGINT);"
+        " replay._init_pool_worker([]); print(a is signal.default_int_handler, signal.getsignal(signal.SIGINT) is signal.SIG_IGN)"
+    )
     out = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True, check=True, timeout=120).stdout  # its own process: it renices
-    assert out.strip() == "True"
+    assert out.split() == ["True", "True"]  # a fit without a pool (--workers 1) keeps Ctrl-C; only pool workers ignore it

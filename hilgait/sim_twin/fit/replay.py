@@ -117,10 +117,15 @@ _RECORDS: list[TrialRecord] = []
 _TWIN: dict[str, Any] = {"key": None, "twin": None}
 
 
+def _init_pool_worker(records: list[TrialRecord]) -> None:
+    """A pool worker: the terminal's Ctrl-C is the fit's to handle (no 'Process SpawnPoolWorker-1:' traceback)."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    _init_worker(records)
+
+
 def _init_worker(records: list[TrialRecord]) -> None:
     global _RECORDS
     _RECORDS = records
-    signal.signal(signal.SIGINT, signal.SIG_IGN)  # the terminal's Ctrl-C is the parent's to handle: no worker traceback
     try:
         os.nice(5)
     except OSError:
@@ -156,7 +161,7 @@ class Replayer:
         self.workers = max(1, workers)
         self._pool = None
         if self.workers > 1:
-            self._pool = multiprocessing.get_context("spawn").Pool(self.workers, initializer=_init_worker, initargs=(self.records,))
+            self._pool = multiprocessing.get_context("spawn").Pool(self.workers, initializer=_init_pool_worker, initargs=(self.records,))
         else:
             _init_worker(self.records)
 

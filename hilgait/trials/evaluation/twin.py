@@ -94,7 +94,15 @@ class PoolEvaluator:
         if self.workers < 1:
             raise UserError(f"--workers must be >= 1, got {self.workers}")
         self.morphology_name, self.config, self.physics, self.next_trial = morphology_name, config, physics, first_trial
-        self._pool = multiprocessing.get_context("spawn").Pool(self.workers, initializer=_ignore_sigint)
+        # Workers are born ignoring Ctrl-C (a spawned interpreter keeps an ignored SIGINT): one that arrives while a worker
+        # still imports, before its initializer runs, would otherwise print that worker's traceback.
+        main = threading.current_thread() is threading.main_thread()
+        previous = signal.signal(signal.SIGINT, signal.SIG_IGN) if main else None
+        try:
+            self._pool = multiprocessing.get_context("spawn").Pool(self.workers, initializer=_ignore_sigint)
+        finally:
+            if main:
+                signal.signal(signal.SIGINT, previous)
 
     def evaluate(self, genomes: Sequence[np.ndarray]) -> Iterator[Outcome]:
         first, self.next_trial = self.next_trial, self.next_trial + len(genomes)
