@@ -73,6 +73,8 @@ class CMAES:
             "verb_disp": 0,
             "maxiter": self.generations,
         }
+        if self.dim == 1:  # pycma 4.x cannot cap a 1-D step at the box ("not yet initialized (dimension needed)"): the bounds alone keep it in
+            opts["maxstd"] = float("inf")
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
             return cma.CMAEvolutionStrategy(self.x0.tolist(), self.sigma0, opts)
