@@ -22,25 +22,33 @@ from hilgait.trials.trial.outcome import Outcome
 
 def evolve(
     folder: Path, settings: SessionSettings | None, workers: int | None = None, ray: str | None = None, show: bool = True,
+    journal: Journal | None = None,
 ) -> tuple[Journal, Optimizer, dict[str, Path]]:
-    """Run (``settings`` given) or resume (``settings`` None) the twin session in ``folder``; export at the end.
+    """Run a new twin session in ``folder`` on ``settings``, or resume ``journal`` (on its own settings; ``settings`` None
+    and no journal: the one in ``folder``); export at the end.
 
     The twin walks the session's own physics (``settings.twin_physics``, stored in the journal), and
     its trials are numbered by journal attempt, so a resumed session walks exactly what the
     uninterrupted one would have, with or without the twin file. The journal comes back open: the
-    caller closes it.
+    caller closes it (and a resumed one is closed here if the session cannot start).
     """
-    journal: Journal | None = None
-    if settings is None:
+    if journal is None and settings is None:
         journal = Journal.open(folder)
-        s = journal.settings
-    else:
+    if journal is None:
+        assert settings is not None
         check_new_folder(folder)  # before anything is started or written
         s = with_seeds(settings)
-    physics = session_physics(s, str(folder))
-    first_trial = _walked(journal) + 1 if journal is not None else 1
-    # a bad --workers: refused before a new session's folder exists
-    evaluator = make_evaluator(s.morphology, s.trial_config(), workers, ray, physics, first_trial)
+    else:
+        s = journal.settings
+    try:
+        physics = session_physics(s, str(folder))
+        first_trial = _walked(journal) + 1 if journal is not None else 1
+        # a bad --workers: refused before a new session's folder exists
+        evaluator = make_evaluator(s.morphology, s.trial_config(), workers, ray, physics, first_trial)
+    except BaseException:
+        if journal is not None:
+            journal.close()
+        raise
     if journal is None:
         try:
             meta = {PRIOR: twin_prior(s, workers, ray, show).to_json()} if s.prior == "twin" else None

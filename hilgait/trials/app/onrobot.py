@@ -14,6 +14,7 @@ import os
 import queue
 import time
 from collections.abc import Callable
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -29,16 +30,15 @@ from hilgait.trials.app.live import live_view
 from hilgait.trials.app.physics_files import session_physics
 from hilgait.trials.app.prior import twin_prior
 from hilgait.trials.app.rigs import Rig, open_dry_run, open_hardware, open_twin
-from hilgait.trials.app.summary import print_summary, prior_line, prior_short
+from hilgait.trials.app.summary import prior_line, prior_short, summary_lines
 from hilgait.trials.evaluation.predict import SpeedPredictor
 from hilgait.trials.evaluation.rig import RigEvaluator, SessionStopped
 from hilgait.trials.evaluation.view import SessionView
-from hilgait.trials.session.config import Config, parse_config
+from hilgait.trials.session.config import Config
 from hilgait.trials.session.journal import JOURNAL, Journal
 from hilgait.trials.session.loop import PRIOR, TrialError, open_optimizer, prior_stats, run_session
 from hilgait.trials.session.settings import SessionSettings, on_robot_defaults
 
-RigOpener = Callable[[Config], contextlib.AbstractContextManager[Rig]]
 CLOCK, SIMULATED, WALL = "clock", "simulated", "wall"  # the journal meta of a dry run: which clock it runs on (it resumes on the same)
 DRY_RUN_DEFAULTS = on_robot_defaults().with_values(pop=6, gens=2, periods=4, warmup_periods=1)  # a few minutes
 
@@ -48,14 +48,6 @@ def start_session(folder: Path, cfg: Config, calibration_text: str = "", **meta:
     if cfg.session.prior == "twin" and PRIOR not in meta:
         meta[PRIOR] = twin_prior(cfg.session).to_json()  # walked on the twin before the rig session starts
     return Journal.create(folder, cfg.session, {"config": cfg.rig_dict(), "calibration": calibration_text, **meta})
-
-
-def config_of(journal: Journal) -> Config:
-    """The config a rig session was started with: its stored ``[rig]`` and ``[safety]``, and the journal's settings."""
-    stored = journal.meta("config")
-    if stored is None:
-        raise UserError(f"{journal.folder} is a twin session (no rig config stored)", f"resume it with plain `hilgait evolve --resume {journal.folder}`")
-    return parse_config(stored, f"{journal.folder} (stored config)", base=journal.settings)
 
 
 def run_rig_session(journal: Journal, rig: Rig, cfg: Config, live: bool = True, commands: queue.Queue[str] | None = None) -> Optimizer:
@@ -104,17 +96,26 @@ def session_twin_physics(s: SessionSettings) -> TwinPhysics:
     return session_physics(s)
 
 
-def opener_for(
-    cfg: Config, port: str | None = None, dry_run: Faults | None = None, calibration_text: str | None = None, reality: Reality | None = None,
-    realtime: bool = False,
-) -> RigOpener:
-    """How to open the rig a session runs on: a dry run's virtual rig (on its ``reality`` physics; in process on simulated time,
-    or ``realtime``, the rig process on ptys), the twin (the session's), or the hardware."""
-    if dry_run is not None:
-        return lambda c: open_dry_run(c.session.morphology, dry_run, c.safety, reality=reality or TwinPhysics(), realtime=realtime)
+@dataclass(frozen=True)
+class RigChoice:
+    """Which rig a session's trials walk on, as data (a spec holds it; ``open_rig`` opens it): the robot on ``port``
+    (else ``[rig].port``), a dry run's virtual rig (its ``faults``, its ``reality`` physics, ``realtime`` or simulated
+    time), or the session's twin behind the runner (``robot = "twin"``)."""
+
+    port: str | None = None
+    faults: Faults | None = None  # a dry run's: the virtual rig
+    reality: Reality | None = None  # a dry run's virtual rig's own physics (None: the twin's)
+    realtime: bool = False  # a dry run on ptys in wall time, instead of in process on simulated time
+    calibration_text: str | None = None  # the calibration a session journaled; None reads [rig].calibration
+
+
+def open_rig(cfg: Config, choice: RigChoice) -> contextlib.AbstractContextManager[Rig]:
+    """The rig ``choice`` names, for the session ``cfg`` describes; closed (torque off) on the way out."""
+    if choice.faults is not None:
+        return open_dry_run(cfg.session.morphology, choice.faults, cfg.safety, reality=choice.reality or TwinPhysics(), realtime=choice.realtime)
     if cfg.session.robot == "twin":
-        return lambda c: open_twin(c.session.morphology, physics=session_physics(c.session))
-    return lambda c: open_hardware(c, port, calibration_text)
+        return open_twin(cfg.session.morphology, physics=session_physics(cfg.session))
+    return open_hardware(cfg, choice.port, choice.calibration_text)
 
 
 Design = Callable[[SessionSettings], tuple[tuple[float, ...], ...]]  # a fixed design of genomes for the settings (``twin record``)
@@ -125,18 +126,21 @@ def designed(s: SessionSettings, design: Design | None) -> SessionSettings:
     return s if design is None else s.with_values(seed_genomes=design(s))
 
 
-def run(folder: Path, cfg: Config, opener: RigOpener, live: bool, create: Callable[[], Journal] | None) -> int:
-    """Open the rig, then (``create``) write the new session folder, run the session to its end or its stop, export, print.
+def run(
+    folder: Path, cfg: Config, choice: RigChoice, live: bool, journal: Journal | None = None, meta: dict[str, Any] | None = None,
+) -> list[str]:
+    """Open the rig, then write the new session folder (with ``meta``) or take the resumed ``journal``, run the session
+    to its end or its stop, export, and close the journal; the session's summary comes back, one line a string.
 
     The rig is opened first: a missing port, sensor or calibration is refused before any folder exists.
     """
     opened: list[Rig] = []
     started = time.monotonic()
     try:
-        with opener(cfg) as rig:
-            opened.append(rig)
-            journal = create() if create is not None else Journal.open(folder)
-            with journal:
+        try:  # the journal closed on every way out
+            with open_rig(cfg, choice) as rig:
+                opened.append(rig)
+                journal = journal if journal is not None else start_session(folder, cfg, choice.calibration_text or "", **(meta or {}))
                 try:
                     opt = run_rig_session(journal, rig, cfg, live=live)
                 except BaseException:
@@ -144,10 +148,13 @@ def run(folder: Path, cfg: Config, opener: RigOpener, live: bool, create: Callab
                     raise
                 export_session(journal)
                 more = [f"report: hilgait report {folder}"]
-                if opened and isinstance(opened[0].handle, SimRig):
-                    simulated, wall = opened[0].handle.clock.now(), time.monotonic() - started
+                if isinstance(rig.handle, SimRig):
+                    simulated, wall = rig.handle.clock.now(), time.monotonic() - started
                     more.insert(0, f"simulated time: {simulated:.0f} s in {wall:.0f} s of wall time ({simulated / max(wall, 1e-9):.1f}x real time)")
-                print_summary(journal, opt, more)
+                return summary_lines(journal, opt, more)
+        finally:
+            if journal is not None:
+                journal.close()
     except (SessionStopped, TrialError) as exc:
         raise UserError(str(exc), f"session kept in {folder}: continue with  hilgait evolve --resume {folder}") from None
     except BusTooSlow as exc:
@@ -161,7 +168,6 @@ def run(folder: Path, cfg: Config, opener: RigOpener, live: bool, create: Callab
         if (folder / JOURNAL).exists():
             print(f"interrupted, torque off; continue with  hilgait evolve --resume {folder}")
         raise
-    return 0
 
 
 def bus_too_slow_hint(kind: str, fix: str, load: float, cores: int, usb_ms: float, resume: str) -> str:
@@ -189,18 +195,6 @@ def bus_too_slow_hint(kind: str, fix: str, load: float, cores: int, usb_ms: floa
 def _is_pty(port: str | None) -> bool:
     """A servo port that is a pseudo-terminal (``virtual-bus --link``'s servos): the virtual rig, not hardware."""
     return bool(port) and os.path.realpath(str(port)).startswith("/dev/pts/")
-
-
-def with_flags(cfg: Config, given: dict[str, Any], port: str | None) -> Config:
-    """Flags given on the command line over the config file (a flag not given never overwrites it), validated as a whole."""
-    d = cfg.to_dict()
-    for key in ("robot", "morphology"):
-        if given.get(key) is not None:
-            d["rig"][key] = given[key]
-    d["session"].update({k: v for k, v in given.items() if v is not None and k not in ("robot", "morphology")})
-    if port is not None:
-        d["rig"]["port"] = port
-    return parse_config(d, "command line", base=cfg.session)
 
 
 def calibration_text(cfg: Config) -> str:

@@ -71,12 +71,10 @@ def genes_line(genome: Sequence[float], morph: Morphology) -> str:
     return "      " + ", ".join(f"{g.name} {getattr(p, g.name) * scale[g.name]:.0f} {g.unit}" for g in genes(morph))
 
 
-def print_summary(journal: Journal, opt: Optimizer, more: list[str]) -> None:
+def summary_lines(journal: Journal, opt: Optimizer, more: list[str]) -> list[str]:
     """The end of every session: why it stopped, every walk counted, the session's best (one rule), where the files are."""
     best = session_best(journal, opt)
-    print(f"stopped: {'; '.join(opt.stop())}; {walk_counts(journal.trial_rows(), journal.checks())}")
+    lines = [f"stopped: {'; '.join(opt.stop())}; {walk_counts(journal.trial_rows(), journal.checks())}"]
     if best is not None:
-        print("\n".join(best_lines(best, morphology(journal.settings.morphology))))
-    print(f"session folder: {journal.folder}")
-    for line in more:
-        print(line)
+        lines += best_lines(best, morphology(journal.settings.morphology))
+    return [*lines, f"session folder: {journal.folder}", *more]

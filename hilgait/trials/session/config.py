@@ -195,3 +195,18 @@ def load_config(path: str | Path, base: SessionSettings | None = None) -> Config
     except tomllib.TOMLDecodeError as exc:
         raise ConfigError(f"{path}: not valid TOML: {exc}") from None
     return parse_config(data, str(path), base)
+
+
+def merged_config(path: str | Path | None, base: SessionSettings | None, given: dict[str, Any], port: str | None) -> Config:
+    """The one merge of a new session's settings: the flags ``given`` (and ``port``) over the config file at ``path``
+    (none: no file) over ``base`` (default: the rig's); a flag not given never overwrites the file. The file is
+    checked as the file, the flags over it as the command line, so each error names where its value came from."""
+    cfg = load_config(path, base) if path else Config(session=base if base is not None else on_robot_defaults())
+    d = cfg.to_dict()
+    for key in RIG_SETTINGS:
+        if given.get(key) is not None:
+            d["rig"][key] = given[key]
+    d["session"].update({k: v for k, v in given.items() if v is not None and k not in RIG_SETTINGS})
+    if port is not None:
+        d["rig"]["port"] = port
+    return parse_config(d, "command line", base=cfg.session)
