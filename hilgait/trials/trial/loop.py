@@ -4,7 +4,7 @@ The loop ticks at ``tick_hz`` on the robot's clock: read joints and hub,
 write the next targets, sleep until the next tick. Targets are precomputed
 for every tick (the gait is a pure function of time). A trial starts with an
 unscored warm-up of ``warmup_periods``; then ``periods`` periods are scored by
-Eq. 2 (``hilgait.trials.fitness``). Given a ``TickRecorder``, the loop logs
+Eq. 2 (``hilgait.trials.trial.fitness``). Given a ``TickRecorder``, the loop logs
 every tick into it (``hilgait.trials.trial.log``), as the asyncio runner does.
 """
 

@@ -14,7 +14,7 @@ from hilgait.trials.trial.plan import TrialConfig
 
 @dataclass(frozen=True)
 class TrialResult:
-    fitness: float  # Eq. 2 summed over the scored periods (see hilgait.trials.fitness)
+    fitness: float  # Eq. 2 summed over the scored periods (see hilgait.trials.trial.fitness)
     distance: float  # m, arc distance walked in the scored periods
     speed: float  # m/s, distance / scored duration
     joint_travel: float  # rad, summed |dq| over all joints in the scored periods
