@@ -27,9 +27,10 @@ from hypothesis import strategies as st
 
 from hilgait.clock import SimClock
 from hilgait.morphology import morphology
-from hilgait.robot.dynamixel import Bus, DynamixelRobot, scan
+from hilgait.robot.dynamixel import DynamixelRobot
 from hilgait.robot.faults import BusError, ServoFault
 from hilgait.robot.protocol1 import BROADCAST_ID, PING, READ, WRITE
+from hilgait.robot.servo_bus import Bus, scan
 from hilgait.sim_twin.bad_replies import KINDS, BadReply, spoil
 from hilgait.sim_twin.loopback import LoopbackPort, Replies
 from hilgait.sim_twin.simrig import SimRig

@@ -13,10 +13,11 @@ from hypothesis import strategies as st
 from hilgait.gait.controller import joint_trajectory
 from hilgait.gait.genome import default_genome, genome_length
 from hilgait.morphology import MORPHOLOGIES, morphology
-from hilgait.robot.dynamixel import Bus, DynamixelRobot, scan
+from hilgait.robot.dynamixel import DynamixelRobot
 from hilgait.robot.faults import BusError, LoadStop, ServoFault, ThermalStop
 from hilgait.robot.jointmap import default_joint_map
 from hilgait.robot.latency import latency_advice
+from hilgait.robot.servo_bus import Bus, scan
 from hilgait.sim_twin.virtual_rig import start_rig
 
 ACTIVE = morphology("active")

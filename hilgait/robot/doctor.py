@@ -16,12 +16,12 @@ from dataclasses import dataclass
 
 from hilgait.errors import UserError
 from hilgait.morphology import morphology
-from hilgait.robot.dynamixel import Bus, measure_bus, scan
 from hilgait.robot.faults import RobotError
 from hilgait.robot.jointmap import JointMap, default_joint_map, load_joint_map
 from hilgait.robot.latency import latency_advice
 from hilgait.robot.readplan import BusTooSlow, plan_reads
 from hilgait.robot.safety import SafetyPolicy
+from hilgait.robot.servo_bus import Bus, measure_bus, scan
 
 TICK_S = 0.01  # the gait's control tick
 

@@ -44,7 +44,7 @@ from typing import Protocol
 import serial
 
 from hilgait.clock import Clock
-from hilgait.robot.dynamixel import AxPort
+from hilgait.robot.servo_bus import AxPort
 
 Replies = list[tuple[float, bytes]]
 Tamper = Callable[[bytes, Replies, float], Replies]
