@@ -40,21 +40,27 @@ def session_kind(journal: Journal) -> str:
 
 def write_report(journal: Journal) -> tuple[Path | None, str]:
     """Draw report.png and return (its path, a short text summary); an empty session gets one line and no plot."""
-    from matplotlib.backends.backend_agg import FigureCanvasAgg
-    from matplotlib.figure import Figure
-    from matplotlib.ticker import MaxNLocator
-
     settings = journal.settings
-    morph = morphology(settings.morphology)
     rows = journal.trial_rows()
     if not rows:
         return None, f"{journal.folder}: no trial yet ({settings.describe()}, {session_kind(journal)}): nothing to report"
     export_session(journal)
     checks = journal.checks()
-    gens = journal.generations()
-    best = journal.best()
-
     predictions = predicted_rows(rows)
+    path = _draw(journal, rows, checks, predictions)
+    lines = _summary(journal, rows, checks)
+    if predictions:
+        lines.extend(prediction_lines(predictions, write_predictions(journal.folder / "predictions.csv", predictions)))
+    lines.append(f"report: {path}")
+    return path, "\n".join(lines)
+
+
+def _draw(journal: Journal, rows: list[dict[str, Any]], checks: list[dict[str, Any]], predictions: list[dict[str, Any]]) -> Path:
+    """report.png: fitness per generation, speed per trial, the hottest servo, the best gait's genes (and the twin's predictions)."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    settings = journal.settings
     fig = Figure(figsize=(12, 12 if predictions else 8), dpi=90)
     FigureCanvasAgg(fig)
     if predictions:
@@ -63,46 +69,12 @@ def write_report(journal: Journal) -> tuple[Path | None, str]:
     else:
         (a, b), (c, d) = fig.subplots(2, 2)
     fig.suptitle(f"{journal.folder.name}: {settings.morphology}, {settings.optimizer}, pop {settings.pop}, {session_kind(journal)}")
-
-    if gens:
-        g = np.array([r["generation"] for r in gens]) + 1
-        mean, std = np.array([r["mean"] for r in gens]), np.array([r["std"] for r in gens])
-        a.fill_between(g, mean - std, mean + std, alpha=0.3)
-        a.plot(g, mean, "o-", label="mean +/- std")
-        a.plot(g, [r["best"] for r in gens], "--", label="best")
-        a.legend()
-    a.set(title="fitness per generation", xlabel="generation", ylabel="fitness (Eq. 2)")
-    a.xaxis.set_major_locator(MaxNLocator(integer=True))
-
-    ok = [r for r in rows if r["valid"] and not r["failed"]]
-    bad = [r for r in rows if not r["valid"]]
-    failed = [r for r in rows if r["failed"]]
-    b.plot([r["id"] for r in ok], [r["speed"] for r in ok], ".", label="population")
-    for kind, marker in (("reference", "s"), ("elite", "^"), ("rewalk", "*")):
-        ks = [k for k in checks if k["kind"] == kind and k["valid"]]
-        if ks:
-            b.plot([k["after_trial"] for k in ks], [k["speed"] for k in ks], marker, label=f"{kind} gait")
-    if bad:
-        b.plot([r["id"] for r in bad], [0.0] * len(bad), "x", color="red", label="invalid (re-run)")
-    bad_checks = [k for k in checks if not k["valid"]]
-    if bad_checks:
-        b.plot([k["after_trial"] for k in bad_checks], [0.0] * len(bad_checks), "+", color="darkred", label="invalid check or re-walk")
-    b.set(title="speed per trial", xlabel="trial", ylabel="speed (m/s)")
-    b.legend()
-
-    temps = [(r["id"], r["extra"].get("peak_temperature_c", math.nan)) for r in rows]
-    temps = [(i, t) for i, t in temps if t is not None and math.isfinite(t)]
-    if temps:
-        c.plot(*zip(*temps), ".-")
-        c.axhline(70.0, color="red", lw=0.8, label="stop (70 C)")
-        c.legend()
-    else:
-        none = "no servo temperatures (the twin has none)" if settings.robot == "twin" else "no temperatures journaled"
-        c.text(0.5, 0.5, none, ha="center", va="center", transform=c.transAxes)
-    c.set(title="hottest servo per trial", xlabel="trial", ylabel="peak temperature (C)")
-
-    names = [x.name for x in genes(morph)]
+    _fitness_panel(a, journal.generations())
+    _speed_panel(b, rows, checks)
+    _temperature_panel(c, rows, settings.robot)
+    best = journal.best()
     if best is not None:
+        names = [x.name for x in genes(morphology(settings.morphology))]
         d.barh(range(len(names)), best["genome"])
         d.set_yticks(range(len(names)), names, fontsize=8)
         d.set_xlim(0, 1)
@@ -110,24 +82,61 @@ def write_report(journal: Journal) -> tuple[Path | None, str]:
     fig.tight_layout()
     path = journal.folder / "report.png"
     fig.savefig(path)
+    return path
 
-    lines = [f"{journal.folder}: {len(gens)}/{settings.gens} generations, {session_kind(journal)}, {walk_counts(rows, checks)}"]
-    every = [*rows, *checks]
-    host = sum(1 for r in every if not r["valid"] and r["invalid"] is not None and not r["invalid"].counts_as_attempt)
-    reasons: dict[str, int] = {}
-    for r in every:
-        if not r["valid"]:
-            key = r["invalid"].value if r["invalid"] is not None else "?"
-            reasons[key] = reasons.get(key, 0) + 1
-    invalid = sum(reasons.values())
-    rate = 100.0 * (invalid - host) / len(every)
-    lines.append(
-        f"invalid-walk rate {rate:.1f} % of {len(every)} walks, trials and checks (not counting {host} that say nothing about the gait:"
-        " the operator, the host, the bus, tracking or the battery)"
-    )
-    if reasons:
-        lines.append("invalid walks: " + ", ".join(f"{n} {k}" for k, n in sorted(reasons.items())))
-    for r in failed:
+
+def _fitness_panel(ax: Any, gens: list[dict[str, Any]]) -> None:
+    from matplotlib.ticker import MaxNLocator
+
+    if gens:
+        g = np.array([r["generation"] for r in gens]) + 1
+        mean, std = np.array([r["mean"] for r in gens]), np.array([r["std"] for r in gens])
+        ax.fill_between(g, mean - std, mean + std, alpha=0.3)
+        ax.plot(g, mean, "o-", label="mean +/- std")
+        ax.plot(g, [r["best"] for r in gens], "--", label="best")
+        ax.legend()
+    ax.set(title="fitness per generation", xlabel="generation", ylabel="fitness (Eq. 2)")
+    ax.xaxis.set_major_locator(MaxNLocator(integer=True))
+
+
+def _speed_panel(ax: Any, rows: list[dict[str, Any]], checks: list[dict[str, Any]]) -> None:
+    ok = [r for r in rows if r["valid"] and not r["failed"]]
+    bad = [r for r in rows if not r["valid"]]
+    ax.plot([r["id"] for r in ok], [r["speed"] for r in ok], ".", label="population")
+    for kind, marker in (("reference", "s"), ("elite", "^"), ("rewalk", "*")):
+        ks = [k for k in checks if k["kind"] == kind and k["valid"]]
+        if ks:
+            ax.plot([k["after_trial"] for k in ks], [k["speed"] for k in ks], marker, label=f"{kind} gait")
+    if bad:
+        ax.plot([r["id"] for r in bad], [0.0] * len(bad), "x", color="red", label="invalid (re-run)")
+    bad_checks = [k for k in checks if not k["valid"]]
+    if bad_checks:
+        ax.plot([k["after_trial"] for k in bad_checks], [0.0] * len(bad_checks), "+", color="darkred", label="invalid check or re-walk")
+    ax.set(title="speed per trial", xlabel="trial", ylabel="speed (m/s)")
+    ax.legend()
+
+
+def _temperature_panel(ax: Any, rows: list[dict[str, Any]], robot: str) -> None:
+    temps = [(r["id"], r["extra"].get("peak_temperature_c", math.nan)) for r in rows]
+    temps = [(i, t) for i, t in temps if t is not None and math.isfinite(t)]
+    if temps:
+        ax.plot(*zip(*temps), ".-")
+        ax.axhline(70.0, color="red", lw=0.8, label="stop (70 C)")
+        ax.legend()
+    else:
+        none = "no servo temperatures (the twin has none)" if robot == "twin" else "no temperatures journaled"
+        ax.text(0.5, 0.5, none, ha="center", va="center", transform=ax.transAxes)
+    ax.set(title="hottest servo per trial", xlabel="trial", ylabel="peak temperature (C)")
+
+
+def _summary(journal: Journal, rows: list[dict[str, Any]], checks: list[dict[str, Any]]) -> list[str]:
+    """The report's text: walk counts, the invalid-walk rate and reasons, failed genomes, the session's best and its
+    evidence, the bo prior, the re-walked candidates and the reference gait's drift."""
+    settings = journal.settings
+    best = journal.best()
+    lines = [f"{journal.folder}: {len(journal.generations())}/{settings.gens} generations, {session_kind(journal)}, {walk_counts(rows, checks)}"]
+    lines += _invalid_lines([*rows, *checks])
+    for r in (r for r in rows if r["failed"]):
         attempts = r["extra"].get("failed_attempts", "?")
         lines.append(
             f"failed genome: generation {r['generation'] + 1} slot {r['slot'] + 1}, {attempts} failed attempts, scored as standing ({r['fitness']:.2f})"
@@ -135,7 +144,7 @@ def write_report(journal: Journal) -> tuple[Path | None, str]:
     opt = last_optimizer(journal) if settings.optimizer == "bo" else None  # only bo's model decides the best and has a prior
     chosen = session_best(journal, opt)
     if chosen is not None:
-        lines.extend(best_lines(chosen, morph))
+        lines.extend(best_lines(chosen, morphology(settings.morphology)))
     explained = prior_line(prior_stats(opt))
     if explained is not None:
         lines.append(explained)
@@ -151,10 +160,26 @@ def write_report(journal: Journal) -> tuple[Path | None, str]:
     if len(refs) >= 2:
         first, last = refs[0]["speed"], refs[-1]["speed"]
         lines.append(f"reference gait: {first:.3f} m/s first, {last:.3f} m/s last ({len(refs)} walks): drift {last - first:+.3f} m/s")
-    if predictions:
-        lines.extend(prediction_lines(predictions, write_predictions(journal.folder / "predictions.csv", predictions)))
-    lines.append(f"report: {path}")
-    return path, "\n".join(lines)
+    return lines
+
+
+def _invalid_lines(every: list[dict[str, Any]]) -> list[str]:
+    """The invalid-walk rate over every walk (trials and checks), not counting the walks that say nothing about the
+    gait, and the reasons counted."""
+    host = sum(1 for r in every if not r["valid"] and r["invalid"] is not None and not r["invalid"].counts_as_attempt)
+    reasons: dict[str, int] = {}
+    for r in every:
+        if not r["valid"]:
+            key = r["invalid"].value if r["invalid"] is not None else "?"
+            reasons[key] = reasons.get(key, 0) + 1
+    rate = 100.0 * (sum(reasons.values()) - host) / len(every)
+    lines = [
+        f"invalid-walk rate {rate:.1f} % of {len(every)} walks, trials and checks (not counting {host} that say nothing about the gait:"
+        " the operator, the host, the bus, tracking or the battery)"
+    ]
+    if reasons:
+        lines.append("invalid walks: " + ", ".join(f"{n} {k}" for k, n in sorted(reasons.items())))
+    return lines
 
 
 def predicted_rows(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:

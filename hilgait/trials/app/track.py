@@ -38,51 +38,7 @@ def track(
         feed = CameraFeed(MarkerTracker(camera, marker), source, path_radius=radius, clock=clock)
     if encoder_port is not None:
         encoder = HubEncoder(encoder_port, cal.require_counts(), radius, clock=clock)
-    rows: list[tuple[float, ...]] = []
-    if offline and feed is not None:
-        last = {"t": 0.0}
-
-        class FrameClock:
-            def now(self) -> float:
-                return last["t"]
-
-            def sleep_until(self, t: float) -> None:
-                last["t"] = max(last["t"], t)
-
-        odo = FusedOdometer(camera=feed, hub_filter=HubFilter(radius), clock=FrameClock(), lag=0.0, stale_s=1e9)
-        next_t = 0.0
-        while (tr := feed.step()) is not None:
-            last["t"] = tr.t
-            if tr.t >= next_t:
-                try:
-                    rows.append(_row(odo.estimate()))
-                    next_t = tr.t + 1.0 / rate
-                except StaleOdometry:
-                    pass
-    else:
-        odo = FusedOdometer(encoder=encoder, camera=feed, hub_filter=HubFilter(radius), clock=clock)
-        if feed is not None:
-            feed.start()
-        start = clock.now()
-        try:
-            while duration is None or clock.now() - start < duration:
-                time.sleep(1.0 / rate)
-                try:
-                    row = _row(odo.estimate())
-                except StaleOdometry as exc:
-                    print(f"waiting: {exc}")
-                    continue
-                rows.append(row)
-                print(f"t {row[0] - start:8.2f} s   distance {row[1]:8.3f} m   speed {row[2]:6.3f} m/s   +/- {row[3]:.4f} m")
-                if feed is not None and feed.ended:
-                    break
-        except KeyboardInterrupt:
-            pass
-        finally:
-            if feed is not None:
-                feed.stop()
-            if encoder is not None:
-                encoder.close()
+    rows = _recorded(feed, radius, rate) if offline and feed is not None else _live(encoder, feed, radius, clock, duration, rate)
     if not rows:
         raise UserError("no hub measurement at all: is the marker in view and the calibration for this camera?")
     t_first = rows[0][0]
@@ -102,6 +58,63 @@ def track(
         _plot(rows, plot)
         print(f"plot -> {plot}")
     return 0
+
+
+def _recorded(feed: CameraFeed, radius: float, rate: float) -> list[tuple[float, ...]]:
+    """A recording alone, as fast as it decodes: the estimates on the frames' own time, one every ``1 / rate`` s."""
+    last = {"t": 0.0}
+
+    class FrameClock:
+        def now(self) -> float:
+            return last["t"]
+
+        def sleep_until(self, t: float) -> None:
+            last["t"] = max(last["t"], t)
+
+    odo = FusedOdometer(camera=feed, hub_filter=HubFilter(radius), clock=FrameClock(), lag=0.0, stale_s=1e9)
+    rows: list[tuple[float, ...]] = []
+    next_t = 0.0
+    while (tr := feed.step()) is not None:
+        last["t"] = tr.t
+        if tr.t >= next_t:
+            try:
+                rows.append(_row(odo.estimate()))
+                next_t = tr.t + 1.0 / rate
+            except StaleOdometry:
+                pass
+    return rows
+
+
+def _live(
+    encoder: HubEncoder | None, feed: CameraFeed | None, radius: float, clock: WallClock, duration: float | None, rate: float,
+) -> list[tuple[float, ...]]:
+    """The sensors in wall time: an estimate printed every ``1 / rate`` s until ``duration``, the video's end or Ctrl-C;
+    the sensors closed on the way out."""
+    odo = FusedOdometer(encoder=encoder, camera=feed, hub_filter=HubFilter(radius), clock=clock)
+    rows: list[tuple[float, ...]] = []
+    if feed is not None:
+        feed.start()
+    start = clock.now()
+    try:
+        while duration is None or clock.now() - start < duration:
+            time.sleep(1.0 / rate)
+            try:
+                row = _row(odo.estimate())
+            except StaleOdometry as exc:
+                print(f"waiting: {exc}")
+                continue
+            rows.append(row)
+            print(f"t {row[0] - start:8.2f} s   distance {row[1]:8.3f} m   speed {row[2]:6.3f} m/s   +/- {row[3]:.4f} m")
+            if feed is not None and feed.ended:
+                break
+    except KeyboardInterrupt:
+        pass
+    finally:
+        if feed is not None:
+            feed.stop()
+        if encoder is not None:
+            encoder.close()
+    return rows
 
 
 def _row(e: HubEstimate) -> tuple[float, float, float, float, float]:

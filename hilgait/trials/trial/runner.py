@@ -240,18 +240,7 @@ class TrialRunner:
         dt = 1.0 / cfg.tick_hz
 
         # 1. Smooth move from wherever the joints are into the gait's start pose.
-        log.phase = "move"
-        here = np.full(traj.q.shape[1], np.nan)
-        for _ in range(4 * len(here)):  # a driver on a slow bus reads the joints round robin: until every one is known
-            q = (await clock.io(robot.read)).position
-            here = np.where(np.isfinite(q), q, here)
-            if np.isfinite(here).all():
-                break
-        moves = smooth_move(here, traj.q[0], max(1, round(self.move_s * cfg.tick_hz)))
-        t0 = clock.now()
-        for k, q in enumerate(moves[1:]):
-            await clock.io(robot.write, q)
-            await clock.advance_until(t0 + (k + 1) * dt)
+        await self._move_to(clock, traj.q[0])
 
         # 2. Warm-up and scored periods, measuring every tick.
         positions = np.empty((total + 1, traj.q.shape[1]))
@@ -300,19 +289,40 @@ class TrialRunner:
         # A late tick delays every later one (the gait runs slower, it never skips): fitness is per
         # gait period and unaffected, but a badly dilated trial is a different, slower gait.
         # Reading fewer positions (a slow bus, round robin) is fine: they are interpolated at the ticks' times.
-        planned = cfg.periods * cfg.timing.period
         took = clock.now() - t_first
         log.position_reads = [int(c) for c in np.isfinite(positions).sum(axis=0)]
         log.read_span_s = float(clock.now() - t0)
+        self._check_timing(took)
+        return result_from_ticks(cfg, at_ticks(positions, read_t, t0 + times), arc, pitch, scored.clamped)
+
+    async def _move_to(self, clock: AsyncClock, start: np.ndarray) -> None:
+        """The smooth move (``move_s`` long, one write a tick) from wherever the joints are to the gait's ``start`` pose."""
+        robot, dt = self.robot, 1.0 / self.config.tick_hz
+        self.log.phase = "move"
+        here = np.full(start.shape[0], np.nan)
+        for _ in range(4 * len(here)):  # a driver on a slow bus reads the joints round robin: until every one is known
+            q = (await clock.io(robot.read)).position
+            here = np.where(np.isfinite(q), q, here)
+            if np.isfinite(here).all():
+                break
+        moves = smooth_move(here, start, max(1, round(self.move_s * self.config.tick_hz)))
+        t0 = clock.now()
+        for k, q in enumerate(moves[1:]):
+            await clock.io(robot.write, q)
+            await clock.advance_until(t0 + (k + 1) * dt)
+
+    def _check_timing(self, took: float) -> None:
+        """Refuse a trial whose scored periods took ``took`` s, more than ``MAX_OVERRUN`` over the plan: a badly dilated
+        trial is a different, slower gait (``Invalid.OVERRUN``)."""
+        planned = self.config.periods * self.config.timing.period
         if took > (1.0 + MAX_OVERRUN) * planned:
-            late = np.abs(np.asarray(log.lateness)) * 1e3
+            late = np.abs(np.asarray(self.log.lateness)) * 1e3
             raise TrialStopped(
                 Invalid.OVERRUN,
                 f"the gait's timing slipped: {planned:.1f} s of scored walking took {took:.1f} s "
                 f"(tick lateness p50 {np.percentile(late, 50):.0f} ms, p99 {np.percentile(late, 99):.0f} ms): the host or the bus is too slow; "
                 "close other programs, and run `hilgait doctor` to measure the bus"
             )
-        return result_from_ticks(cfg, at_ticks(positions, read_t, t0 + times), arc, pitch, scored.clamped)
 
     def _record_loads(self, rec: TickRecorder, k: int, seen: np.ndarray) -> np.ndarray:
         """The loads the driver's telemetry round robin read since the last tick (no bus traffic), into tick ``k``."""
