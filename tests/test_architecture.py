@@ -3,6 +3,10 @@
 from __future__ import annotations
 
 import ast
+import io
+import re
+import tokenize
+from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
@@ -121,3 +125,79 @@ def test_session_flags_are_declared_once(module: str) -> None:
     assert "add_session_flags(" in source
     for flag in ("--morphology", "--optimizer", "--pop", "--gens", "--periods", "--warmup", "--seed", "--rewalk", "--budget", "--prior"):
         assert f'"{flag}"' not in source, f"{module} declares {flag} itself: add_session_flags has it"
+
+
+# Every ``hilgait.`` dotted name and every ``hilgait/...`` path written in prose (docstrings, comments, docs/*.md,
+# README.md) names something that is there: a module, a module's attribute (a class's member), a file or a folder.
+DOTTED = re.compile(r"(?<![\w./-])hilgait(?:\.[A-Za-z_]\w*)+")
+PATH = re.compile(r"(?<![\w./-])hilgait/[\w./-]*")
+
+
+def _prose(path: Path) -> Iterator[tuple[int, str]]:
+    """(line, text) of every comment and docstring of a Python file; the whole text of a Markdown file, line by line."""
+    text = path.read_text(encoding="utf-8")
+    if path.suffix == ".md":
+        yield from enumerate(text.splitlines(), start=1)
+        return
+    for tok in tokenize.generate_tokens(io.StringIO(text).readline):
+        if tok.type == tokenize.COMMENT:
+            yield tok.start[0], tok.string
+    for node in ast.walk(ast.parse(text)):
+        if isinstance(node, (ast.Module, ast.ClassDef, ast.FunctionDef, ast.AsyncFunctionDef)):
+            doc = ast.get_docstring(node, clean=False)
+            if doc is not None:
+                yield node.body[0].lineno, doc
+
+
+def _defined(body: list[ast.stmt]) -> set[str]:
+    """The names a module or class body defines: functions, classes, assignments and imports."""
+    names: set[str] = set()
+    for node in body:
+        if isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef, ast.ClassDef)):
+            names.add(node.name)
+        elif isinstance(node, ast.Assign):
+            names.update(t.id for t in node.targets if isinstance(t, ast.Name))
+            names.update(e.id for t in node.targets if isinstance(t, ast.Tuple) for e in t.elts if isinstance(e, ast.Name))
+        elif isinstance(node, ast.AnnAssign) and isinstance(node.target, ast.Name):
+            names.add(node.target.id)
+        elif isinstance(node, (ast.Import, ast.ImportFrom)):
+            names.update((a.asname or a.name).split(".")[0] for a in node.names)
+    return names
+
+
+def _resolves(dotted: str) -> bool:
+    parts = dotted.split(".")
+    for cut in range(len(parts), 0, -1):
+        module = MODULES.get(".".join(parts[:cut]))
+        if module is None:
+            continue
+        body = ast.parse(module.read_text(encoding="utf-8")).body
+        for name in parts[cut:]:
+            if name not in _defined(body):
+                return False
+            node = next((n for n in body if isinstance(n, ast.ClassDef) and n.name == name), None)
+            if node is None:
+                return True  # a function's or a value's attribute: not followed further
+            body = node.body
+        return True
+    return False
+
+
+def _named(text: str) -> Iterator[tuple[str, bool]]:
+    """(what prose names, whether it is there) for each dotted name and path in ``text``."""
+    for m in DOTTED.finditer(text):
+        yield m.group(), _resolves(m.group())
+    for m in PATH.finditer(text):
+        path = m.group().split(":")[0].rstrip(".,;)")
+        if "..." in path or "*" in path or "<" in path:
+            continue
+        yield path, (ROOT.parent / path).exists()
+
+
+PROSE = sorted([*ROOT.rglob("*.py"), *(ROOT.parent / "docs").glob("*.md"), ROOT.parent / "README.md"])
+
+
+@pytest.mark.parametrize("path", PROSE, ids=lambda p: str(p.relative_to(ROOT.parent)))
+def test_names_in_docstrings_comments_and_docs_are_there(path: Path) -> None:
+    stale = sorted({f"line {line}: {name}" for line, text in _prose(path) for name, ok in _named(text) if not ok})
+    assert not stale, f"{path.relative_to(ROOT.parent)} names what is not there (a module, attribute, file or folder): {stale}"

@@ -27,7 +27,7 @@ stays small, its queries as fast (benchmarks/journal_queries.py).
 
 Schema versions (SQLite's ``user_version``): 1 = the first (no ``invalid``
 column; the settings lacked the rig-only session settings, kept in the
-stored config); 2 = no ``batches``; 3 = now. Older journals are upgraded in
+stored config); 2 = no ``batches``; 3 = this one. Older journals are upgraded in
 place when opened, in one transaction (their generations have no batch: see
 the resume rule); a journal newer than this hilgait is refused.
 
