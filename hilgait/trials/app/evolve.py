@@ -22,24 +22,27 @@ from hilgait.trials.trial.outcome import Outcome
 
 def evolve(
     folder: Path, settings: SessionSettings | None, workers: int | None = None, ray: str | None = None, show: bool = True,
-    journal: Journal | None = None,
 ) -> tuple[Journal, Optimizer, dict[str, Path]]:
-    """Run a new twin session in ``folder`` on ``settings``, or resume ``journal`` (on its own settings; ``settings`` None
-    and no journal: the one in ``folder``); export at the end.
+    """Run (``settings`` given) or resume (``settings`` None) the twin session in ``folder``, from settings as given
+    (``demo``, ``study``): a new folder is checked before anything starts and the warm start read; then ``twin_session``."""
+    if settings is None:
+        journal = Journal.open(folder)
+        return twin_session(folder, journal.settings, workers, ray, show, journal)
+    check_new_folder(folder)  # before anything is started or written
+    return twin_session(folder, with_seeds(settings), workers, ray, show)
 
-    The twin walks the session's own physics (``settings.twin_physics``, stored in the journal), and
+
+def twin_session(
+    folder: Path, s: SessionSettings, workers: int | None = None, ray: str | None = None, show: bool = True, journal: Journal | None = None,
+) -> tuple[Journal, Optimizer, dict[str, Path]]:
+    """Run a new twin session in ``folder`` on ``s`` (its folder checked, its warm start read: a ``SessionSpec``'s), or
+    resume ``journal`` (``s``: its settings); export at the end.
+
+    The twin walks the session's own physics (``s.twin_physics``, stored in the journal), and
     its trials are numbered by journal attempt, so a resumed session walks exactly what the
     uninterrupted one would have, with or without the twin file. The journal comes back open: the
-    caller closes it (and a resumed one is closed here if the session cannot start).
+    caller closes it (a resumed one is closed here if the session cannot start).
     """
-    if journal is None and settings is None:
-        journal = Journal.open(folder)
-    if journal is None:
-        assert settings is not None
-        check_new_folder(folder)  # before anything is started or written
-        s = with_seeds(settings)
-    else:
-        s = journal.settings
     try:
         physics = session_physics(s, str(folder))
         first_trial = _walked(journal) + 1 if journal is not None else 1

@@ -28,7 +28,7 @@ from hilgait.errors import UserError
 from hilgait.sim_twin.faults import Faults, parse_faults
 from hilgait.sim_twin.reality import describe_reality
 from hilgait.trials.app import onrobot
-from hilgait.trials.app.evolve import evolve
+from hilgait.trials.app.evolve import twin_session
 from hilgait.trials.app.physics_files import read_reality, reality_meta, stored_reality, with_config_twin
 from hilgait.trials.app.rigs import DRY_RUN_FAULTS
 from hilgait.trials.app.summary import summary_lines
@@ -138,7 +138,7 @@ Runner = Callable[[SessionSpec, bool], list[str]]  # runs the session the spec d
 
 def _on_twin(spec: SessionSpec, live: bool) -> list[str]:
     """A session on the twin's evaluators: serial, pool or Ray, with a progress bar."""
-    journal, opt, files = evolve(spec.folder, spec.settings, spec.workers, spec.ray, journal=spec.journal)
+    journal, opt, files = twin_session(spec.folder, spec.settings, spec.workers, spec.ray, journal=spec.journal)
     with journal:
         return summary_lines(journal, opt, [f"plot: {files['fitness.png']}", f"best genome: {files['best.json']}"])
 
