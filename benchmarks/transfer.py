@@ -27,6 +27,20 @@ walk 2 of the unseen gaits) and the fitted constants.
 
     nice .venv/bin/python benchmarks/transfer.py --rigs outside --morphologies active
     nice .venv/bin/python benchmarks/transfer.py --rigs outside,outside-worn --morphologies active,static
+
+``--ensemble`` (issue 19 items 3-5): the same record and unseen gaits, the fit
+with its ensemble (``--members`` K, a bootstrap over the gaits), and a
+domain-randomized ensemble of the default twin (``[randomize] members = K``);
+each predicts the unseen gaits (an ensemble by its members' mean speed, and
+how often the rig's mean falls inside the members' range), then **transfer**:
+the paper's GA (pop 16 x 10, ``--transfer-seeds``) on each twin (an ensemble:
+every genome on every member, fitness = the file's statistic, mean - 1 std),
+each run's best trial walked 3 times on the rig, as a fraction of the rig's best
+known gait (the best rig mean of every claim re-walked here, of the unseen
+gaits and of the logged design's re-walked gaits). Results:
+``benchmarks/results/transfer-ensemble.json``.
+
+    nice .venv/bin/python benchmarks/transfer.py --ensemble --morphologies active --evaluations 60
 """
 
 from __future__ import annotations
@@ -42,11 +56,13 @@ from scipy.stats import spearmanr
 
 from hilgait.gait.genome import genome_length
 from hilgait.morphology import morphology
+from hilgait.optimizer import make_optimizer
 from hilgait.optimizer.bo import latin_hypercube
 from hilgait.sim_twin.evaluate import RealityEvaluator, TwinEvaluator
 from hilgait.sim_twin.fit import FitSpec, LoggedReality, fit, physics_value
 from hilgait.sim_twin.outside.spec import OutsidePhysics, load_outside
-from hilgait.sim_twin.physics import TwinPhysics
+from hilgait.sim_twin.physics import TwinPhysics, parse_physics
+from hilgait.trials.evaluation.twin import make_evaluator
 from hilgait.trials.trial.log import TrialRecord
 from hilgait.trials.trial.plan import TrialConfig
 
@@ -123,6 +139,109 @@ def case(rig_name: str, morph: str, args: argparse.Namespace) -> dict:
     }
 
 
+TRANSFER_FIRST_TRIAL = 200_001  # the claims' rig walks
+
+
+def member_speeds(physics: TwinPhysics, morph: str, genomes: np.ndarray) -> np.ndarray:
+    """(K, n): each member's speed for each genome."""
+    return np.array([speeds(TwinEvaluator(morph, TrialConfig(), physics=m), genomes) for m in physics.members()])
+
+
+def evolve_on(physics: TwinPhysics, morph: str, seed: int, workers: int, pop: int = 16, gens: int = 10) -> tuple[np.ndarray, float, float]:
+    """The paper's GA on ``physics`` (an ensemble: its statistic): the best trial's genome, its fitness and speed on the twin."""
+    dim = genome_length(morphology(morph))
+    opt = make_optimizer("ga", dim, seed, pop, gens)
+    ev = make_evaluator(morph, TrialConfig(), workers, None, physics)
+    best: tuple[np.ndarray, float, float] = (np.zeros(dim), -math.inf, math.nan)
+    try:
+        while not opt.stop():
+            x = opt.ask()
+            results = [o.result for o in ev.evaluate(list(x))]
+            f = np.array([r.fitness for r in results])  # type: ignore[union-attr]
+            opt.tell(x, f)
+            k = int(np.argmax(f))
+            if f[k] > best[1]:
+                best = (x[k].copy(), float(f[k]), float(results[k].speed))  # type: ignore[union-attr]
+    finally:
+        ev.close()
+    return best
+
+
+def ensemble_case(rig_name: str, morph: str, args: argparse.Namespace) -> dict:
+    rig = outside(rig_name)
+    t = time.monotonic()
+    logs = record(rig, morph, args.gaits, args.rewalk, args.seed)
+    record_s = time.monotonic() - t
+    spec = FitSpec(workers=args.workers, seed=args.seed, ensemble=args.members, **({} if args.evaluations is None else {"evaluations": args.evaluations}))
+    report = fit(logs, [f"{rig_name}/{morph}/{i}" for i in range(len(logs))], spec)
+    twins = {
+        "default": TwinPhysics(), "fitted": report.physics.centre(), "ensemble": report.physics,
+        "randomized": parse_physics({"randomize": {"members": args.members, "seed": 0}}, "domain randomization"),
+    }
+    genomes = np.random.default_rng(args.seed + 1000).uniform(size=(args.unseen, genome_length(morphology(morph))))
+    walker = RealityEvaluator(morph, TrialConfig(), rig, UNSEEN_FIRST_TRIAL)
+    try:
+        walks = np.array([[walker(g).speed for g in genomes] for _ in range(args.walks)])
+    finally:
+        walker.close()
+    measured = walks.mean(axis=0)
+    unseen: dict[str, dict] = {}
+    for name, phys in twins.items():
+        per = member_speeds(phys, morph, genomes)
+        unseen[name] = compare(per.mean(axis=0), measured)
+        if len(per) > 1:
+            unseen[name]["inside_range"] = float(np.mean((measured >= per.min(axis=0)) & (measured <= per.max(axis=0))))
+            unseen[name]["median_range_m_s"] = float(np.median(np.ptp(per, axis=0)))
+            unseen[name]["member_spearman"] = [float(spearmanr(p, measured).statistic) for p in per]
+    transfer: dict[str, list[dict]] = {}
+    rig_walker = RealityEvaluator(morph, TrialConfig(), rig, TRANSFER_FIRST_TRIAL)
+    t = time.monotonic()
+    try:
+        for name, phys in twins.items():
+            transfer[name] = []
+            for seed in range(1, args.transfer_seeds + 1):
+                g, f, v = evolve_on(phys, morph, seed, args.workers, args.ga_pop, args.ga_gens)
+                rewalks = [rig_walker(g).speed for _ in range(3)]
+                transfer[name].append({"seed": seed, "twin_fitness": f, "twin_speed": v, "rig_speeds": rewalks, "genome": g.tolist()})
+                print(f"  {name} seed {seed}: claims {v:.3f} m/s on its twin, walks {np.mean(rewalks):.3f} on the rig", flush=True)
+    finally:
+        rig_walker.close()
+    transfer_s = time.monotonic() - t
+    design = {}
+    for r in logs:
+        design.setdefault(tuple(np.round(r.genome, 9)), []).append(r.measured_speed)  # type: ignore[arg-type]
+    rewalked = [float(np.mean(v)) for v in design.values() if len(v) > 1]
+    known = max([float(np.mean(c["rig_speeds"])) for rows in transfer.values() for c in rows] + [float(measured.max())] + rewalked)
+    return {
+        "rig": rig_name, "morphology": morph, "trials": len(logs), "unseen": args.unseen, "walks": args.walks, "members": args.members,
+        "record_s": record_s, "fit_s": report.wall_time_s, "transfer_s": transfer_s, "evaluations": spec.evaluations,
+        "unseen_by_twin": unseen, "rig_walk1_vs_walk2": float(spearmanr(walks[0], walks[1]).statistic),
+        "fit_ensemble": report.ensemble, "transfer": transfer, "rig_best_known_m_s": known,
+        "ensemble_members": [m.to_dict() for m in report.physics.ensemble],
+    }
+
+
+def ensemble_rows(r: dict) -> list[str]:
+    name = f"{r['rig']} / {r['morphology']}"
+    u = r["unseen_by_twin"]
+    cells = " | ".join(fmt(u[k]["spearman"], "{:.2f}") for k in ("default", "fitted", "ensemble", "randomized"))
+    errs = " | ".join(fmt(u[k]["median_abs_speed_error_m_s"], "{:.3f}") for k in ("default", "fitted", "ensemble", "randomized"))
+    out = [
+        f"| {name}: Spearman on the {r['unseen']} unseen gaits | {cells} | {fmt(r['rig_walk1_vs_walk2'], '{:.2f}')} |",
+        f"| {name}: median abs. speed error (m/s) | {errs} | |",
+        f"| {name}: rig mean inside the members' range | | | {fmt(u['ensemble'].get('inside_range'), '{:.0%}')} "
+        f"| {fmt(u['randomized'].get('inside_range'), '{:.0%}')} | |",
+    ]
+    known = r["rig_best_known_m_s"]
+    for k in ("default", "fitted", "ensemble", "randomized"):
+        runs = r["transfer"][k]
+        claims = " ".join(f"{c['twin_speed']:.3f}" for c in runs)
+        walks = " ".join(f"{np.mean(c['rig_speeds']):.3f}" for c in runs)
+        frac = np.mean([np.mean(c["rig_speeds"]) for c in runs]) / known
+        out.append(f"| {name}, evolved on the {k} twin | {claims} | {walks} | {frac:.0%} |")
+    return out
+
+
 def fmt(v: float | None, f: str) -> str:
     return "-" if v is None or (isinstance(v, float) and not math.isfinite(v)) else f.format(v)
 
@@ -158,9 +277,29 @@ def main() -> None:
     ap.add_argument("--seed", type=int, default=1)
     ap.add_argument("--evaluations", type=int, default=None, help="default: twin fit's")
     ap.add_argument("--workers", type=int, default=2)
-    ap.add_argument("--out", type=Path, default=Path(__file__).parent / "results" / "transfer.json")
+    ap.add_argument("--out", type=Path, default=None, help="default results/transfer.json (--ensemble: transfer-ensemble.json)")
+    ap.add_argument("--ensemble", action="store_true", help="the ensemble rows: fitted ensemble, domain randomization, transfer")
+    ap.add_argument("--members", type=int, default=5)
+    ap.add_argument("--transfer-seeds", type=int, default=3)
+    ap.add_argument("--ga-pop", type=int, default=16)
+    ap.add_argument("--ga-gens", type=int, default=10)
     args = ap.parse_args()
+    args.out = args.out or Path(__file__).parent / "results" / ("transfer-ensemble.json" if args.ensemble else "transfer.json")
     started = time.monotonic()
+    if args.ensemble:
+        results = json.loads(args.out.read_text()) if args.out.exists() else []
+        for rig in args.rigs.split(","):
+            for morph in args.morphologies.split(","):
+                r = ensemble_case(rig, morph, args)
+                results = [x for x in results if (x["rig"], x["morphology"]) != (rig, morph)] + [r]
+                args.out.parent.mkdir(parents=True, exist_ok=True)
+                args.out.write_text(json.dumps(results, indent=1, default=float) + "\n")
+                print("| case | default | fitted | ensemble | randomized | rig itself |\n|---|---|---|---|---|---|")
+                print("\n".join(ensemble_rows(r)), flush=True)
+                print(f"  (record {r['record_s'] / 60:.1f} min, fit {r['fit_s'] / 60:.1f} min, transfer {r['transfer_s'] / 60:.1f} min; "
+                      f"rig's best known {r['rig_best_known_m_s']:.3f} m/s; fit's ensemble report {r['fit_ensemble']})", flush=True)
+        print(f"total {(time.monotonic() - started) / 60:.1f} min; {args.out}")
+        return
     results = json.loads(args.out.read_text()) if args.out.exists() else []
     print(HEADER)
     for rig in args.rigs.split(","):

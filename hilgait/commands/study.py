@@ -12,7 +12,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from hilgait.commands import add_backend_flags, add_twin_flag, check_workers
+from hilgait.commands import add_backend_flags, check_workers
 
 STUDY_MORPHOLOGIES = ("active", "static", "nofoot")  # Table 3's column order
 
@@ -28,7 +28,11 @@ def register(sub: argparse._SubParsersAction) -> None:
     )
     p.add_argument("--out", type=Path, default=None, help="study folder (default logs/<time>-study); run again to resume")
     add_backend_flags(p)
-    add_twin_flag(p, "the twin every run evolves on (a study folder run on another twin is refused)")
+    p.add_argument(
+        "--twin", nargs="+", default=None, metavar="[MORPH=]FILE",
+        help="the twin (or ensemble) the runs evolve on: one FILE for all, or MORPH=FILE for each morphology (a fit sees one); "
+        "default the default twin; a study folder run on another twin is refused",
+    )
     p.set_defaults(func=run)
 
 

@@ -25,6 +25,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     f.add_argument("--seed", type=int, default=None, help="CMA-ES and split seed (default 1)")
     f.add_argument("--from", dest="base", type=Path, default=None, metavar="TWIN", help="start from this twin file (default: the default twin)")
     f.add_argument("--workers", type=int, default=None, help="worker processes (default: all cores; 1 = serial)")
+    f.add_argument("--ensemble", type=int, default=None, metavar="K",
+                   help="write K plausible twins ([[ensemble]], a bootstrap over the gaits; default 5; 0 = one twin)")
     f.add_argument("--quiet", action="store_true", help="no progress bar")
     f.add_argument("--force", action="store_true", help="write the fitted twin even when it predicts the held-out gaits worse than the twin it started from")
     f.set_defaults(func=run_fit)
@@ -57,7 +59,7 @@ def run_fit(args: argparse.Namespace) -> int:
     from hilgait.trials.app.identify import fit_twin
 
     check_workers(args.workers)
-    given = {k: getattr(args, k) for k in ("evaluations", "periods", "holdout", "seed", "workers") if getattr(args, k) is not None}
+    given = {k: getattr(args, k) for k in ("evaluations", "periods", "holdout", "seed", "workers", "ensemble") if getattr(args, k) is not None}
     params = None
     if args.params is not None:
         params = tuple(p.strip() for p in args.params.split(",") if p.strip())

@@ -111,7 +111,6 @@ the same ``Prior`` again.
 from __future__ import annotations
 
 import math
-import warnings
 from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
@@ -119,121 +118,26 @@ from typing import Any
 import numpy as np
 
 from hilgait.optimizer.base import budget_stop, check_adopt, check_inject, check_state, check_tell, rng_from_state, rng_state, to_list
+from hilgait.optimizer.gp import (
+    JITTER,
+    WEIGHT_PRIOR,
+    SpreadKernel,
+    _spread,
+    expected_improvement,
+    fit_theta,
+    make_kernel,
+    posterior,
+    predict_latent,
+    prior_weight,
+)
 from hilgait.optimizer.prior import Prior, sq_dist
 
-AMPLITUDE_BOUNDS = (0.05, 20.0)  # c, in units of the standardized target's variance
-LENGTH_BOUNDS = (0.02, 10.0)  # l_i, in units of the genome cube's side (10: the gene hardly matters)
-NOISE_BOUNDS = (1e-6, 1.0)  # s^2, in units of the standardized target's variance
-LENGTH_PRIOR = (0.5, 1.0)  # log-normal hyperprior on each l_i: median (cube sides), sigma of log l
-NOISE_PRIOR = (0.05, 2.0)  # log-normal hyperprior on s^2: median (standardized variance), sigma of log s^2
-THETA0 = (1.0, LENGTH_PRIOR[0], NOISE_PRIOR[0])  # initial amplitude, length scales, noise before the first fit
+__all__ = ["JITTER", "WEIGHT_PRIOR", "BayesOpt", "latin_hypercube", "make_kernel", "prior_weight"]
+
 MIN_FIT = 3  # feasible observations before the hyperparameters are fitted (theta0 until then)
 FIT_MAX = 150  # the hyperparameters are fitted on the most recent FIT_MAX feasible observations (the posterior uses all)
 LOCAL_SIGMAS = (0.01, 0.03, 0.1)
 DESIGN_SPREAD = 0.1  # prior design: min distance between picks, per sqrt(gene)
-WEIGHT_PRIOR = (1.0, 1.0)  # Gaussian hyperprior on the prior's weight a: mean, std (b, the offset, has a flat one)
-WEIGHT_SWEEPS = 4  # fixed-point sweeps of (a, b) against the residual's scale s = std(y - a prior)
-JITTER = 1e-10  # GaussianProcessRegressor's alpha: added to K's diagonal, here too
-
-
-def make_kernel(dim: int, theta: Sequence[float] | None = None):
-    """c * Matern(nu=2.5, ARD) + White, at ``theta`` (log scale) or at ``THETA0``."""
-    from sklearn.gaussian_process.kernels import ConstantKernel, Matern, WhiteKernel
-
-    c, length, noise = THETA0
-    kernel = ConstantKernel(c, AMPLITUDE_BOUNDS) * Matern(np.full(dim, length), LENGTH_BOUNDS, nu=2.5) + WhiteKernel(noise, NOISE_BOUNDS)
-    return kernel if theta is None else kernel.clone_with_theta(np.asarray(theta, dtype=float))
-
-
-def fit_theta(X: np.ndarray, r: np.ndarray, theta0: Sequence[float] | None, restarts: int, seed: int) -> list[float]:
-    """MAP hyperparameters (log scale) from ``theta0`` plus ``restarts`` random starts seeded by ``seed``.
-
-    scikit-learn's own marginal likelihood and gradient; its ``optimizer`` hook adds the log-normal
-    hyperpriors (``LENGTH_PRIOR``, ``NOISE_PRIOR``): -log p(theta) = sum (theta_i - log m_i)^2 / (2 s_i^2).
-    """
-    from scipy.optimize import minimize
-    from sklearn.gaussian_process import GaussianProcessRegressor
-
-    dim = X.shape[1]
-    centre, width = np.zeros(dim + 2), np.full(dim + 2, np.inf)  # theta = [log c, log l_1..l_n, log s^2]; c has no prior
-    centre[1:-1], width[1:-1] = math.log(LENGTH_PRIOR[0]), LENGTH_PRIOR[1]
-    centre[-1], width[-1] = math.log(NOISE_PRIOR[0]), NOISE_PRIOR[1]
-
-    def map_lbfgs(obj_func, theta: np.ndarray, bounds: np.ndarray) -> tuple[np.ndarray, float]:
-        def neg_log_posterior(t: np.ndarray) -> tuple[float, np.ndarray]:
-            nll, grad = obj_func(t, eval_gradient=True)
-            z = (t - centre) / width
-            return float(nll + 0.5 * (z * z).sum()), grad + z / width
-
-        res = minimize(neg_log_posterior, theta, jac=True, bounds=bounds, method="L-BFGS-B")
-        return res.x, float(res.fun)
-
-    gp = GaussianProcessRegressor(make_kernel(dim, theta0), optimizer=map_lbfgs, n_restarts_optimizer=restarts, random_state=seed)
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")  # ConvergenceWarning at a bound is expected with few trials
-        gp.fit(X, r)
-    return [float(t) for t in gp.kernel_.theta]
-
-
-def posterior(X: np.ndarray, r: np.ndarray, theta: Sequence[float] | None):
-    """The GP posterior given (X, r) with the kernel fixed at ``theta`` (no optimizer: one Cholesky)."""
-    from sklearn.gaussian_process import GaussianProcessRegressor
-
-    gp = GaussianProcessRegressor(make_kernel(X.shape[1], theta), optimizer=None)
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        gp.fit(X, r)
-    return gp
-
-
-def prior_weight(K: np.ndarray, p: np.ndarray, y: np.ndarray) -> tuple[float, float, float]:
-    """(a, b, s): the prior's weight a >= 0 and offset b in y = a p + b + s r, and s = std(y - a p) (1 if 0).
-
-    ``K`` is the residual's covariance in units of s^2 (the standardized kernel plus noise). Given s, (a, b)
-    is the MAP under a ~ N(``WEIGHT_PRIOR``), b flat: GLS, [a b] = (H^T (s^2 K)^-1 H + B^-1)^-1 (H^T (s^2 K)^-1 y
-    + B^-1 [1 0]); a < 0 is clipped to 0 (b is then the GLS mean). s depends on a: ``WEIGHT_SWEEPS`` fixed-point sweeps from a = 1.
-    """
-    from scipy.linalg import cho_factor, cho_solve
-
-    H = np.column_stack([p, np.ones_like(p)])
-    KiH = cho_solve(cho_factor(K + JITTER * np.eye(len(K)), lower=True), H)
-    A, c = H.T @ KiH, KiH.T @ y
-    centre, width = WEIGHT_PRIOR
-    a, b = centre, 0.0
-    for _ in range(WEIGHT_SWEEPS):
-        s2 = _spread(y - a * p) ** 2
-        a, b = np.linalg.solve(A / s2 + np.diag([1.0 / width**2, 0.0]), c / s2 + np.array([centre / width**2, 0.0]))
-        if a < 0.0:
-            a, b = 0.0, c[1] / A[1, 1]
-    return float(a), float(b), _spread(y - a * p)
-
-
-def _spread(res: np.ndarray) -> float:
-    """The std of residuals, or 1 when it is 0 (one observation, or all equal): the standardization's scale."""
-    scale = float(res.std()) if len(res) > 1 else 0.0
-    return scale if scale > 0 else 1.0
-
-
-def predict_latent(gp, Z: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Posterior mean and latent std at Z: var_f = var_y - s^2 (the White term is only on the diagonal)."""
-    noise = float(np.exp(gp.kernel_.theta[-1]))
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        mu, sd = gp.predict(Z, return_std=True)
-    return mu, np.sqrt(np.maximum(sd * sd - noise, 0.0))
-
-
-_ERFC = np.vectorize(math.erfc, otypes=[float])
-
-
-def expected_improvement(mu: np.ndarray, sigma: np.ndarray, best: float) -> np.ndarray:
-    """EI(x) = d Phi(d / sigma) + sigma phi(d / sigma), d = mu - best; d^+ where sigma = 0 (maximization)."""
-    d = np.asarray(mu, dtype=float) - best
-    s = np.asarray(sigma, dtype=float)
-    z = np.divide(d, s, out=np.zeros_like(d), where=s > 0)
-    cdf = 0.5 * _ERFC(-z / math.sqrt(2.0))
-    pdf = np.exp(-0.5 * z * z) / math.sqrt(2.0 * math.pi)
-    return np.where(s > 0, d * cdf + s * pdf, np.maximum(d, 0.0))
 
 
 def latin_hypercube(n: int, dim: int, rng: np.random.Generator) -> np.ndarray:
@@ -287,6 +191,7 @@ class _Model:
     offset: float
     scale: float
     mean_at_obs: np.ndarray  # posterior mean (fitness units) at the observed genomes
+    extra: Any = None  # an ensemble prior's SpreadKernel, in the posterior's kernel (None: one twin, or no prior)
 
 
 class BayesOpt:
@@ -414,8 +319,8 @@ class BayesOpt:
         self.ask_seed = int(self.rng.integers(2**63))
         fit_seed = int(self.rng.integers(2**31))  # drawn every tell, so the stream does not depend on the data
         if len(self.y) >= MIN_FIT and self.trials + self.pop > self.initial:  # no fit while the next batch is all design
-            X, r, fit = self._targets(self.theta)  # the residual of the weight at the previous hyperparameters
-            self.theta = fit_theta(X[fit][-FIT_MAX:], r[fit][-FIT_MAX:], self.theta, self.restarts, fit_seed)
+            X, r, fit, extra = self._targets(self.theta)  # the residual of the weight at the previous hyperparameters
+            self.theta = fit_theta(X[fit][-FIT_MAX:], r[fit][-FIT_MAX:], self.theta, self.restarts, fit_seed, extra)
         self._refresh()
 
     def stop(self) -> list[str]:
@@ -477,11 +382,19 @@ class BayesOpt:
             return 1.0, float(res.mean()), _spread(res)
         return prior_weight(make_kernel(self.dim, theta)(X), p, y)
 
-    def _targets(self, theta: Sequence[float] | None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """(X, r, fit): the GP's data and standardized residuals r = (y - a prior(X) - b) / s at ``theta``'s weight."""
+    def _targets(self, theta: Sequence[float] | None) -> tuple[np.ndarray, np.ndarray, np.ndarray, Any]:
+        """(X, r, fit, extra): the GP's data, standardized residuals r = (y - a prior(X) - b) / s at ``theta``'s weight,
+        and the ensemble prior's spread kernel at that weight (None without one)."""
         X, y, fit = self._data()
         a, b, s = self._weights(X, y, theta)
-        return X, (y - a * self._prior_at(X) - b) / s, fit
+        return X, (y - a * self._prior_at(X) - b) / s, fit, self._spread_kernel(a, s)
+
+    def _spread_kernel(self, a: float, s: float) -> Any:
+        """An ensemble prior's uncertainty in the residual's units: its members' std scaled by the weight, (a / s)^2.
+        The weight is learned against the stationary kernel first, then the spread joins it (one pass, a pure function)."""
+        if self.prior is None or self.prior.std is None:
+            return None
+        return SpreadKernel(self.prior.genomes, self.prior.std, (a / s) ** 2)
 
     def _refresh(self) -> None:
         """The posterior from (X, y, theta): after a tell and in ``from_state``, one code path."""
@@ -491,9 +404,10 @@ class BayesOpt:
             return
         X, y, _ = self._data()
         a, b, s = self._weights(X, y, self.theta)
-        gp = posterior(X, (y - a * self._prior_at(X) - b) / s, self.theta)
+        extra = self._spread_kernel(a, s)
+        gp = posterior(X, (y - a * self._prior_at(X) - b) / s, self.theta, extra)
         mu = a * self._prior_at(self.X) + b + s * gp.predict(self.X)
-        self._model = _Model(gp, a, b, s, mu)
+        self._model = _Model(gp, a, b, s, mu, extra)
 
     def _mean_std(self, gp, Z: np.ndarray, prior_z: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         m = self._model
@@ -551,7 +465,7 @@ class BayesOpt:
         gp = model.gp
         if len(fixed):  # the batch's injected/design genomes as Kriging-believer fantasies
             X, r = np.vstack([X, fixed]), np.concatenate([r, gp.predict(fixed)])
-            gp = posterior(X, r, self.theta)
+            gp = posterior(X, r, self.theta, model.extra)
         picks: list[int] = []
         for j in range(n):
             mu, sd = self._mean_std(gp, C, prior_c)
@@ -564,7 +478,7 @@ class BayesOpt:
             picks.append(i)
             if j < n - 1:
                 X, r = np.vstack([X, C[i : i + 1]]), np.concatenate([r, gp.predict(C[i : i + 1])])
-                gp = posterior(X, r, self.theta)
+                gp = posterior(X, r, self.theta, model.extra)
         return C[picks].copy()
 
     # ---------------------------------------------------------------- state

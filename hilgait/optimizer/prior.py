@@ -6,6 +6,11 @@ map computed before the session (here: the twin walks ``m`` genomes, e.g.
 ``y(x) - prior(x)``. The acquisition searches this set, so the session never
 waits on the twin. It is plain data (two arrays and a label) with a SHA-256
 digest, so it is stored with the optimizer's JSON state and resume is exact.
+
+An ensemble twin's prior also has ``std``, the members' spread at each
+candidate: its mean is the members' mean, and bo adds the spread to the GP's
+kernel (``gp.SpreadKernel``). A prior without it is digested, stored and used
+as before.
 """
 
 from __future__ import annotations
@@ -24,6 +29,7 @@ class Prior:
     genomes: np.ndarray
     mean: np.ndarray
     source: str = ""  # what made it, e.g. "twin active default.toml": for reports, not for the math
+    std: np.ndarray | None = None  # (m,) an ensemble's spread (members' std) at each candidate; None: one twin
     digest: str = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
@@ -35,11 +41,15 @@ class Prior:
             raise ValueError("prior genomes must be finite and in [0, 1]")
         if not np.isfinite(f).all():
             raise ValueError("prior means must be finite: drop the candidates the twin could not walk, or give them its worst fitness")
-        g.setflags(write=False)
-        f.setflags(write=False)
+        sd = None if self.std is None else np.ascontiguousarray(self.std, dtype=float).reshape(-1)
+        if sd is not None and (sd.shape != f.shape or not np.isfinite(sd).all() or sd.min(initial=0.0) < 0.0):
+            raise ValueError(f"a prior's std needs one finite value >= 0 per candidate, got {sd.shape}")
+        for a in (g, f) if sd is None else (g, f, sd):
+            a.setflags(write=False)
         object.__setattr__(self, "genomes", g)
         object.__setattr__(self, "mean", f)
-        object.__setattr__(self, "digest", prior_digest(g, f))
+        object.__setattr__(self, "std", sd)
+        object.__setattr__(self, "digest", prior_digest(g, f, sd))
 
     @property
     def dim(self) -> int:
@@ -58,22 +68,28 @@ class Prior:
         if arrays:
             out["genomes"] = self.genomes.tolist()
             out["mean"] = self.mean.tolist()
+            if self.std is not None:
+                out["std"] = self.std.tolist()
         return out
 
     @classmethod
     def from_json(cls, data: dict[str, Any]) -> Prior:
         genomes = np.array(data["genomes"], dtype=float).reshape(int(data["m"]), int(data["dim"]))
-        prior = cls(genomes, np.array(data["mean"], dtype=float), str(data.get("source", "")))
+        std = np.array(data["std"], dtype=float) if "std" in data else None
+        prior = cls(genomes, np.array(data["mean"], dtype=float), str(data.get("source", "")), std)
         if "digest" in data and data["digest"] != prior.digest:
             raise ValueError("prior arrays do not match their digest")
         return prior
 
 
-def prior_digest(genomes: np.ndarray, mean: np.ndarray) -> str:
-    """SHA-256 over the shape and the float64 bytes (little-endian, C order) of both arrays."""
+def prior_digest(genomes: np.ndarray, mean: np.ndarray, std: np.ndarray | None = None) -> str:
+    """SHA-256 over the shape and the float64 bytes (little-endian, C order) of the arrays (``std`` only when given)."""
     h = hashlib.sha256(f"{genomes.shape[0]}x{genomes.shape[1]}".encode())
     h.update(np.ascontiguousarray(genomes, dtype="<f8").tobytes())
     h.update(np.ascontiguousarray(mean, dtype="<f8").tobytes())
+    if std is not None:
+        h.update(b"std")
+        h.update(np.ascontiguousarray(std, dtype="<f8").tobytes())
     return h.hexdigest()
 
 

@@ -13,15 +13,24 @@ rig's robot without its pty, bus and wall clock, so a benchmark can walk
 hundreds of "rig" trials in minutes. Its trials are numbered in the order they
 are walked, so the same genome scores differently each time, and the whole
 sequence is the same for a seed.
+
+An ensemble physics (``[[ensemble]]``, docs/twin.md) is walked on every member:
+``walk`` gives the combined result (fitness: the file's statistic of the
+members' fitnesses; distance, speed, travel and per-period distances: the
+members' mean; clamped: the most) and the members' own fitnesses and speeds,
+which a session journals in the trial's ``extra``.
 """
 
+
 from __future__ import annotations
+
+from typing import Any
 
 import numpy as np
 
 from hilgait.gait.controller import joint_trajectory
 from hilgait.morphology import morphology
-from hilgait.sim_twin.physics import TwinPhysics
+from hilgait.sim_twin.physics import TwinPhysics, ensemble_fitness
 from hilgait.sim_twin.reality import Reality, SimulatedRobot, build_robot
 from hilgait.trials.trial.loop import run_trial
 from hilgait.trials.trial.plan import TrialConfig
@@ -41,6 +50,8 @@ class TwinEvaluator:
         self.physics = physics
         self._gui = gui
         self._twin: SimulatedRobot | None = None
+        ensemble = physics.ensemble if isinstance(physics, TwinPhysics) else ()
+        self._members = [TwinEvaluator(morphology_name, config, physics=m) for m in ensemble]
 
     @property
     def twin(self) -> SimulatedRobot:
@@ -50,16 +61,41 @@ class TwinEvaluator:
         return self._twin
 
     def __call__(self, genome: object, trial: int | None = None) -> TrialResult:
-        twin = self.twin
-        start = joint_trajectory(genome, self.morphology, np.zeros(1), self.config.timing).q[0]
-        twin.reset(start, trial)
-        with twin:
-            return run_trial(twin, twin.odometer, genome, self.config)
+        return self.walk(genome, trial)[0]
+
+    def walk(self, genome: object, trial: int | None = None) -> tuple[TrialResult, dict[str, Any]]:
+        """The trial's result and what to journal beside it: {} for one twin; an ensemble's members' fitnesses and speeds."""
+        if not self._members:
+            twin = self.twin
+            start = joint_trajectory(genome, self.morphology, np.zeros(1), self.config.timing).q[0]
+            twin.reset(start, trial)
+            with twin:
+                return run_trial(twin, twin.odometer, genome, self.config), {}
+        results = [m(genome, trial) for m in self._members]
+        assert isinstance(self.physics, TwinPhysics)
+        return combine(results, self.physics.ensemble_statistic), {
+            "ensemble_fitness": [r.fitness for r in results], "ensemble_speed": [r.speed for r in results],
+            "ensemble_statistic": self.physics.ensemble_statistic,
+        }
 
     def close(self) -> None:
+        for m in self._members:
+            m.close()
         if self._twin is not None:
             self._twin.close()
             self._twin = None
+
+
+def combine(results: list[TrialResult], statistic: str) -> TrialResult:
+    """The ensemble's result for one genome: the statistic of the fitnesses, the members' mean of the rest (clamped: the most)."""
+    return TrialResult(
+        fitness=ensemble_fitness(np.array([r.fitness for r in results]), statistic),
+        distance=float(np.mean([r.distance for r in results])),
+        speed=float(np.mean([r.speed for r in results])),
+        joint_travel=float(np.mean([r.joint_travel for r in results])),
+        clamped=max(r.clamped for r in results),
+        period_distance=tuple(float(d) for d in np.mean([r.period_distance for r in results], axis=0)),
+    )
 
 
 class RealityEvaluator(TwinEvaluator):

@@ -23,17 +23,27 @@ are refused with the key named)::
     [noise]   position_ticks                      (reading noise, servo ticks 1-sigma)
     [variation]  ground_friction, hub_friction, servo_warmth, seed  (per-trial spreads of a "reality" rig)
     [fit]     provenance of a fitted file (logs, loss, validation numbers): free-form, kept as written
+    ensemble_statistic = "mean-std"   # with [[ensemble]]: "mean", "mean-Kstd" (K a number), or "qPP" (a lower quantile, percent)
+    [[ensemble]]  K >= 2 member twins, each a twin file's tables (no [[ensemble]] of its own): a twin you are unsure of
+    [randomize]   members, seed, scale: an ensemble drawn around this file's twin (domain randomization, ``RANDOMIZE_SPREADS``)
+
+A file with ``[[ensemble]]`` is still one twin where one twin is walked (its own
+top-level constants: the best fit, ``centre()``); the optimizer, the predictions
+and the bo prior walk every member (``members()``) and combine them with the
+statistic.
 """
 
 from __future__ import annotations
 
 import json
 import math
+import re
 import tomllib
 from dataclasses import asdict, dataclass, field, fields, replace
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import tomli_w
 
 from hilgait.atomic import write_atomic
@@ -42,6 +52,8 @@ from hilgait.morphology import AX18_MAX_SPEED_RAD_S, AX18_STALL_TORQUE_NM
 
 VERSION = 1
 SERVO_LAWS = ("stiff", "ax18")
+DEFAULT_STATISTIC = "mean-std"  # risk-averse by one member spread: a gait only one member likes does not win (docs/twin.md)
+_STATISTIC = re.compile(r"mean(?:-(?P<k>\d+(?:\.\d*)?|\.\d+)?std)?|q(?P<q>\d{1,2})")
 
 
 class PhysicsError(UserError):
@@ -132,9 +144,21 @@ class TwinPhysics:
     noise: Noise = field(default_factory=Noise)
     variation: Variation = field(default_factory=Variation)
     fit: dict[str, Any] = field(default_factory=dict)  # provenance of a fitted file; never read by the physics
+    ensemble: tuple[TwinPhysics, ...] = ()  # K >= 2 member twins (a twin you are unsure of); () = this one twin
+    ensemble_statistic: str = DEFAULT_STATISTIC  # how a genome's K member fitnesses make its one fitness
+    randomize: dict[str, Any] = field(default_factory=dict)  # the [randomize] table the ensemble was drawn from (provenance)
 
     def __post_init__(self) -> None:
         check_physics(self)
+        check_ensemble(self)
+
+    def members(self) -> tuple[TwinPhysics, ...]:
+        """The twins a genome walks on: the ensemble's members, or this twin alone."""
+        return self.ensemble or (self,)
+
+    def centre(self) -> TwinPhysics:
+        """The one twin of the file (its top-level constants, without the ensemble): what ``play`` and ``bench twin`` walk."""
+        return replace(self, ensemble=(), ensemble_statistic=DEFAULT_STATISTIC, randomize={}) if self.ensemble else self
 
     def with_values(self, **dotted: Any) -> TwinPhysics:
         """These physics with ``{"ax18.latency_s": 0.004, "servo": "ax18", ...}`` replaced (what a fit varies)."""
@@ -148,7 +172,86 @@ class TwinPhysics:
         return out
 
     def to_dict(self) -> dict[str, Any]:
-        return {"version": VERSION, **asdict(self)}
+        """The file's document: the ensemble keys only when there is one (a single twin's file is as before)."""
+        out = {"version": VERSION, **asdict(replace(self, ensemble=()))}
+        del out["ensemble"], out["ensemble_statistic"], out["randomize"]
+        if self.ensemble:
+            out["ensemble_statistic"] = self.ensemble_statistic
+            if self.randomize:
+                out["randomize"] = dict(self.randomize)
+            out["ensemble"] = [_member_dict(m) for m in self.ensemble]
+        return out
+
+
+def _member_dict(m: TwinPhysics) -> dict[str, Any]:
+    d = asdict(m)
+    del d["ensemble"], d["ensemble_statistic"], d["randomize"]
+    if not d["fit"]:
+        del d["fit"]
+    return d
+
+
+
+
+def parse_statistic(text: str, source: str = "ensemble_statistic") -> tuple[str, float]:
+    """``("mean", k)`` for "mean" (k 0) / "mean-std" (k 1) / "mean-2std", or ``("quantile", q)`` for "q25" (q 0.25); else a ``PhysicsError``."""
+    m = _STATISTIC.fullmatch(text.replace(" ", "")) if isinstance(text, str) else None
+    if m is None:
+        raise PhysicsError(
+            f"{source}: {text!r} is not a statistic of the members' fitnesses",
+            'give "mean", "mean-std", "mean-2std" (mean minus k standard deviations) or "q25" (the 25 % quantile)',
+        )
+    if m["q"] is not None:
+        return "quantile", int(m["q"]) / 100.0
+    return "mean", (0.0 if "std" not in text else float(m["k"] or 1.0))
+
+
+def ensemble_fitness(values: np.ndarray, statistic: str = DEFAULT_STATISTIC) -> float:
+    """One fitness from the members' (K,): the mean minus k population standard deviations, or a lower quantile (linear)."""
+    v = np.asarray(values, dtype=float)
+    kind, k = parse_statistic(statistic)
+    if kind == "quantile":
+        return float(np.quantile(v, k))
+    return float(v.mean() - k * v.std()) if k else float(v.mean())
+
+
+# Domain randomization ([randomize]): each member multiplies these constants by exp(scale * spread * N(0, 1)), clipped to
+# RANGES; a constant at 0 stays 0. The spreads are what a lab without logs does not know about its rig (docs/twin.md).
+RANDOMIZE_SPREADS: dict[str, float] = {
+    "stiff.position_gain": 0.5, "ax18.compliance_slope_ticks": 0.4, "ax18.punch_fraction": 0.4, "ax18.latency_s": 0.4,
+    "masses.body_scale": 0.2, "masses.thigh_scale": 0.15, "masses.shank_scale": 0.15, "masses.foot_scale": 0.2,
+    "contact.ground_friction": 0.3, "hub.yaw_coulomb_nm": 0.5, "servo_model.damping_nm_s": 0.25, "servo_model.armature_kg_m2": 0.3,
+}
+RANDOMIZE_STREAM = 0xD0D0  # the draws' stream: np.random.default_rng([seed, RANDOMIZE_STREAM])
+
+
+def randomized(base: TwinPhysics, members: int, seed: int = 0, scale: float = 1.0) -> tuple[TwinPhysics, ...]:
+    """``members`` twins drawn around ``base`` (its own constants the first), seeded: the ensemble of a ``[randomize]`` table."""
+    rng = np.random.default_rng([seed, RANDOMIZE_STREAM])
+    centre = base.centre()
+    out = [centre]
+    for _ in range(members - 1):
+        values = {}
+        for key, spread in RANDOMIZE_SPREADS.items():
+            section, _, name = key.partition(".")
+            v = getattr(getattr(centre, section), name)
+            z = float(rng.standard_normal())
+            if v:
+                lo, hi = RANGES[key]
+                values[key] = float(min(max(v * math.exp(scale * spread * z), lo), hi))
+        out.append(centre.with_values(**values))
+    return tuple(out)
+
+
+def check_ensemble(p: TwinPhysics, source: str = "twin physics") -> None:
+    if not p.ensemble:
+        return
+    if len(p.ensemble) < 2:
+        raise PhysicsError(f"{source}: [[ensemble]] has {len(p.ensemble)} member: an ensemble needs K >= 2", "add members, or drop [[ensemble]] for one twin")
+    for k, m in enumerate(p.ensemble, 1):
+        if m.ensemble:
+            raise PhysicsError(f"{source}: [[ensemble]] member {k} has an ensemble of its own", "members are single twins")
+    parse_statistic(p.ensemble_statistic, f"{source}: ensemble_statistic")
 
 
 # (section.key) -> (low, high): the physically sensible range; values outside are refused
@@ -183,7 +286,59 @@ def parse_physics(data: dict[str, Any], source: str) -> TwinPhysics:
     version = data.pop("version", VERSION)
     if version != VERSION:
         raise PhysicsError(f"{source}: version must be {VERSION}, got {version!r}")
-    sections = {f.name: f for f in fields(TwinPhysics)}
+    members_data, statistic, randomize = data.pop("ensemble", None), data.pop("ensemble_statistic", None), data.pop("randomize", None)
+    single = _parse_single(data, source)
+    if members_data is None and randomize is None:
+        if statistic is not None:
+            raise PhysicsError(f"{source}: ensemble_statistic without [[ensemble]] members", "add the members, or drop the key")
+        return single
+    extra: dict[str, Any] = {}
+    if statistic is not None:
+        if not isinstance(statistic, str):
+            raise PhysicsError(f"{source}: ensemble_statistic must be a string such as \"mean-std\"")
+        parse_statistic(statistic, f"{source}: ensemble_statistic")
+        extra["ensemble_statistic"] = statistic
+    if randomize is not None:
+        extra["randomize"] = _check_randomize(randomize, source)
+    if members_data is None:
+        r = extra["randomize"]
+        members = randomized(single, r["members"], r["seed"], r["scale"])
+    else:
+        if not isinstance(members_data, list) or not all(isinstance(m, dict) for m in members_data):
+            raise PhysicsError(f"{source}: ensemble must be an array of tables ([[ensemble]]), each a twin")
+        members_list = []
+        for k, m in enumerate(members_data, 1):
+            if "ensemble" in m or "randomize" in m or "ensemble_statistic" in m:
+                raise PhysicsError(f"{source}: [[ensemble]] member {k} has ensemble keys of its own", "members are single twins")
+            members_list.append(_parse_single(dict(m), f"{source}: [[ensemble]] member {k}"))
+        members = tuple(members_list)
+    try:
+        return replace(single, ensemble=members, **extra)
+    except PhysicsError as exc:
+        raise PhysicsError(str(exc.message).replace("twin physics", source, 1), exc.hint) from None
+
+
+def _check_randomize(value: Any, source: str) -> dict[str, Any]:
+    """The [randomize] table: members (>= 2), seed (>= 0), scale (>= 0, on RANDOMIZE_SPREADS)."""
+    if not isinstance(value, dict):
+        raise PhysicsError(f"{source}: [randomize] must be a table (members, seed, scale)")
+    bad = sorted(set(value) - {"members", "seed", "scale"})
+    if bad:
+        raise PhysicsError(f"{source}: [randomize]: unknown key {bad[0]!r}; known keys: members, seed, scale")
+    members, seed, scale = value.get("members", 5), value.get("seed", 0), value.get("scale", 1.0)
+    if isinstance(members, bool) or not isinstance(members, int) or members < 2:
+        raise PhysicsError(f"{source}: [randomize].members: {members!r}: an ensemble needs K >= 2 members", "members = 5, say")
+    if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
+        raise PhysicsError(f"{source}: [randomize].seed: {seed!r} must be an integer >= 0")
+    if isinstance(scale, bool) or not isinstance(scale, (int, float)) or not (math.isfinite(scale) and 0 <= scale <= 10):
+        raise PhysicsError(f"{source}: [randomize].scale: {scale!r} must be a number in [0, 10] (1 = the stated spreads)")
+    return {"members": members, "seed": seed, "scale": float(scale)}
+
+
+def _parse_single(data: dict[str, Any], source: str) -> TwinPhysics:
+    """One twin's tables (no ensemble keys) into ``TwinPhysics``."""
+    data.pop("version", None)
+    sections = {f.name: f for f in fields(TwinPhysics) if f.name not in ("ensemble", "ensemble_statistic", "randomize")}
     unknown = sorted(set(data) - set(sections))
     if unknown:
         raise PhysicsError(f"{source}: unknown key {unknown[0]!r}{did_you_mean(unknown[0], sections)}; known: {', '.join(sorted(sections))}")
@@ -270,4 +425,5 @@ def describe_physics(physics: TwinPhysics) -> str:
             v, d = getattr(getattr(physics, section), f.name), getattr(getattr(base, section), f.name)
             if v != d:
                 diffs.append(f"{section}.{f.name}={v:g}")
-    return f"{physics.servo} servo law" + (f", {', '.join(diffs)}" if diffs else ", default constants")
+    text = f"{physics.servo} servo law" + (f", {', '.join(diffs)}" if diffs else ", default constants")
+    return text + (f"; an ensemble of {len(physics.ensemble)} ({physics.ensemble_statistic})" if physics.ensemble else "")

@@ -5,7 +5,9 @@ replays each held-out trial's goals, against the measured speed: median
 absolute error (m/s), median relative error for gaits faster than
 ``FAST_GAIT``, Spearman rank correlation, joint-tracking RMS (deg); and the
 rig's own repeatability from genomes walked more than once (Spearman of walk 1
-vs walk 2).
+vs walk 2). An ensemble's members are told apart on the same held-out gaits:
+how much they disagree (the spread of their predicted speeds) and whether the
+measured speed falls inside it (``ensemble_metrics``).
 """
 
 from __future__ import annotations
@@ -51,6 +53,22 @@ def _spearman(a: np.ndarray, b: np.ndarray) -> float:
         return float(spearmanr(a, b).statistic)
 
 
+def ensemble_metrics(predicted: np.ndarray, measured: np.ndarray) -> dict[str, Any]:
+    """The members' (K, n) predicted speeds on n held-out trials against the measured: their spread (std, max - min), how often
+    the measured speed falls inside [min, max], and the members' mean's errors and Spearman."""
+    lo, hi = predicted.min(axis=0), predicted.max(axis=0)
+    mean = predicted.mean(axis=0)
+    return {
+        "members": int(predicted.shape[0]),
+        "median_spread_std_m_s": float(np.median(predicted.std(axis=0))),
+        "median_range_m_s": float(np.median(hi - lo)),
+        "inside_range": float(np.mean((measured >= lo) & (measured <= hi))),
+        "mean_median_abs_speed_error_m_s": float(np.median(np.abs(mean - measured))),
+        "mean_spearman": _spearman(mean, measured),
+        "member_spearman": [_spearman(p, measured) for p in predicted],
+    }
+
+
 def repeatability(records: Sequence[TrialRecord]) -> dict[str, float]:
     """The rig's own spread: Spearman of walk 1 vs walk 2 of the genomes walked at least twice, and their median |difference|."""
     pairs = [(records[g[0]].measured_speed, records[g[1]].measured_speed) for g in genome_groups(records) if len(g) >= 2]
@@ -74,6 +92,8 @@ class LawFit:
     train_loss: float
     evaluations: int
     validation: dict[str, Any] = field(default_factory=dict)
+    candidates: list[TwinPhysics] = field(default_factory=list, repr=False)  # every candidate the search walked
+    per_trial: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)), repr=False)  # their training losses, per trial
 
 
 @dataclass
@@ -89,6 +109,7 @@ class FitReport:
     wall_time_s: float
     notes: list[str]
     periods: list[int] = field(default_factory=list)  # the scored periods the training replays covered (each value once, ascending)
+    ensemble: dict[str, Any] = field(default_factory=dict)  # the members' disagreement on the held-out gaits ({}: no ensemble)
 
     def best(self) -> LawFit:
         """The law kept: the lower held-out loss."""
@@ -148,6 +169,9 @@ def provenance(report: FitReport, best: LawFit, records: Sequence[TrialRecord], 
         "default": summary(report.default),
         "fitted": summary(best.validation),
         "repeatability": report.repeatability,
+        "ensemble": {
+            **report.ensemble, "how": "bootstrap over the training gaits on the search's candidates; member 1 is the fit",
+        } if report.ensemble else None,
     })
 
 
@@ -182,6 +206,14 @@ def format_report(report: FitReport) -> str:
         )
     else:
         lines.append("  the rig's own repeatability: no gait walked twice")
+    e = report.ensemble
+    if e:
+        lines.append(
+            f"  ensemble of {e['members']} (a bootstrap over the gaits): on the held-out gaits the members' speeds differ by "
+            f"{e['median_range_m_s']:.3f} m/s (median max - min; std {e['median_spread_std_m_s']:.3f}); the measured speed is inside "
+            f"their range for {e['inside_range']:.0%}; their mean: Spearman {_fmt('{:.2f}', e['mean_spearman'])}, "
+            f"median |error| {e['mean_median_abs_speed_error_m_s']:.3f} m/s"
+        )
     lines.extend(f"  note: {n}" for n in report.notes)
     return "\n".join(lines)
 

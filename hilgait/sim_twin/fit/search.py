@@ -7,6 +7,16 @@ every training trial once; the start (the base physics) is the first, and a
 last generation cut short by the budget is walked but not told. Each law's
 fitted twin and the base twin are then validated on the held-out gaits; the law
 whose fit has the lower held-out loss is kept.
+
+The ensemble (``FitSpec.ensemble`` = K >= 2 members; 0: one twin): a bootstrap
+over the training gaits, on the candidates the search already walked. Member 1
+is the fit itself; each other member is the candidate with the lowest training
+loss on a resample (with replacement, by genome, all of a gait's walks
+together) of the training gaits, never one chosen before. It costs no replay
+beyond the members' held-out validation: the search's per-trial losses are
+kept. (The CMA-ES final distribution was the other candidate: it measures the
+search's step size, which shrinks to nothing as it converges, not what the logs
+leave open.)
 """
 
 from __future__ import annotations
@@ -20,7 +30,7 @@ import numpy as np
 from hilgait.optimizer.cmaes import CMAES
 from hilgait.sim_twin.fit.logs import MIN_HOLDOUT, genome_groups, required_genomes, split_by_genome
 from hilgait.sim_twin.fit.replay import Replayer, speed_of, trial_loss
-from hilgait.sim_twin.fit.report import FitReport, LawFit, metrics, periods_text, provenance, repeatability, replayed_periods
+from hilgait.sim_twin.fit.report import FitReport, LawFit, ensemble_metrics, metrics, periods_text, provenance, repeatability, replayed_periods
 from hilgait.sim_twin.fit.spec import FitError, FitSpec, candidate, params_for, physics_value, to_unit
 from hilgait.sim_twin.physics import TwinPhysics
 from hilgait.trials.trial.log import TrialRecord
@@ -59,10 +69,15 @@ def fit_law(
     start = base.with_values(servo=servo)
     x0 = np.array([to_unit(k, physics_value(start, k)) for k in params])
 
+    walked: list[np.ndarray] = []  # every candidate walked, and its per-training-trial losses (the ensemble's bootstrap)
+    per_trial: list[np.ndarray] = []
+
     def losses(xs: Sequence[np.ndarray]) -> list[float]:
         tasks = [(candidate(start, params, x), i, spec.periods) for x in xs for i in train]
         reps = replayer.run(tasks, None if progress is None else progress.advance)
         per = np.array([trial_loss(r, spec.weights) for r in reps]).reshape(len(xs), len(train))
+        walked.extend(np.asarray(x, dtype=float) for x in xs)
+        per_trial.extend(per)
         return per.mean(axis=1).tolist()
 
     if progress is not None:
@@ -81,7 +96,46 @@ def fit_law(
         k = int(np.argmin(fs))
         if fs[k] < best_f:
             best_x, best_f = xs[k], fs[k]
-    return LawFit(servo, params, candidate(start, params, best_x), first, best_f, used)
+    lf = LawFit(servo, params, candidate(start, params, best_x), first, best_f, used)
+    lf.candidates = [candidate(start, params, x) for x in walked]
+    lf.per_trial = np.array(per_trial)
+    return lf
+
+
+def bootstrap_members(per_trial: np.ndarray, groups: Sequence[Sequence[int]], k: int, seed: int) -> list[int]:
+    """Indices of ``k`` distinct candidates (rows of ``per_trial``, (candidates, training trials)): the best on all the
+    trials, then the best on each of ``k - 1`` resamples of the gaits (``groups``: columns of one gait), seeded."""
+    mean = np.nanmean(per_trial, axis=1)
+    chosen = [int(np.nanargmin(mean))]
+    rng = np.random.default_rng([seed, 0xB007])
+    while len(chosen) < min(k, len(per_trial)):
+        w = np.zeros(per_trial.shape[1])
+        for g in rng.integers(0, len(groups), len(groups)):
+            w[list(groups[g])] += 1.0
+        loss = np.nan_to_num(per_trial, nan=np.inf) @ w / w.sum()
+        loss[chosen] = np.inf
+        chosen.append(int(np.argmin(loss)))
+    return chosen
+
+
+def fit_ensemble(
+    replayer: Replayer, lf: LawFit, records: Sequence[TrialRecord], train: Sequence[int], test: Sequence[int], spec: FitSpec,
+    progress: Progress | None = None,
+) -> tuple[list[TwinPhysics], dict[str, Any]]:
+    """The ensemble's members (the fit first) and their disagreement on the held-out gaits (``ensemble_metrics``)."""
+    col = {i: c for c, i in enumerate(train)}
+    groups = [[col[i] for i in g if i in col] for g in genome_groups(records)]
+    picks = bootstrap_members(lf.per_trial, [g for g in groups if g], spec.members, spec.seed)
+    if len(picks) < spec.members:
+        raise FitError(
+            f"--ensemble {spec.members}: the search walked only {len(lf.candidates)} candidate twins",
+            f"give --evaluations of at least {spec.members}, or a smaller --ensemble",
+        )
+    members = [lf.physics] + [lf.candidates[i] for i in picks[1:]]
+    predicted = [np.array(lf.validation["predicted_m_s"])]
+    for k, m in enumerate(members[1:], 2):
+        predicted.append(np.array(validate(replayer, m, test, spec.weights, progress, f"ensemble member {k}")["predicted_m_s"]))
+    return members, ensemble_metrics(np.array(predicted), np.array(lf.validation["measured_m_s"]))
 
 
 def fit(
@@ -116,8 +170,11 @@ def fit(
             lf = fit_law(rep, base, law, law_params[law], train, spec, progress)
             lf.validation = validate(rep, lf.physics, test, spec.weights, progress, f"fitted {law} twin")
             fits.append(lf)
+        best = min(fits, key=lambda f: f.validation["loss"])
+        members, spread = fit_ensemble(rep, best, records, train, test, spec, progress) if spec.members >= 2 else ([], {})
     wall = time.monotonic() - started
-    report = FitReport(fits[0].physics, fits, default, repeatability(records), train, test, wall, notes, periods)
-    best = report.best()
+    report = FitReport(fits[0].physics, fits, default, repeatability(records), train, test, wall, notes, periods, spread)
     report.physics = best.physics.with_values(fit=provenance(report, best, records, sources, spec))
+    if members:
+        report.physics = report.physics.with_values(ensemble=tuple(m.with_values(fit={"member": k}) for k, m in enumerate(members, 1)))
     return report

@@ -40,6 +40,9 @@ FIT_RANGES: dict[str, tuple[float, float, bool]] = {
 }
 
 
+DEFAULT_ENSEMBLE = 5  # members of a fit's ensemble: K <= 5 walks each genome 5 times in a session, where the issue's budget is
+
+
 class FitError(UserError):
     """A fit that cannot be made from these logs (nothing is written)."""
 
@@ -111,6 +114,7 @@ class FitSpec:
     sigma0: float = 0.3  # CMA-ES initial step, in the [0, 1] parameter box
     popsize: int | None = None  # None: pycma's 4 + 3 ln(n)
     weights: tuple[float, float] = (1.0, 1.0)  # (w_q, w_d) of the loss
+    ensemble: int | None = None  # members of the ensemble written beside the fit (a bootstrap over the gaits); 0: one twin; None: 5, at most --evaluations
 
     def __post_init__(self) -> None:
         if self.servo not in (*SERVO_LAWS, "both"):
@@ -123,6 +127,20 @@ class FitSpec:
             raise FitError(f"--holdout must be a fraction in (0, 1), got {self.holdout}")
         if self.workers < 1:
             raise FitError(f"--workers must be >= 1, got {self.workers}")
+        if self.ensemble is not None and (self.ensemble < 0 or self.ensemble == 1):
+            raise FitError(
+                f"--ensemble {self.ensemble}: an ensemble needs K >= 2 members", "give --ensemble 5 (the default), or --ensemble 0 for one twin",
+            )
+        if self.ensemble is not None and self.ensemble > self.evaluations:
+            raise FitError(
+                f"--ensemble {self.ensemble}: its members are candidates the search walks, and --evaluations is {self.evaluations}",
+                f"give --evaluations of at least {self.ensemble}, or a smaller --ensemble",
+            )
+
+    @property
+    def members(self) -> int:
+        """The ensemble's K (0: one twin): ``ensemble``, or ``DEFAULT_ENSEMBLE`` capped at the evaluations."""
+        return min(DEFAULT_ENSEMBLE, self.evaluations) if self.ensemble is None else self.ensemble
 
     def laws(self) -> tuple[str, ...]:
         return SERVO_LAWS if self.servo == "both" else (self.servo,)

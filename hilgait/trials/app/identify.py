@@ -140,5 +140,6 @@ def fit_twin(logs: list[Path], out: Path, flags: dict[str, Any], from_twin: Path
         raise FitError(f"--out {out}: cannot write it ({exc.strerror})") from None
     if fitted > start:
         print(f"--force: written although it predicts the held-out gaits worse: {worse}")
-    print(f"twin written to {out} (servo {report.physics.servo}); use it with --twin {out}, or [twin] file = \"{out}\" in the rig config")
+    members = f", an ensemble of {len(report.physics.ensemble)} ({report.physics.ensemble_statistic})" if report.physics.ensemble else ""
+    print(f"twin written to {out} (servo {report.physics.servo}{members}); use it with --twin {out}, or [twin] file = \"{out}\" in the rig config")
     return 0

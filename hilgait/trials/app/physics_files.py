@@ -11,7 +11,11 @@ the config key, then the file and its key.
 A twin that ``hilgait twin fit`` fitted on one morphology's logs is refused for
 another when it fitted the robot's or the rig's constants (masses, contact,
 hub: they absorbed that robot's legs); a servo-only twin (the servo laws, the
-servo model, reading noise) carries over, and is said to.
+servo model, reading noise) carries over, and is said to. An ensemble file
+(``[[ensemble]]``) is checked the same way, for its own fit and each member's.
+Where one twin walks (``play``, ``bench twin``), an ensemble file gives its
+own top-level twin (the fit itself, member 1 of a fitted ensemble:
+``read_one_twin``), and says so.
 """
 
 from __future__ import annotations
@@ -40,10 +44,22 @@ def read_physics(path: Path | str, where: str, kind: str = "twin", morphologies:
     except PhysicsError as exc:
         raise PhysicsError(f"{where}: {exc.message}", exc.hint) from None
     for m in dict.fromkeys(morphologies):
-        note = check_fitted_on(physics, m, f"{where} {path}")
-        if note:
-            print(note)
+        for k, twin in enumerate((physics, *physics.ensemble)):
+            note = check_fitted_on(twin, m, f"{where} {path}" + (f" (ensemble member {k})" if k else ""))
+            if note:
+                print(note)
     return physics
+
+
+def read_one_twin(path: Path | str, where: str, morphologies: Sequence[str] = ()) -> TwinPhysics:
+    """The one twin of ``path``: a twin file's, or an ensemble file's own top-level twin (said so: its members are walked by sessions)."""
+    physics = read_physics(path, where, morphologies=morphologies)
+    if physics.ensemble:
+        print(
+            f"{where} {path}: an ensemble of {len(physics.ensemble)}; this walks its own twin (the file's top-level constants: "
+            "the fit itself, member 1 of a fitted ensemble); evolve, study and the rig's predictions walk every member"
+        )
+    return physics.centre()
 
 
 def check_fitted_on(physics: TwinPhysics, morphology: str, where: str) -> str | None:

@@ -18,7 +18,7 @@ from hilgait.robot.latency import latency_advice
 from hilgait.sim_twin.evaluate import TwinEvaluator
 from hilgait.sim_twin.physics import TwinPhysics
 from hilgait.trials.app.bus import check_baud
-from hilgait.trials.app.physics_files import read_physics
+from hilgait.trials.app.physics_files import read_one_twin
 from hilgait.trials.trial.loop import run_trial
 from hilgait.trials.trial.plan import TrialConfig
 from hilgait.trials.trial.result import TrialResult
@@ -85,7 +85,7 @@ def play(
         check_baud(baud)
         if twin is not None:
             raise UserError("--twin is the twin's physics: it goes with --robot twin, not the robot")
-    physics = read_physics(twin, "--twin", morphologies=(morphology_name,)) if twin is not None else TwinPhysics()
+    physics = read_one_twin(twin, "--twin", morphologies=(morphology_name,)) if twin is not None else TwinPhysics()
     morph = morphology(morphology_name)
     genome = parse_genome(genome_text, morph) if genome_text else default_genome(morph)
     config = TrialConfig(periods=periods, warmup_periods=warmup)

@@ -4,7 +4,10 @@ As in Intelligent Trial and Error, the twin's fitness over a space-filling set
 of genomes (a seeded Latin hypercube, plus the warm start's genomes) is the
 GP's prior mean; the session only looks the set up, it never waits on the
 twin. The set is deterministic for the session's seed and stored in the
-journal, so resume is exact.
+journal, so resume is exact. With an ensemble twin every member walks the set:
+the prior is the members' mean fitness, and their std its uncertainty
+(``Prior.std``, which bo adds to the GP's kernel: where the twins disagree the
+rig's trials decide).
 """
 
 from __future__ import annotations
@@ -32,16 +35,22 @@ def twin_prior(settings: SessionSettings, workers: int | None = None, ray: str |
     genomes = np.vstack([np.array(settings.seed_genomes, dtype=float).reshape(-1, design.shape[1]), design])
     physics = physics_from_setting(settings.twin_physics)
     evaluator = make_evaluator(morph.name, settings.trial_config(), workers, ray, physics)
-    fitness = np.empty(len(genomes))
+    members = len(physics.members())
+    fitness = np.full((len(genomes), members), np.nan)
     columns = (TextColumn("twin prior"), BarColumn(), MofNCompleteColumn(), TimeRemainingColumn())
     try:
         with Progress(*columns, disable=not show, transient=True) as progress:
             task = progress.add_task("", total=len(genomes))
             for k, outcome in enumerate(evaluator.evaluate(list(genomes))):
-                fitness[k] = outcome.result.fitness if outcome.result is not None else np.nan
+                if outcome.result is not None:
+                    fitness[k] = (outcome.extra or {}).get("ensemble_fitness", outcome.result.fitness)
                 progress.advance(task)
     finally:
         evaluator.close()
     worst = float(np.nanmin(fitness)) if np.isfinite(fitness).any() else 0.0
+    fitness = np.where(np.isfinite(fitness), fitness, worst)
     physics_text = "default physics" if not settings.twin_physics else describe_physics(physics)
-    return Prior(genomes, np.where(np.isfinite(fitness), fitness, worst), source=f"twin, {morph.name}, {physics_text}, {len(genomes)} candidates")
+    source = f"twin, {morph.name}, {physics_text}, {len(genomes)} candidates"
+    if members == 1:
+        return Prior(genomes, fitness[:, 0], source=source)
+    return Prior(genomes, fitness.mean(axis=1), source=source, std=fitness.std(axis=1))

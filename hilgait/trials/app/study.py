@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import csv
 import time
+from collections.abc import Sequence
 from pathlib import Path
 
 import numpy as np
@@ -28,26 +29,54 @@ def run_folder(out: Path, morph: str, p: float, seed: int) -> Path:
     return out / morph / f"p{p}-s{seed}"
 
 
+def twin_files(twin: Path | str | Sequence[str] | None, morphs: Sequence[str]) -> dict[str, Path | None]:
+    """Each morphology's twin file from ``--twin``: one FILE for all, or ``MORPH=FILE`` for each (a fit, and its ensemble,
+    sees one morphology); refused when a mapping leaves a studied morphology out or names one twice or one not studied."""
+    if twin is None:
+        return {m: None for m in morphs}
+    given = [str(twin)] if isinstance(twin, (str, Path)) else [str(t) for t in twin]
+    if len(given) == 1 and "=" not in given[0]:
+        return {m: Path(given[0]) for m in morphs}
+    out: dict[str, Path | None] = {}
+    for item in given:
+        name, eq, file = item.partition("=")
+        if not eq or not file:
+            raise UserError(f"--twin {item}: give MORPH=FILE for each morphology (or one FILE for all)", f"e.g. --twin {morphs[0]}={morphs[0]}.toml")
+        if name not in morphs:
+            raise UserError(f"--twin {item}: {name!r} is not one of the studied morphologies ({', '.join(morphs)})")
+        if name in out:
+            raise UserError(f"--twin {item}: {name} is given twice", "give one twin (or ensemble) file per morphology")
+        out[name] = Path(file)
+    missing = [m for m in morphs if m not in out]
+    if missing:
+        raise UserError(f"--twin: no twin for {', '.join(missing)}", f"give {missing[0]}=FILE too (or drop it from --morphologies)")
+    return out
+
+
 def run_study(
-    out: Path | None, morphs: list[str], seeds: list[int], pop: int, gens: int, workers: int | None, ray: str | None, twin: Path | None = None,
+    out: Path | None, morphs: list[str], seeds: list[int], pop: int, gens: int, workers: int | None, ray: str | None,
+    twin: Path | str | Sequence[str] | None = None,
 ) -> int:
-    """Run (or resume) every run of the study on the twin (``twin``: a physics file; default the default twin), then write its table and plot.
+    """Run (or resume) every run of the study on the twin (``twin``: a physics file for all, or ``MORPH=FILE`` per morphology;
+    default the default twin), then write its table and plot.
 
     A run folder walked on another twin's physics is another session: refused, not resumed.
     """
     out = out or Path("logs") / f"{time.strftime('%Y%m%d-%H%M%S')}-study"
-    physics = with_twin_file(SessionSettings(), twin, morphologies=morphs).twin_physics  # read (and checked for each robot) once, before any run
+    files = twin_files(twin, morphs)
+    # read (and checked for its robot) once, before any run
+    physics = {m: with_twin_file(SessionSettings(), files[m], "--twin", morphologies=[m]).twin_physics for m in morphs}
     runs = [(m, p, s) for m in morphs for p in MUTATIONS for s in seeds]
     for i, (m, p, s) in enumerate(runs, 1):
         folder = run_folder(out, m, p, s)
-        settings: SessionSettings | None = SessionSettings(morphology=m, optimizer="ga", pop=pop, gens=gens, mutation=p, seed=s, twin_physics=physics)
+        settings: SessionSettings | None = SessionSettings(morphology=m, optimizer="ga", pop=pop, gens=gens, mutation=p, seed=s, twin_physics=physics[m])
         if (folder / JOURNAL).exists():
             with Journal.open(folder) as journal:
                 stored = journal.settings
             if settings is not None and stored.twin_physics != settings.twin_physics:
                 ran = describe_physics(physics_from_setting(stored.twin_physics, f"{folder}: twin_physics"))
                 raise UserError(
-                    f"{folder} was run on another twin ({ran}), not the one {'--twin ' + str(twin) if twin else 'of the default twin'} gives",
+                    f"{folder} was run on another twin ({ran}), not the one {'--twin ' + str(files[m]) if files[m] else 'of the default twin'} gives",
                     "give the --twin file it was run with, or use another --out",
                 )
             if stored != settings:

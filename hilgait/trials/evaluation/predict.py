@@ -11,7 +11,9 @@ trial, or one that failed, is left out of the row (``predicted_speed`` absent,
 On simulated time (a dry run in process) ``inline=True`` walks each
 prediction in this process when it is submitted (no worker to spawn or wait
 for: a twin trial costs a fraction of the simulated trial), so every row has
-it whatever the host's load.
+it whatever the host's load. With an ensemble twin (``[[ensemble]]``) each
+member predicts: ``predicted_speed`` is the members' mean, ``predicted_speed_std``
+their spread and ``predicted_speeds`` the members' own.
 """
 
 from __future__ import annotations
@@ -43,6 +45,18 @@ def twin_speed(morphology_name: str, config: TrialConfig, physics: TwinPhysics, 
     return walk_speed(_TWINS[key], config, genome)
 
 
+def twin_speeds(morphology_name: str, config: TrialConfig, physics: TwinPhysics, genome: np.ndarray) -> list[float]:
+    """Each member's speed (m/s) for ``genome`` (one twin: a list of one)."""
+    return [twin_speed(morphology_name, config, m, genome) for m in physics.members()]
+
+
+def speed_extra(speeds: list[float]) -> dict[str, float | str | list[float]]:
+    """The journal's extra for the members' predicted speeds: the mean, and for an ensemble its spread and the members'."""
+    if len(speeds) == 1:
+        return {"predicted_speed": float(speeds[0])}
+    return {"predicted_speed": float(np.mean(speeds)), "predicted_speed_std": float(np.std(speeds)), "predicted_speeds": [float(v) for v in speeds]}
+
+
 def walk_speed(twin: TwinRobot, config: TrialConfig, genome: np.ndarray) -> float:
     """``genome``'s speed (m/s) on ``twin``, from rest in the gait's start pose."""
     start = joint_trajectory(genome, twin.morphology, np.zeros(1), config.timing).q[0]
@@ -67,7 +81,7 @@ class SpeedPredictor:
         self, morphology_name: str, config: TrialConfig, physics: TwinPhysics = TwinPhysics(), wait_s: float = 10.0, inline: bool = False,
     ) -> None:
         self.morphology_name, self.config, self.physics, self.wait_s = morphology_name, config, physics, wait_s
-        self._twin = TwinRobot(morphology(morphology_name), physics) if inline else None
+        self._twins = [TwinRobot(morphology(morphology_name), m) for m in physics.members()] if inline else []
         self._pool = None if inline else concurrent.futures.ProcessPoolExecutor(
             1, mp_context=multiprocessing.get_context("spawn"), initializer=_lower_priority,
         )
@@ -75,19 +89,18 @@ class SpeedPredictor:
     def submit(self, genome: np.ndarray) -> Future:
         genome = np.asarray(genome, dtype=float)
         if self._pool is not None:
-            return self._pool.submit(twin_speed, self.morphology_name, self.config, self.physics, genome)
-        assert self._twin is not None
+            return self._pool.submit(twin_speeds, self.morphology_name, self.config, self.physics, genome)
         future: Future = Future()
         try:
-            future.set_result(walk_speed(self._twin, self.config, genome))
+            future.set_result([walk_speed(t, self.config, genome) for t in self._twins])
         except Exception as exc:  # as a broken worker's: it must not stop the rig session
             future.set_exception(exc)
         return future
 
-    def extra(self, future: Future) -> dict[str, float | str]:
-        """The journal's extra for a submitted prediction: ``predicted_speed``, or ``prediction_error``."""
+    def extra(self, future: Future) -> dict[str, float | str | list[float]]:
+        """The journal's extra for a submitted prediction: ``predicted_speed`` (and an ensemble's spread), or ``prediction_error``."""
         try:
-            return {"predicted_speed": float(future.result(timeout=self.wait_s))}
+            return speed_extra(future.result(timeout=self.wait_s))
         except concurrent.futures.TimeoutError:
             future.cancel()
             return {"prediction_error": f"the twin took more than {self.wait_s:g} s"}
@@ -97,6 +110,6 @@ class SpeedPredictor:
     def close(self) -> None:
         if self._pool is not None:
             self._pool.shutdown(wait=False, cancel_futures=True)
-        if self._twin is not None:
-            self._twin.close()
-            self._twin = None
+        for t in self._twins:
+            t.close()
+        self._twins = []

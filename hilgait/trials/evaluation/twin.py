@@ -12,7 +12,10 @@ the workers as data with each task. Trials are numbered in the order the
 genomes are given, from ``first_trial`` (a session passes its journal's next
 attempt number, so a resumed session numbers its trials as the uninterrupted
 one did): a physics with per-trial variation or reading noise draws from that
-number, on whichever worker walks it.
+number, on whichever worker walks it. An ensemble physics walks each genome
+on its K members in the worker that took it (``TwinEvaluator.walk``); the
+members' fitnesses and speeds go in the outcome's ``extra`` (the journal row's
+JSON), the statistic is the fitness.
 
 Both parallel backends are pull-based: a worker takes the next genome when it is
 free (the pool's ``imap`` with ``chunksize=1``; Ray keeps one task in flight per
@@ -50,16 +53,24 @@ def physics_key(physics: TwinPhysics) -> str:
     return json.dumps(physics.to_dict(), sort_keys=True)
 
 
-def evaluate_one(morphology_name: str, config: TrialConfig, genome: np.ndarray, physics: TwinPhysics = TwinPhysics(), trial: int | None = None) -> TrialResult:
-    """Run one twin trial (number ``trial``) in this process, reusing this process's ``TwinEvaluator`` for that physics."""
+def evaluate_one(
+    morphology_name: str, config: TrialConfig, genome: np.ndarray, physics: TwinPhysics = TwinPhysics(), trial: int | None = None,
+) -> tuple[TrialResult, dict[str, Any]]:
+    """Run one twin trial (number ``trial``) in this process, reusing this process's ``TwinEvaluator`` for that physics;
+    the result and its journal extra (an ensemble's members)."""
     key = (morphology_name, config, physics_key(physics))
     if key not in _WORKER_EVALUATORS:
         _WORKER_EVALUATORS[key] = TwinEvaluator(morphology_name, config, physics=physics)
-    return _WORKER_EVALUATORS[key](genome, trial)
+    return _WORKER_EVALUATORS[key].walk(genome, trial)
 
 
-def _evaluate_task(task: tuple[str, TrialConfig, np.ndarray, TwinPhysics, int]) -> TrialResult:
+def _evaluate_task(task: tuple[str, TrialConfig, np.ndarray, TwinPhysics, int]) -> tuple[TrialResult, dict[str, Any]]:
     return evaluate_one(*task)
+
+
+def _outcome(walked: tuple[TrialResult, dict[str, Any]]) -> Outcome:
+    result, extra = walked
+    return Outcome(result, extra=extra) if extra else Outcome(result)
 
 
 def _ignore_sigint() -> None:
@@ -78,7 +89,7 @@ class SerialEvaluator:
     def evaluate(self, genomes: Sequence[np.ndarray]) -> Iterator[Outcome]:
         for g in genomes:
             trial, self.next_trial = self.next_trial, self.next_trial + 1
-            yield Outcome(self._twin(np.asarray(g, dtype=float), trial))
+            yield _outcome(self._twin.walk(np.asarray(g, dtype=float), trial))
 
     def close(self) -> None:
         self._twin.close()
@@ -107,8 +118,8 @@ class PoolEvaluator:
     def evaluate(self, genomes: Sequence[np.ndarray]) -> Iterator[Outcome]:
         first, self.next_trial = self.next_trial, self.next_trial + len(genomes)
         tasks = [(self.morphology_name, self.config, np.asarray(g, dtype=float), self.physics, first + k) for k, g in enumerate(genomes)]
-        for result in self._pool.imap(_evaluate_task, tasks, chunksize=1):
-            yield Outcome(result)
+        for walked in self._pool.imap(_evaluate_task, tasks, chunksize=1):
+            yield _outcome(walked)
 
     def close(self) -> None:
         self._pool.terminate()
@@ -184,7 +195,7 @@ class _RayWorker:
     def __init__(self, morphology_name: str, config: TrialConfig, physics: TwinPhysics) -> None:
         self.morphology_name, self.config, self.physics = morphology_name, config, physics
 
-    def evaluate(self, genome: np.ndarray, trial: int) -> TrialResult:
+    def evaluate(self, genome: np.ndarray, trial: int) -> tuple[TrialResult, dict[str, Any]]:
         return evaluate_one(self.morphology_name, self.config, genome, self.physics, trial)
 
 
@@ -222,7 +233,7 @@ class RayEvaluator:
         first, self.next_trial = self.next_trial, self.next_trial + len(genomes)
         todo = iter(enumerate(genomes))
         running: dict[Any, tuple[int, Any]] = {}  # object ref -> (slot, actor)
-        done: dict[int, TrialResult] = {}
+        done: dict[int, tuple[TrialResult, dict[str, Any]]] = {}
 
         def give(actor: Any) -> None:
             nxt = next(todo, None)
@@ -237,7 +248,7 @@ class RayEvaluator:
                 slot, a = running.pop(ready[0])
                 done[slot] = ray.get(ready[0])
                 give(a)
-            yield Outcome(done.pop(k))
+            yield _outcome(done.pop(k))
 
     def close(self) -> None:
         import ray
