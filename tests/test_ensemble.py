@@ -25,6 +25,7 @@ from hilgait.sim_twin.physics import (
     physics_setting,
     save_physics,
 )
+from hilgait.trials.evaluation.twin import PoolEvaluator, SerialEvaluator
 from hilgait.trials.session.journal import Journal
 from hilgait.trials.session.loop import PRIOR
 from hilgait.trials.trial.log import save_npz
@@ -249,3 +250,16 @@ def test_bench_twin_walks_an_ensemble_s_own_twin_and_says_so(tmp_path: Path, cap
     printed = capsys.readouterr().out
     assert f"--twin {twin}: an ensemble of 2; this walks its own twin" in printed and "stiff servo law, default constants" in printed
     assert "an ensemble of 2 (mean-std)" not in printed  # what it measures is the one twin
+
+
+def test_the_pool_carries_an_ensemble_as_data_and_returns_its_members() -> None:
+    genomes = list(latin_hypercube(3, genome_length(morphology("nofoot")), np.random.default_rng(4)))
+    serial, pool = SerialEvaluator("nofoot", TINY, PAIR), PoolEvaluator("nofoot", TINY, 2, PAIR)
+    try:
+        a, b = list(serial.evaluate(genomes)), list(pool.evaluate(genomes))
+    finally:
+        serial.close()
+        pool.close()
+    for x, y in zip(a, b):
+        assert x.extra is not None and len(x.extra["ensemble_fitness"]) == 2
+        assert y.extra == x.extra and y.result == x.result  # the same twins on this machine, in another process
