@@ -2,6 +2,11 @@
 PYTHON ?= python3
 VENV ?= .venv
 BIN := $(VENV)/bin
+# bash for `time`: each test target ends with the suite's wall and CPU time (user + sys, its subprocesses included).
+SHELL := bash
+# pytest-xdist: the suite over 2 processes; an idle one takes tests from a busy one (long ones first: tests/conftest.py).
+TEST_WORKERS ?= 2
+PYTEST := $(BIN)/python -m pytest -q -n $(TEST_WORKERS) --dist worksteal
 
 .PHONY: demo test test-fast test-loaded lint bench clean
 
@@ -14,18 +19,18 @@ demo: $(BIN)/.installed
 	$(BIN)/hilgait demo
 
 test: $(BIN)/.installed
-	$(BIN)/python -m pytest -q
+	time $(PYTEST)
 
 # Everything that does not walk in real time (no virtual rig process, real-time dry run, SIGKILL, Ray or pty terminal; dry runs on
-# simulated time are in): a few minutes on 2 cores.
+# simulated time are in) and takes no more than a few seconds: under 2 minutes on 2 cores.
 test-fast: $(BIN)/.installed
-	$(BIN)/python -m pytest -q -m "not realtime"
+	time $(PYTEST) -m "not realtime"
 
 # The whole suite with two CPU-bound processes beside it, as on a busy CI runner: it must pass at any host load.
 test-loaded: $(BIN)/.installed
 	@$(BIN)/python -c "while True: pass" & hog1=$$!; $(BIN)/python -c "while True: pass" & hog2=$$!; \
 	trap 'kill $$hog1 $$hog2 2>/dev/null' EXIT INT TERM; \
-	echo "two CPU hogs running (pids $$hog1 $$hog2)"; $(BIN)/python -m pytest -q
+	echo "two CPU hogs running (pids $$hog1 $$hog2)"; time $(PYTEST)
 
 lint: $(BIN)/.installed
 	$(BIN)/ruff check hilgait tests benchmarks

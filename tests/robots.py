@@ -38,8 +38,25 @@ def twin(morph: Morphology) -> RobotUnderTest:
     )
 
 
+def dynamixel_sim(morph: Morphology) -> RobotUnderTest:
+    """DynamixelRobot through the real dynamixel-sdk to the byte-exact virtual AX-18 bus in process (``SimRig``: a loopback
+    port, simulated time): the driver's whole path but the OS serial port, at any host load."""
+    from hilgait.robot.dynamixel import DynamixelRobot
+    from hilgait.sim_twin.simrig import SimRig
+
+    rig = SimRig(morph.name)
+    return RobotUnderTest(
+        robot=DynamixelRobot(rig.port, morph, read_speed_load=True, clock=rig.clock),
+        odometer=rig.odometer(),
+        start=rig.reset,
+        torque_off=lambda: not any(rig.truth().torque),
+        close=rig.close,
+    )
+
+
 def dynamixel_virtual(morph: Morphology) -> RobotUnderTest:
-    """DynamixelRobot through the real dynamixel-sdk to the virtual AX-18 bus (real time)."""
+    """DynamixelRobot through the real dynamixel-sdk to the virtual rig process on a pty (real time): the OS serial path
+    (pyserial, termios, a reply crossing processes), which the in-process ``dynamixel_sim`` does not exercise."""
     from hilgait.robot.dynamixel import DynamixelRobot
     from hilgait.sim_twin.virtual_rig import start_rig
 
@@ -53,7 +70,7 @@ def dynamixel_virtual(morph: Morphology) -> RobotUnderTest:
     )
 
 
-FACTORIES: dict[str, Callable[[Morphology], RobotUnderTest]] = {"twin": twin, "dynamixel-virtual": dynamixel_virtual}
+FACTORIES: dict[str, Callable[[Morphology], RobotUnderTest]] = {"twin": twin, "dynamixel-sim": dynamixel_sim, "dynamixel-virtual": dynamixel_virtual}
 #: The factories that promise bit-identical results for identical commands (simulators only).
 DETERMINISTIC: tuple[str, ...] = ("twin",)
 #: The factories that run in real time (their tests are marked ``realtime``: ``make test-fast`` skips them).

@@ -1,12 +1,14 @@
-"""DynamixelRobot through the real dynamixel-sdk against the virtual AX-18 bus."""
+"""DynamixelRobot through the real dynamixel-sdk against the virtual AX-18 bus.
+
+Most tests run on ``SimRig``: the byte-exact bus and the twin in this process behind a loopback port, on simulated
+time (what they test is the driver and the servos' behaviour, not wall time), so they hold at any host load. One
+test keeps the rig process on a pty: the OS serial path (pyserial, termios, replies crossing processes)."""
 
 from __future__ import annotations
 
-import time
-
 import numpy as np
 import pytest
-from dynamixel_sdk import PacketHandler, PortHandler
+from dynamixel_sdk import PacketHandler
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
@@ -18,29 +20,29 @@ from hilgait.robot.faults import BusError, LoadStop, ServoFault, ThermalStop
 from hilgait.robot.jointmap import default_joint_map
 from hilgait.robot.latency import latency_advice
 from hilgait.robot.servo_bus import Bus, scan
+from hilgait.sim_twin.simrig import SimRig
 from hilgait.sim_twin.virtual_rig import start_rig
 
 ACTIVE = morphology("active")
 
 
-@pytest.fixture(scope="module")
+@pytest.fixture
 def rig():
-    with start_rig("active") as handle:
+    """A fresh in-process rig per test (simulated time): no state shared between tests."""
+    with SimRig("active") as handle:
         yield handle
 
 
 @pytest.fixture
 def robot(rig):
-    rig.reset()
-    rig.inject(drop=0.0, corrupt=0.0, heat=(0, 30.0))
-    return DynamixelRobot(rig.port, ACTIVE, read_speed_load=True)
+    return DynamixelRobot(rig.port, ACTIVE, read_speed_load=True, clock=rig.clock)
 
 
-@pytest.mark.realtime
-def test_scan_lists_six_ax18s(rig) -> None:
-    """On the rig process's pty (real time): a loaded host can stall it for ms, so the replies get a 20 ms margin."""
-    rig.reset()
-    bus = Bus(rig.port, margin_ms=20.0)
+def _wait(rig: SimRig, seconds: float) -> None:
+    rig.clock.sleep_until(rig.clock.now() + seconds)
+
+
+def _scan_finds_six_ax18s(bus: Bus) -> None:
     bus.open()
     try:
         found = scan(bus, range(0, 10))
@@ -50,12 +52,23 @@ def test_scan_lists_six_ax18s(rig) -> None:
     assert all(s.model == 18 and s.baud == 1_000_000 and s.voltage_v == 12.0 for s in found)
 
 
+def test_scan_lists_six_ax18s(rig) -> None:
+    _scan_finds_six_ax18s(Bus(rig.port))
+
+
 @pytest.mark.realtime
+def test_scan_lists_six_ax18s_on_a_pty() -> None:
+    """Real time on purpose: the rig process on a pty, so the OS serial path (pyserial, termios) is tested too.
+    A loaded host can stall the rig process for ms, so the replies get a 20 ms margin."""
+    with start_rig("active") as handle:
+        _scan_finds_six_ax18s(Bus(handle.port, margin_ms=20.0))
+
+
 def test_configure_writes_eeprom_that_reads_back(robot, rig) -> None:
     with robot:
         assert all(rig.truth().torque)
     # Read the EEPROM back with a raw SDK session: return delay 0, limits from the joint map.
-    port, ph = PortHandler(rig.port), PacketHandler(1.0)
+    port, ph = rig.port, PacketHandler(1.0)
     port.openPort()
     cw, ccw = default_joint_map(ACTIVE).tick_limits
     try:
@@ -67,14 +80,13 @@ def test_configure_writes_eeprom_that_reads_back(robot, rig) -> None:
         port.closePort()
 
 
-@pytest.mark.realtime
 def test_sync_write_moves_the_twin_and_reads_return_physics(robot, rig) -> None:
     pose = joint_trajectory(default_genome(ACTIVE), ACTIVE, np.zeros(1)).q[0]
     rig.reset(pose)
     target = pose + np.array([0.2, 0.1, -0.1, -0.2, 0.1, -0.1])
     with robot:
         robot.write(target)
-        time.sleep(0.7)
+        _wait(rig, 0.7)
         state = robot.read()
         truth = np.array(rig.truth().q)
     assert np.abs(truth - pose).min() > 0.03  # every joint moved
@@ -82,23 +94,18 @@ def test_sync_write_moves_the_twin_and_reads_return_physics(robot, rig) -> None:
     assert state.velocity.shape == state.effort.shape == (6,) and np.isfinite(state.effort).all()
 
 
-@pytest.mark.realtime
 def test_missing_servo_is_named(rig) -> None:
     from hilgait.robot.jointmap import JointMap, JointSpec
 
     jmap = default_joint_map(ACTIVE)
     wrong = JointMap("active", jmap.joints[:5] + (JointSpec("right_ankle", 9, 1, 0, jmap.joints[5].lower, jmap.joints[5].upper),))
     with pytest.raises(BusError, match=r"no answer from \[9\]"):
-        with DynamixelRobot(rig.port, ACTIVE, wrong, retries=0):
+        with DynamixelRobot(rig.port, ACTIVE, wrong, retries=0, clock=rig.clock):
             pass
 
 
-@pytest.mark.realtime
 def test_dropped_and_corrupt_replies_are_retried(rig) -> None:
-    """On the rig process's pty (real time): a loaded host can stall it for ms, so the replies get a 20 ms margin
-    (a reply late beyond it would be one more lost reply than the faults injected)."""
-    rig.reset()
-    robot = DynamixelRobot(rig.port, ACTIVE, read_speed_load=True, retries=6, margin_ms=20.0)
+    robot = DynamixelRobot(rig.port, ACTIVE, read_speed_load=True, retries=6, clock=rig.clock)
     with robot:
         rig.inject(drop=0.1, corrupt=0.05)
         for _ in range(20):
@@ -108,7 +115,6 @@ def test_dropped_and_corrupt_replies_are_retried(rig) -> None:
     assert stats["dropped"] > 0 and stats["corrupted"] > 0  # the faults happened and every read still succeeded
 
 
-@pytest.mark.realtime
 def test_silent_bus_is_a_bus_error_and_torque_still_goes_off(robot, rig) -> None:
     with pytest.raises(BusError, match="no status packet|after"):
         with robot:
@@ -118,7 +124,6 @@ def test_silent_bus_is_a_bus_error_and_torque_still_goes_off(robot, rig) -> None
     assert not any(rig.truth().torque)
 
 
-@pytest.mark.realtime
 def test_overheating_servo_stops_the_trial_typed(robot, rig) -> None:
     with pytest.raises((ThermalStop, ServoFault)):
         with robot:
@@ -166,7 +171,6 @@ def test_no_goal_ever_leaves_the_limits(name, data) -> None:
         assert (robot.joint_map.to_rad(ticks) <= np.asarray(morph.upper) + 1e-9).all()
 
 
-@pytest.mark.realtime
 def test_a_whole_trial_never_trips_the_servos_angle_limit(rig) -> None:
     """The virtual servos log every goal they receive: all inside the EEPROM limits they were given."""
     from hilgait.trials.trial.loop import run_trial
@@ -174,7 +178,7 @@ def test_a_whole_trial_never_trips_the_servos_angle_limit(rig) -> None:
 
     genome = np.clip(default_genome(ACTIVE) + 0.4, 0, 1)
     rig.reset(joint_trajectory(genome, ACTIVE, np.zeros(1)).q[0])
-    robot = DynamixelRobot(rig.port, ACTIVE)
+    robot = DynamixelRobot(rig.port, ACTIVE, clock=rig.clock)
     with robot:
         run_trial(robot, rig.odometer(), genome, TrialConfig(periods=1, warmup_periods=0))
     cw, ccw = default_joint_map(ACTIVE).tick_limits
@@ -182,13 +186,11 @@ def test_a_whole_trial_never_trips_the_servos_angle_limit(rig) -> None:
     assert (goals >= cw).all() and (goals <= ccw).all()
 
 
-@pytest.mark.realtime
 def test_telemetry_reads_a_servo_past_its_temperature_limit(rig) -> None:
     """Between trials a resting session must watch a hot servo cool; its overheating bit is the reading, not a fault."""
-    rig.reset()
     rig.inject(heat=(1, 80.0))  # above the AX's 75 C limit: every reply carries the overheating bit
     try:
-        robot = DynamixelRobot(rig.port, ACTIVE)
+        robot = DynamixelRobot(rig.port, ACTIVE, clock=rig.clock)
         robot.bus.open()
         with pytest.raises(ServoFault, match="overheating"):  # an ordinary read reports the fault ...
             robot.bus.read_bytes(2, 36, 2)
@@ -199,15 +201,13 @@ def test_telemetry_reads_a_servo_past_its_temperature_limit(rig) -> None:
         rig.inject(heat=(1, 30.0))
 
 
-@pytest.mark.realtime
-@pytest.mark.usefixtures("robot")  # for its resets; the robot here waits longer for replies
 @pytest.mark.parametrize("reads", [True, False], ids=["walking", "write-only (the move into the start pose)"])
 def test_a_blocked_joint_ends_the_trial_within_2_s_torque_off(rig, reads) -> None:
     """A joint locked where it is (the rig's ``block``) while its goal moves away: a LoadStop naming it, and
     torque off on every servo within 2 s of the rig's clock; also when the caller only writes."""
     pose = joint_trajectory(default_genome(ACTIVE), ACTIVE, np.zeros(1)).q[0]
     rig.reset(pose)
-    robot = DynamixelRobot(rig.port, ACTIVE, margin_ms=20.0)  # a loaded host can stall the rig process for ms
+    robot = DynamixelRobot(rig.port, ACTIVE, clock=rig.clock)
     with pytest.raises(LoadStop, match="servo 2 held its torque limit"):
         with robot:
             rig.inject(block=1)
@@ -218,24 +218,22 @@ def test_a_blocked_joint_ends_the_trial_within_2_s_torque_off(rig, reads) -> Non
                 robot.write(target)
                 if reads:
                     robot.read()
-                time.sleep(0.01)
+                _wait(rig, 0.01)
     truth = rig.truth()
     assert not any(truth.torque)
     assert truth.t - blocked_at <= 2.0
     assert np.abs(np.array(truth.q) - pose)[1] < 0.02  # the block held
 
 
-@pytest.mark.realtime
-@pytest.mark.usefixtures("robot")
 def test_a_servo_with_torque_off_only_cools(rig) -> None:
     """The thermal model heats a servo by the torque it makes; torque off makes none, whatever the twin last reported."""
     rig.reset(joint_trajectory(default_genome(ACTIVE), ACTIVE, np.zeros(1)).q[0])
     rig.inject(heat=(0, 30.0))
-    robot = DynamixelRobot(rig.port, ACTIVE, margin_ms=20.0)
+    robot = DynamixelRobot(rig.port, ACTIVE, clock=rig.clock)
     with robot:
-        time.sleep(0.5)  # holding the pose against gravity: the servos make torque
+        _wait(rig, 0.5)  # holding the pose against gravity: the servos make torque
     before = np.array(rig.truth().temperature)
-    time.sleep(1.0)
+    _wait(rig, 1.0)
     after = np.array(rig.truth().temperature)
     assert not any(rig.truth().torque)
     assert (after <= before + 1e-9).all(), f"torque off, yet {np.round(after - before, 4)} K"

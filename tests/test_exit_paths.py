@@ -1,7 +1,10 @@
 """Torque enable reads 0 on every servo after every way a run can end.
 
-Normal exit, exception and bus loss run in this process; Ctrl-C (SIGINT) and
-SIGTERM hit a driver running a gait in a subprocess, as they would on the rig.
+Normal exit, exception and bus loss run in this process on ``SimRig`` (the
+byte-exact bus behind a loopback port, simulated time). Ctrl-C (SIGINT) and
+SIGTERM hit a driver running a gait in a subprocess, as they would on the rig:
+those are real time, on the rig process's pty, since the rig must outlive the
+signalled process to be asked what its servos were left with.
 """
 
 from __future__ import annotations
@@ -16,11 +19,10 @@ import pytest
 from dynamixel_sdk import PacketHandler, PortHandler
 
 from hilgait.morphology import morphology
-from hilgait.robot.dynamixel import DynamixelRobot
+from hilgait.robot.dynamixel import AxPort, DynamixelRobot
 from hilgait.robot.faults import BusError
+from hilgait.sim_twin.simrig import SimRig
 from hilgait.sim_twin.virtual_rig import start_rig
-
-pytestmark = pytest.mark.realtime  # a virtual rig in real time, signals to subprocesses
 
 STATIC = morphology("static")
 
@@ -44,15 +46,23 @@ with DynamixelRobot(sys.argv[1], m) as robot:
 """
 
 
-@pytest.fixture(scope="module")
+@pytest.fixture
 def rig():
+    """The in-process rig, on simulated time."""
+    with SimRig("static") as handle:
+        yield handle
+
+
+@pytest.fixture(scope="module")
+def pty_rig():
+    """The rig process on a pty, in real time."""
     with start_rig("static") as handle:
         yield handle
 
 
-def torque_registers(port_name: str) -> list[int]:
+def torque_registers(port: str | AxPort) -> list[int]:
     """What each servo's torque-enable register says, asked with a raw SDK session."""
-    port, ph = PortHandler(port_name), PacketHandler(1.0)
+    port, ph = (PortHandler(port) if isinstance(port, str) else port), PacketHandler(1.0)
     assert port.openPort()
     try:
         return [ph.read1ByteTxRx(port, i, 24)[0] for i in range(1, 7)]
@@ -66,26 +76,23 @@ def assert_all_off(rig) -> None:
 
 
 def test_normal_exit(rig) -> None:
-    rig.reset()
-    with DynamixelRobot(rig.port, STATIC) as robot:
+    with DynamixelRobot(rig.port, STATIC, clock=rig.clock) as robot:
         robot.write(robot.read().position)
         assert all(rig.truth().torque)
     assert_all_off(rig)
 
 
 def test_exception(rig) -> None:
-    rig.reset()
     with pytest.raises(ZeroDivisionError):
-        with DynamixelRobot(rig.port, STATIC) as robot:
+        with DynamixelRobot(rig.port, STATIC, clock=rig.clock) as robot:
             robot.read()
             1 / 0
     assert_all_off(rig)
 
 
 def test_bus_loss(rig) -> None:
-    rig.reset()
     with pytest.raises(BusError):
-        with DynamixelRobot(rig.port, STATIC) as robot:
+        with DynamixelRobot(rig.port, STATIC, clock=rig.clock) as robot:
             rig.inject(silent=0.5)  # unplugged: nothing heard, nothing answered
             for _ in range(200):
                 robot.write(np.zeros(6))
@@ -93,8 +100,10 @@ def test_bus_loss(rig) -> None:
     assert_all_off(rig)  # the torque-off retries landed once the bus was back
 
 
+@pytest.mark.realtime  # a subprocess driving the rig process's pty, in real time (see the module docstring)
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM], ids=["SIGINT", "SIGTERM"])
-def test_signal(rig, sig) -> None:
+def test_signal(pty_rig, sig) -> None:
+    rig = pty_rig
     rig.reset()
     proc = subprocess.Popen([sys.executable, "-c", WORKER, rig.port], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:

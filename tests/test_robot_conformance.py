@@ -27,7 +27,12 @@ def _open(request):
 
 
 def _params(factories) -> list:
-    return [pytest.param((f, m), marks=[pytest.mark.realtime] if f in REAL_TIME else []) for f in factories for m in MORPHOLOGIES]
+    """Every factory on every morphology, except the real-time ones: those run on one morphology (``active``), as the
+    in-process ``dynamixel-sim`` runs the same driver on all three and the pty adds only the transport."""
+    return [
+        pytest.param((f, m), marks=[pytest.mark.realtime] if f in REAL_TIME else [])
+        for f in factories for m in MORPHOLOGIES if f not in REAL_TIME or m == "active"
+    ]
 
 
 @pytest.fixture(params=_params(FACTORIES), ids=lambda p: f"{p[0]}-{p[1]}")
