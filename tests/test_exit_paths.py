@@ -19,8 +19,9 @@ import pytest
 from dynamixel_sdk import PacketHandler, PortHandler
 
 from hilgait.morphology import morphology
-from hilgait.robot.dynamixel import AxPort, DynamixelRobot
+from hilgait.robot.dynamixel import DynamixelRobot
 from hilgait.robot.faults import BusError
+from hilgait.robot.servo_bus import AxPort
 from hilgait.sim_twin.simrig import SimRig
 from hilgait.sim_twin.virtual_rig import start_rig
 
