@@ -17,9 +17,16 @@ def marker_centre(corners: np.ndarray) -> np.ndarray:
     return p0 + s * d1
 
 
-def aruco_detector(dictionary: str) -> cv2.aruco.ArucoDetector:
+def aruco_detector(dictionary: str, min_perimeter_rate: float | None = None) -> cv2.aruco.ArucoDetector:
+    """The detector with sub-pixel corners; ``min_perimeter_rate`` (of the image's larger side) skips smaller candidates.
+
+    OpenCV's default (0.03) lets every speck of a textured floor become a candidate to decode (~40 in a 100 px
+    window): a caller that knows how large the marker is (the tracker's window around its last corners) says so.
+    """
     params = cv2.aruco.DetectorParameters()
     params.cornerRefinementMethod = cv2.aruco.CORNER_REFINE_SUBPIX
+    if min_perimeter_rate is not None:
+        params.minMarkerPerimeterRate = min_perimeter_rate
     return cv2.aruco.ArucoDetector(cv2.aruco.getPredefinedDictionary(getattr(cv2.aruco, dictionary)), params)
 
 

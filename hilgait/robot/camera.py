@@ -113,7 +113,10 @@ class MarkerTracker:
         self.radius = float(marker.radius or 0.0)
         self.sigma_px, self.min_confidence, self.roi_scale = sigma_px, min_confidence, roi_scale
         self._detector = aruco_detector(marker.dictionary)
-        self._last: np.ndarray | None = None  # corners in the last frame
+        # In the window around the last corners (side ~ roi_scale x the marker's extent), a candidate with a perimeter below
+        # 1 / roi_scale of the window's side (about a quarter of the last marker's perimeter) is floor texture, not the marker.
+        self._roi_detector = aruco_detector(marker.dictionary, min_perimeter_rate=1.0 / roi_scale)
+        self._last: np.ndarray | None = None  # corners in the last frame that showed the marker
 
     def _find(self, grey: np.ndarray) -> np.ndarray | None:
         if self._last is not None:
@@ -123,14 +126,13 @@ class MarkerTracker:
             x0, y0 = (int(max(v, 0)) for v in mid - half)
             x1, y1 = int(min(mid[0] + half, grey.shape[1])), int(min(mid[1] + half, grey.shape[0]))
             if x1 - x0 > 16 and y1 - y0 > 16:
-                c = detect_marker(self._detector, grey[y0:y1, x0:x1], self.marker.id)
+                c = detect_marker(self._roi_detector, grey[y0:y1, x0:x1], self.marker.id)
                 if c is not None:
                     return c + (x0, y0)
         return detect_marker(self._detector, grey, self.marker.id)
 
     def track(self, frame: Frame) -> Track:
-        if frame.image is None:
-            self._last = None
+        if frame.image is None:  # lost in transport: the marker was not seen gone, so the next frame still looks near its last corners
             return Track(frame.t, math.nan, math.inf, 0.0, True, "no frame")
         grey = frame.image if frame.image.ndim == 2 else cv2.cvtColor(frame.image, cv2.COLOR_BGR2GRAY)
         corners = self._find(grey)

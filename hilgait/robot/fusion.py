@@ -86,9 +86,14 @@ def wrap(a: float) -> float:
 def transition(dt: float, q: float, q_b: float) -> tuple[np.ndarray, np.ndarray]:
     """F and Q of the constant-velocity model over ``dt`` (see the module docstring)."""
     F = np.array([[1.0, dt, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]])
-    Q = q * np.array([[dt**3 / 3, dt**2 / 2, 0.0], [dt**2 / 2, dt, 0.0], [0.0, 0.0, 0.0]])
-    Q[2, 2] = q_b * dt
+    c = q * (dt**2 / 2)
+    Q = np.array([[q * (dt**3 / 3), c, 0.0], [c, q * dt, 0.0], [0.0, 0.0, q_b * dt]])
     return F, Q
+
+
+def _reciprocal(S: np.ndarray) -> np.ndarray:
+    """The inverse of a 1x1 innovation covariance: the same number ``numpy.linalg.inv`` gives, without LAPACK's call."""
+    return 1.0 / S
 
 
 class HubFilter:
@@ -104,18 +109,21 @@ class HubFilter:
         self.q, self.q_b, self.gate = accel_psd, offset_psd, gate
         self._rate_sigma0, self._reanchor_after = rate_sigma0, reanchor_after
         self.kf = KalmanFilter(dim_x=3, dim_z=1)
+        self.kf.inv = _reciprocal  # filterpy's hook for the inverse of S (dim_z = 1); a measurement costs it ~20 % less
         self.t: float | None = None  # time of the state
         self.anchors: dict[int, float] = {}  # encoder epoch -> e_k
         self.misses = {ENCODER: 0, CAMERA: 0}
         self.stats = FilterStats()
 
     # -- state snapshots (for the fixed-lag replay) ---------------------------
+    # The state's arrays are never changed in place (filterpy's predict and update make new ones, the re-anchoring
+    # below changes copies), so a snapshot holds them, not copies of them: one is taken after every measurement.
     def snapshot(self) -> tuple:
-        return (self.kf.x.copy(), self.kf.P.copy(), self.t, dict(self.anchors), dict(self.misses))
+        return (self.kf.x, self.kf.P, self.t, dict(self.anchors), dict(self.misses))
 
     def restore(self, snap: tuple) -> None:
-        x, P, self.t, anchors, misses = snap
-        self.kf.x, self.kf.P, self.anchors, self.misses = x.copy(), P.copy(), dict(anchors), dict(misses)
+        self.kf.x, self.kf.P, self.t, anchors, misses = snap
+        self.anchors, self.misses = dict(anchors), dict(misses)
 
     # -- filtering ----------------------------------------------------------------
     def _start(self, m: Measurement) -> None:
@@ -129,12 +137,16 @@ class HubFilter:
     def _anchor_encoder(self, m: Measurement) -> None:
         # Encoder epoch k starts where the filter is now; the filter's error there becomes camera offset.
         self.anchors[m.epoch] = float(self.kf.x[0, 0]) - m.angle
-        self.kf.P[2, 2] += self.kf.P[0, 0]
+        P = self.kf.P.copy()
+        P[2, 2] += P[0, 0]
+        self.kf.P = P
 
     def _anchor_camera(self, m: Measurement) -> None:
-        self.kf.x[2, 0] = wrap(m.angle - float(self.kf.x[0, 0]))
-        self.kf.P[2, :] = self.kf.P[:, 2] = 0.0
-        self.kf.P[2, 2] = self.kf.P[0, 0] + m.sigma**2
+        x, P = self.kf.x.copy(), self.kf.P.copy()
+        x[2, 0] = wrap(m.angle - float(x[0, 0]))
+        P[2, :] = P[:, 2] = 0.0
+        P[2, 2] = P[0, 0] + m.sigma**2
+        self.kf.x, self.kf.P = x, P
 
     def update(self, m: Measurement, record: bool = True) -> bool:
         """Apply one measurement at ``m.t`` (not before the state's time); True if accepted.
@@ -155,12 +167,16 @@ class HubFilter:
         H = _H[m.sensor]
         if m.sensor == ENCODER and m.epoch not in self.anchors:
             self._anchor_encoder(m)
-        predicted = float((H @ self.kf.x)[0, 0])
+        x, P = self.kf.x, self.kf.P
+        # H x and H P H' written out for the two H's (the same sums numpy's products make: H's entries are 0 and 1)
         if m.sensor == ENCODER:
+            predicted = float(x[0, 0])
             z = m.angle + self.anchors[m.epoch]
+            S = float(P[0, 0]) + m.sigma**2
         else:
+            predicted = float(x[0, 0] + x[2, 0])
             z = predicted + wrap(m.angle - predicted)
-        S = float((H @ self.kf.P @ H.T)[0, 0]) + m.sigma**2
+            S = float((P[0, 0] + P[2, 0]) + (P[0, 2] + P[2, 2])) + m.sigma**2
         d2 = (z - predicted) ** 2 / S
         if d2 > self.gate:
             self.stats.rejected[m.sensor] += record

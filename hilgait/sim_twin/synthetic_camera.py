@@ -79,14 +79,17 @@ def _marker_texture(scene: Scene, cell_px: int = 12) -> tuple[np.ndarray, float]
 
 
 def marker_corners_world(scene: Scene, yaw: float, pitch: float, side: float) -> np.ndarray:
-    """4x3 world corners of a square of ``side`` centred on the marker (texture order: TL, TR, BR, BL)."""
-    radial = np.array([math.cos(yaw), math.sin(yaw), 0.0])
-    tangent = np.array([-math.sin(yaw), math.cos(yaw), 0.0])  # forward
-    centre = scene.radius * math.cos(pitch) * radial + np.array([0.0, 0.0, scene.height + scene.radius * math.sin(pitch)])
-    normal = math.cos(pitch) * np.array([0.0, 0.0, 1.0]) - math.sin(pitch) * radial
-    ey = np.cross(tangent, normal)  # texture rows; tangent x ey = -normal, so the marker reads right way up from above
+    """4x3 world corners of a square of ``side`` centred on the marker (texture order: TL, TR, BR, BL).
+
+    The marker's normal is cos(pitch) z - sin(pitch) radial; its texture rows run along ey = tangent x normal
+    = (cos yaw cos pitch, sin yaw cos pitch, sin pitch), so tangent x ey = -normal: it reads right way up from above.
+    Scalar arithmetic: this runs for every frame."""
+    cy, sy, cp, sp = math.cos(yaw), math.sin(yaw), math.cos(pitch), math.sin(pitch)
     h = side / 2
-    return np.array([centre + sx * h * tangent + sy * h * ey for sx, sy in ((-1, -1), (1, -1), (1, 1), (-1, 1))])
+    cx, cyy, cz = scene.radius * cp * cy, scene.radius * cp * sy, scene.height + scene.radius * sp  # the centre
+    tx, ty = -h * sy, h * cy  # half a side along the tangent (forward)
+    ex, ey, ez = h * cy * cp, h * sy * cp, h * sp  # half a side along the texture's rows
+    return np.array([[cx + a * tx + b * ex, cyy + a * ty + b * ey, cz + b * ez] for a, b in ((-1, -1), (1, -1), (1, 1), (-1, 1))])
 
 
 def floor_image(size: tuple[int, int], seed: int = 0) -> np.ndarray:
@@ -130,11 +133,14 @@ class SyntheticCamera:
         # The floor, blurred once: a frame blurs only the window around the marker (what blurring all of it gives there).
         self._floor_blurred = cv2.GaussianBlur(self._floor, (0, 0), blur) if blur > 0 else self._floor
         self._blur_pad = 2 * (int(round(blur * 6 + 1)) | 1)  # twice the kernel size OpenCV takes for this sigma on 8-bit images
+        R, t = camera.pose
+        self._P = camera.K @ np.column_stack([R, t])  # world -> pixels, once (the camera does not move)
 
     def render(self, yaw: float, pitch: float = 0.0) -> np.ndarray:
         """One clean-geometry frame (with the current exposure, blur and noise applied)."""
         img = self._floor_blurred.copy()
-        px = self.camera.project(marker_corners_world(self.scene, yaw, pitch, self._side)).astype(np.float32)
+        uv = marker_corners_world(self.scene, yaw, pitch, self._side) @ self._P[:, :3].T + self._P[:, 3]
+        px = (uv[:, :2] / uv[:, 2:3]).astype(np.float32)
         x0, y0 = np.floor(px.min(axis=0)).astype(int) - 2
         x1, y1 = np.ceil(px.max(axis=0)).astype(int) + 2
         w, h = self.camera.size

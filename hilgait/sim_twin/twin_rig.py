@@ -24,6 +24,7 @@ import numpy as np
 from hilgait.morphology import AX18_MAX_SPEED_RAD_S, AX18_STALL_TORQUE_NM, morphology
 from hilgait.robot import ax18
 from hilgait.robot.ax18 import REG
+from hilgait.robot.interface import JointState
 from hilgait.robot.jointmap import JointMap
 from hilgait.sim_twin.faults import Faults
 from hilgait.sim_twin.physics import TwinPhysics
@@ -69,8 +70,10 @@ class TwinRig:
         self.bus = VirtualBus(jmap.ids, faults, wire_time)
         self.temps = np.array([float(s.get("present_temperature")) for s in self.bus.servos])
         self.attachments = list(attachments)
-        self._last: bytes | None = None
+        self._last: tuple[bytes, bytes] | None = None  # what ``_command`` last sent: (enables and limits, goals)
         self._stale = False  # physics stepped since the present registers were last written
+        self._state: JointState | None = None  # the twin's reading at the step and trial of ``_state_at`` (read once a step)
+        self._state_at: tuple[float, int] | None = None
         self.reset(q0, now)
         if faults.silent is not None:
             at, duration = faults.silent
@@ -79,6 +82,7 @@ class TwinRig:
     def reset(self, q0: Sequence[float] | None, now: float) -> None:
         """Rebuild the world in pose q0, held still until a servo's torque comes on; every torque off, goals at present."""
         self.twin.reset(None if q0 is None else np.asarray(q0, dtype=float))
+        self._state = None
         self.held = True
         self.t0 = now
         self._publish()
@@ -88,7 +92,14 @@ class TwinRig:
         self._command()
 
     def _present_ticks(self, position: np.ndarray | None = None) -> np.ndarray:
-        return self.jmap.to_ticks(self.twin.read().position if position is None else position, clamp=False)
+        return self.jmap.to_ticks(self._read().position if position is None else position, clamp=False)
+
+    def _read(self) -> JointState:
+        """What the servos read at the current physics step (the twin's ``read``, once per step)."""
+        at = (self.twin.sim_time, self.twin.trial)  # a new trial's draw (``twin.new_trial``) reads anew at the same step
+        if self._state is None or at != self._state_at:
+            self._state, self._state_at = self.twin.read(), at
+        return self._state
 
     def _registers(self) -> tuple:
         bus = self.bus
@@ -96,9 +107,10 @@ class TwinRig:
         vmax = np.where(speed > 0, np.minimum(speed, AX18_MAX_SPEED_RAD_S), AX18_MAX_SPEED_RAD_S)
         return bus.goal_ticks(), bus.torque(), bus.torque_limit(), vmax
 
-    def _signature(self) -> bytes:
-        """The raw bytes of every register ``_command`` reads (max torque 14-15, torque enable 24, goal, speed, torque limit 30-35)."""
-        return b"".join(bytes(t[14:16]) + bytes(t[24:25]) + bytes(t[30:36]) for t in (s.table for s in self.bus.servos))
+    def _signature(self) -> tuple[bytes, bytes]:
+        """The raw bytes of every register ``_command`` reads: (max torque 14-15, torque enable 24, speed and torque limit 32-35; goals 30-31)."""
+        tables = [s.table for s in self.bus.servos]
+        return b"".join([t[14:16] + t[24:25] + t[32:36] for t in tables]), b"".join([t[30:32] for t in tables])
 
     def _command(self) -> None:
         """Bus registers -> the twin's servos: goal, torque enable, torque limit and speed cap."""
@@ -107,13 +119,18 @@ class TwinRig:
         self.twin.command(self.jmap.to_rad(goal), enabled=torque, torque_limit=limit * AX18_STALL_TORQUE_NM, speed_limit=vmax)
 
     def _command_if_changed(self) -> None:
-        if self._signature() != self._last:
+        """``_command`` if a register it reads changed; only goals (the control loop's writes): the twin's ``write``, the same command."""
+        signature = self._signature()
+        if self._last is None or signature[0] != self._last[0]:
             self._command()
+        elif signature[1] != self._last[1]:
+            self._last = signature
+            self.twin.write(self.jmap.to_rad(self.bus.goal_ticks()))
 
     def _publish(self) -> None:
         """Twin state -> present registers."""
         self._stale = False
-        state = self.twin.read()
+        state = self._read()
         sign = self.jmap.servo_sign()
         shut = self.bus.set_present(
             self._present_ticks(state.position), ax18.rad_s_to_speed_raw(sign * state.velocity), ax18.nm_to_load_raw(sign * state.effort), self.temps,
@@ -126,7 +143,8 @@ class TwinRig:
 
     def step(self, now: float) -> None:
         """Physics up to ``now`` (held: only cooling), the present registers, then every attachment's ``on_tick``."""
-        if self.held and not self.bus.torque().any():
+        torque = self.bus.torque()
+        if self.held and not torque.any():
             idle = now - self.t0 - self.twin.sim_time  # since the last call
             self.t0 = now - self.twin.sim_time
             self.temps = thermal_step(self.temps, np.zeros_like(self.temps), idle)  # held servos cool
@@ -137,7 +155,7 @@ class TwinRig:
                 self.t0 = now - before - 1.0 / PHYSICS_HZ
             self.twin.step_until(now - self.t0)
             dt = self.twin.sim_time - before
-            self.temps = thermal_step(self.temps, np.abs(self.twin.read().effort), dt, self.bus.torque())  # torque off: it only cools
+            self.temps = thermal_step(self.temps, np.abs(self._read().effort), dt, torque)  # torque off: it only cools
         # The present registers are written when the bus next needs them (a packet arrives: ``receive``), from this step's
         # state: the same bytes as writing them now. Now only if a servo is about to cross its temperature limit (its shutdown).
         self._stale = True
@@ -196,6 +214,7 @@ class TwinRig:
                 pybullet.createConstraint(tw._body, parent, tw._body, j, pybullet.JOINT_FIXED, [0, 0, 0], rel[0], [0, 0, 0], rel[1], physicsClientId=tw._cid)
             else:
                 raise ValueError(f"unknown fault {key!r}: use drop, corrupt, usb_latency_ms, heat, silent, voltage or block")
+        self._state = None  # a blocked joint, a new voltage: read the twin again
         self._publish()
 
     def close(self) -> None:

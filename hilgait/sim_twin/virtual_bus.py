@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import functools
 import random
+import struct
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -77,6 +78,12 @@ for _r in CONTROL_TABLE:
 _TEMP, _TEMP_LIMIT, _VOLT, _V_MIN, _V_MAX, _SHUTDOWN = (
     REG[n].address for n in ("present_temperature", "temperature_limit", "present_voltage", "min_voltage_limit", "max_voltage_limit", "shutdown")
 )
+# One-byte registers read on every packet, and the registers a write checks, by address: the hot paths skip the name lookup.
+_ID, _BAUD, _RETURN_DELAY, _STATUS_LEVEL, _TORQUE_ENABLE, _LOCK = (
+    REG[n].address for n in ("id", "baud_rate", "return_delay_time", "status_return_level", "torque_enable", "lock")
+)
+_GOAL_REG, _TORQUE_REG = REG["goal_position"], REG["torque_enable"]
+_PRESENT = struct.Struct("<HHH")  # present position, speed, load: three 2-byte registers from address 36
 
 
 @functools.cache
@@ -106,7 +113,7 @@ class VirtualServo:
 
     @property
     def id(self) -> int:
-        return self.table[REG["id"].address]
+        return self.table[_ID]
 
     def state_bits(self) -> int:
         t = self.table  # one-byte registers, read directly: this runs for every reply and every physics step
@@ -132,17 +139,16 @@ class VirtualServo:
         new[address:end] = data
         for r in touched:
             value = int.from_bytes(new[r.address : r.address + r.size], "little")
-            if not r.writable or value > r.high or (r.eeprom and self.get("lock")):
+            if not r.writable or value > r.high or (r.eeprom and self.table[_LOCK]):
                 return ErrorBits.RANGE
         bits = 0
-        goal = REG["goal_position"]
-        if goal in touched:
+        if _GOAL_REG in touched:
             cw, ccw = (int.from_bytes(new[a : a + 2], "little") for a in (6, 8))
             value = int.from_bytes(new[30:32], "little")
             if (cw or ccw) and not cw <= value <= ccw:
                 bits |= ErrorBits.ANGLE_LIMIT
                 new[30:32] = min(max(value, cw), ccw).to_bytes(2, "little")
-        if REG["torque_enable"] in touched and new[24] and self.shutdown_active():
+        if _TORQUE_REG in touched and new[24] and self.shutdown_active():
             new[24] = 0  # a shut-down servo refuses torque until the cause is gone
         self.table[:] = new
         return bits
@@ -183,10 +189,10 @@ class VirtualBus:
 
     # -- physics side ----------------------------------------------------------
     def goal_ticks(self) -> np.ndarray:
-        return np.array([s.get("goal_position") for s in self.servos])
+        return np.array([s.table[30] | s.table[31] << 8 for s in self.servos])  # goal position, 2 bytes little-endian
 
     def torque(self) -> np.ndarray:
-        return np.array([bool(s.get("torque_enable")) for s in self.servos])
+        return np.array([bool(s.table[_TORQUE_ENABLE]) for s in self.servos])
 
     def torque_limit(self) -> np.ndarray:
         """Fraction of stall torque each servo may use (min of max torque and torque limit)."""
@@ -199,7 +205,7 @@ class VirtualBus:
         for s, p, v, f, t in zip(self.servos, position.tolist(), speed.tolist(), load.tolist(), np.asarray(temperature).tolist()):
             tb = s.table
             p = int(p)
-            tb[36:42] = p.to_bytes(2, "little") + int(v).to_bytes(2, "little") + int(f).to_bytes(2, "little")  # position, speed, load
+            _PRESENT.pack_into(tb, 36, p, int(v), int(f))  # position, speed, load
             tb[43] = min(max(round(t), 0), 255)  # present temperature
             margin = max(tb[26], 1)  # CW compliance margin
             tb[46] = int(abs(tb[30] + 256 * tb[31] - p) > margin)  # moving: |goal - present| beyond the margin
@@ -211,7 +217,7 @@ class VirtualBus:
 
     # -- wire side ---------------------------------------------------------------
     def byte_time(self) -> float:
-        return 10.0 / baud_from_register(self.servos[0].get("baud_rate"))
+        return 10.0 / baud_from_register(self.servos[0].table[_BAUD])
 
     def receive(self, data: bytes, now: float) -> list[tuple[float, bytes]]:
         if self.silence.start <= now < self.silence.until:
@@ -228,7 +234,7 @@ class VirtualBus:
                 continue
             servo, raw = reply
             if self.wire_time:
-                end += 2e-6 * servo.get("return_delay_time") + len(raw) * self.byte_time()
+                end += 2e-6 * servo.table[_RETURN_DELAY] + len(raw) * self.byte_time()
                 self._free_at = end
             r = self._rng.random()
             if r < self.faults.drop:
@@ -244,10 +250,13 @@ class VirtualBus:
         return out
 
     def _find(self, servo_id: int) -> VirtualServo | None:
-        return next((s for s in self.servos if s.id == servo_id), None)
+        for s in self.servos:
+            if s.table[_ID] == servo_id:
+                return s
+        return None
 
     def _status(self, s: VirtualServo, code: int, bits: int, params: bytes = b"", level: int | None = None) -> tuple[VirtualServo, bytes] | None:
-        level = s.get("status_return_level") if level is None else level
+        level = s.table[_STATUS_LEVEL] if level is None else level
         if not (code == PING or (code == READ and level >= 1) or level >= 2):
             s.latched |= bits & ~ErrorBits.CHECKSUM
             return None
@@ -290,7 +299,7 @@ class VirtualBus:
                 return self._status(s, READ, ErrorBits.RANGE if len(params) == 2 else ErrorBits.INSTRUCTION)
             return self._status(s, READ, 0, bytes(s.table[params[0] : params[0] + params[1]]))
         if code == WRITE and params:
-            level = s.get("status_return_level")  # the level in force when the instruction arrived
+            level = s.table[_STATUS_LEVEL]  # the level in force when the instruction arrived
             bits = s.write(params[0], params[1:])
             self._log(s, params[0], len(params) - 1)
             return self._status(s, WRITE, bits, level=level)
