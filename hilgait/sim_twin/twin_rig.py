@@ -21,7 +21,7 @@ from typing import Protocol, cast, runtime_checkable
 
 import numpy as np
 
-from hilgait.morphology import AX18_MAX_SPEED_RAD_S, AX18_STALL_TORQUE_NM, morphology
+from hilgait.morphology import AX18_MAX_SPEED_RAD_S, AX18_STALL_TORQUE_NM, AX18_TICK_RAD, morphology
 from hilgait.robot import ax18
 from hilgait.robot.ax18 import REG
 from hilgait.robot.interface import JointState
@@ -34,6 +34,12 @@ from hilgait.sim_twin.virtual_bus import Silence, VirtualBus, thermal_step
 
 CATCH_UP_S = 0.25  # a step this far behind (a long pause on the wall clock) skips ahead rather than races
 _TEMP_LIMIT = REG["temperature_limit"].address
+
+
+def _signed_raw(value: float) -> int:
+    """``ax18``'s signed register for one value in register units: magnitude rounded and capped at 1023, bit 10 = negative."""
+    mag = min(abs(round(value)), 1023)
+    return mag | ax18.DIRECTION_BIT if value < 0 else mag
 
 
 @runtime_checkable
@@ -66,6 +72,8 @@ class TwinRig:
     ) -> None:
         self.morph = morphology(morph_name)
         self.jmap = jmap
+        self._dirs = [j.direction for j in jmap.joints]  # per servo: its sign and centre tick (``_present_registers``)
+        self._centres = [ax18.CENTRE_TICK + j.zero_offset_ticks for j in jmap.joints]
         self.twin = build_robot(self.morph, physics)  # the PyBullet twin, or the outside rig (MuJoCo) for its reality file
         self.bus = VirtualBus(jmap.ids, faults, wire_time)
         self.temps = np.array([float(s.get("present_temperature")) for s in self.bus.servos])
@@ -127,14 +135,21 @@ class TwinRig:
             self._last = signature
             self.twin.write(self.jmap.to_rad(self.bus.goal_ticks()))
 
+    def _present_registers(self, state: JointState) -> tuple[list[int], list[int], list[int]]:
+        """The present position, speed and load registers for ``state``: ``jmap.to_ticks(clamp=False)``, ``ax18.rad_s_to_speed_raw``
+        and ``ax18.nm_to_load_raw`` in the servos' frames, in scalar arithmetic on six numbers (the same operations in the same
+        order: the same registers, ``tests/test_dry_run_speed_paths.py``), a third of the time of the array calls."""
+        ticks, speed, load = [], [], []
+        for d, c, q, w, e in zip(self._dirs, self._centres, state.position.tolist(), state.velocity.tolist(), state.effort.tolist()):
+            ticks.append(min(max(round(c + d * q / AX18_TICK_RAD), 0), ax18.MAX_TICK))
+            speed.append(_signed_raw(float(d) * w / ax18.SPEED_UNIT_RAD_S))
+            load.append(_signed_raw(float(d) * e / AX18_STALL_TORQUE_NM * 1023.0))
+        return ticks, speed, load
+
     def _publish(self) -> None:
         """Twin state -> present registers."""
         self._stale = False
-        state = self._read()
-        sign = self.jmap.servo_sign()
-        shut = self.bus.set_present(
-            self._present_ticks(state.position), ax18.rad_s_to_speed_raw(sign * state.velocity), ax18.nm_to_load_raw(sign * state.effort), self.temps,
-        )
+        shut = self.bus.set_present(*self._present_registers(self._read()), self.temps)
         if shut:  # an overheat shutdown turned a servo's torque off
             self._command()
 

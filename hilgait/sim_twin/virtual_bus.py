@@ -198,11 +198,14 @@ class VirtualBus:
         """Fraction of stall torque each servo may use (min of max torque and torque limit)."""
         return np.array([min(s.get("torque_limit"), s.get("max_torque")) / 1023.0 for s in self.servos])
 
-    def set_present(self, position: np.ndarray, speed: np.ndarray, load: np.ndarray, temperature: np.ndarray) -> bool:
-        """Feed physics back (raw register values); enforce the overheat shutdown (True if it turned a servo's torque off).
+    def set_present(
+        self, position: np.ndarray | list[int], speed: np.ndarray | list[int], load: np.ndarray | list[int], temperature: np.ndarray,
+    ) -> bool:
+        """Feed physics back (raw register values, one per servo); enforce the overheat shutdown (True if it turned a servo's torque off).
         Called at 240 Hz: the table is written directly."""
         shut = False
-        for s, p, v, f, t in zip(self.servos, position.tolist(), speed.tolist(), load.tolist(), np.asarray(temperature).tolist()):
+        values = (np.asarray(a).tolist() if not isinstance(a, list) else a for a in (position, speed, load, temperature))
+        for s, p, v, f, t in zip(self.servos, *values):
             tb = s.table
             p = int(p)
             _PRESENT.pack_into(tb, 36, p, int(v), int(f))  # position, speed, load

@@ -1,0 +1,107 @@
+"""The dry run's fast paths give what the plain ones give: the tracker's window search, the 1x1 inverse of the filter,
+the virtual rig's present registers in scalar arithmetic, and a SimRig that hands OpenCV's threads back."""
+
+from __future__ import annotations
+
+import math
+
+import cv2
+import numpy as np
+import pytest
+
+from hilgait.calibration.file import CameraCal, MarkerCal
+from hilgait.calibration.hub import fit_circle, marker_observations
+from hilgait.robot import ax18
+from hilgait.robot.aruco import aruco_detector, detect_marker
+from hilgait.robot.camera import Frame, MarkerTracker
+from hilgait.robot.fusion import CAMERA, ENCODER, HubFilter, Measurement
+from hilgait.robot.interface import JointState
+from hilgait.sim_twin.simrig import SimRig
+from hilgait.sim_twin.synthetic_camera import Pinhole, SyntheticCamera, lap_track, track_truth
+
+PIN = Pinhole()
+CAM = CameraCal(640, 480, tuple(tuple(r) for r in PIN.K.tolist()), (0.0,) * 5, 0.0)
+
+
+@pytest.fixture(scope="module")
+def circle() -> MarkerCal:
+    t, yaw, pitch = lap_track(1.1, seed=1)
+    cam = SyntheticCamera(track_truth(t, yaw, pitch), drop=0.0, seed=1)
+    return fit_circle(*marker_observations([f.image for f in iter(cam.read, None)], CAM, MarkerCal()))
+
+
+def test_the_window_detector_finds_the_corners_the_whole_frame_gives() -> None:
+    cam = SyntheticCamera(lambda: None, drop=0.0, seed=2)
+    whole, window = aruco_detector("DICT_4X4_50"), aruco_detector("DICT_4X4_50", min_perimeter_rate=1.0 / 3.0)
+    for yaw in np.linspace(0.0, 2 * math.pi, 40, endpoint=False):
+        image = cam.render(float(yaw), 0.01)
+        full = detect_marker(whole, image, 0)
+        assert full is not None
+        lo, hi = full.min(axis=0), full.max(axis=0)
+        half = (hi - lo).max() * 3.0 / 2 + 8  # the tracker's window (roi_scale 3)
+        x0, y0 = (int(max(v, 0)) for v in (lo + hi) / 2 - half)
+        x1, y1 = (int(v) for v in (lo + hi) / 2 + half)
+        found = detect_marker(window, image[y0:y1, x0:x1], 0)
+        assert found is not None
+        # sub-pixel refinement from the same candidate in a cropped image: the same corners to well under a pixel
+        assert np.abs(found + (x0, y0) - full).max() < 0.05
+
+
+def test_a_frame_lost_in_transport_leaves_the_next_frame_tracked_as_if_it_had_not_been(circle: MarkerCal) -> None:
+    t, yaw, pitch = lap_track(0.2, seed=3)
+    frames = list(iter(SyntheticCamera(track_truth(t, yaw, pitch), drop=0.0, seed=3).read, None))
+    steady, dropped = MarkerTracker(CAM, circle), MarkerTracker(CAM, circle)
+    for k, frame in enumerate(frames[:20]):
+        a = steady.track(frame)
+        if k % 4 == 2:
+            lost = dropped.track(Frame(frame.t, None))
+            assert lost.lost and lost.reason == "no frame"
+            continue
+        b = dropped.track(frame)
+        assert not a.lost and not b.lost
+        assert b.angle == pytest.approx(a.angle, abs=1e-4)  # rad; both found the marker in a window around the last corners
+
+
+def _stream(n: int, seed: int) -> list[Measurement]:
+    rng = np.random.default_rng(seed)
+    out, theta = [], 0.0
+    for k in range(n):
+        theta += 0.002
+        out.append(Measurement(0.004 * k, theta + rng.normal(0.0, 1e-3) + (0.4 if k > n // 2 else 0.0), 2e-3, ENCODER, int(k > n // 2)))
+        if k % 8 == 3:
+            a = theta + 0.1 + rng.normal(0.0, 2e-3) + (1.0 if n // 4 < k < n // 4 + 150 else 0.0)  # a jump: rejected, then re-anchored
+            out.append(Measurement(0.004 * k + 0.001, (a + math.pi) % (2 * math.pi) - math.pi, 3e-3, CAMERA))
+    return out
+
+
+def test_the_filters_one_by_one_inverse_gives_numpys_inverse_to_the_bit() -> None:
+    fast, plain = HubFilter(), HubFilter()
+    plain.kf.inv = np.linalg.inv  # filterpy's default
+    for m in _stream(3000, 5):
+        assert fast.update(m) == plain.update(m)
+    assert np.array_equal(fast.kf.x, plain.kf.x) and np.array_equal(fast.kf.P, plain.kf.P)
+    assert fast.stats == plain.stats and fast.stats.reanchored[CAMERA] >= 1 and len(fast.anchors) == 2
+
+
+def test_the_present_registers_are_the_joint_maps_and_the_unit_conversions() -> None:
+    with SimRig("active") as rig:
+        core = rig.core
+        jmap, n = core.jmap, len(core.jmap.joints)
+        rng = np.random.default_rng(7)
+        for _ in range(300):
+            state = JointState(
+                t=0.0, position=rng.uniform(-3.0, 3.0, n), velocity=rng.normal(0.0, 8.0, n) * rng.integers(0, 2, n), effort=rng.normal(0.0, 1.5, n),
+            )
+            state.velocity[0] = -1e-3  # rounds to 0 with the direction bit set, as the array conversion does
+            ticks, speed, load = core._present_registers(state)
+            sign = jmap.servo_sign()
+            assert ticks == jmap.to_ticks(state.position, clamp=False).tolist()
+            assert speed == ax18.rad_s_to_speed_raw(sign * state.velocity).tolist()
+            assert load == ax18.nm_to_load_raw(sign * state.effort).tolist()
+
+
+def test_a_simrig_runs_opencv_in_its_thread_and_gives_the_threads_back() -> None:
+    before = cv2.getNumThreads()
+    with SimRig("active"):
+        assert cv2.getNumThreads() == 1  # setNumThreads(0): no pool, the caller's thread
+    assert cv2.getNumThreads() == before
