@@ -47,6 +47,10 @@ def register(sub: argparse._SubParsersAction) -> None:
     r.add_argument("--twin", type=Path, default=None, metavar="FILE", help="the twin predicting each trial's speed (default: [twin] file, or the default)")
     r.add_argument("--reality", type=Path, default=None, metavar="FILE", help="--dry-run: the virtual rig's own physics (default: the default twin's)")
     r.add_argument("--no-live", action="store_true", help="plain output instead of the live operator view")
+    r.add_argument("--bench", action="store_true", help="the servo bench instead of gaits: the robot lifted off the floor, the hub locked; "
+                   "per-joint steps and chirps at several amplitudes, speed caps and torque limits (~2 min; docs/twin.md)")
+    r.add_argument("--quick", action="store_true", help="--bench: one amplitude, no speed cap (a rehearsal, under a minute)")
+    r.add_argument("--morphology", default=None, help="--bench: the robot (default: the config's, else active)")
     r.set_defaults(func=run_record)
 
     e = tsub.add_parser("export-logs", help="write a session's trial logs in the exchange format (a CSV and a JSON header per trial)")
@@ -70,6 +74,13 @@ def run_fit(args: argparse.Namespace) -> int:
 
 def run_record(args: argparse.Namespace) -> int:
     from hilgait.trials.app.identify import record
+
+    if args.bench:
+        from hilgait.trials.app.servo_bench import record_bench
+
+        return record_bench(args.config, args.port, args.out, args.dry_run, args.reality, args.morphology, args.quick)
+    if args.quick or args.morphology is not None:
+        raise UserError("--quick and --morphology are for the servo bench: give --bench", "a gait design's robot is the config's")
 
     given = {k: v for k, v in (("periods", args.periods), ("warmup_periods", args.warmup_periods)) if v is not None}
     if args.reality is not None and not args.dry_run:

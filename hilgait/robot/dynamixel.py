@@ -172,6 +172,11 @@ class DynamixelRobot:
                 r = REG[name]
                 self.bus.write(i, r.address, r.size, value)
 
+    def use_config(self, config: ServoConfig) -> None:
+        """What the next ``torque_on`` writes (the servo bench's torque limits and speed caps); the stall watch follows its torque limit."""
+        self.config = config
+        self._torque_limit_nm = min(config.torque_limit, 1023) / 1023.0 * AX18_STALL_TORQUE_NM
+
     def __enter__(self) -> DynamixelRobot:
         self.torque_on()
         return self

@@ -75,13 +75,14 @@ class SimulatedRobot(Protocol):
     def close(self) -> None: ...
 
 
-def build_robot(morph: Morphology, reality: Reality, gui: bool = False) -> SimulatedRobot:
-    """The simulated robot of ``reality``: the PyBullet twin for a ``TwinPhysics``, the MuJoCo rig for an ``OutsidePhysics``."""
+def build_robot(morph: Morphology, reality: Reality, gui: bool = False, lifted: bool = False) -> SimulatedRobot:
+    """The simulated robot of ``reality``: the PyBullet twin for a ``TwinPhysics``, the MuJoCo rig for an ``OutsidePhysics``;
+    ``lifted``: in the bench's world (lifted off the floor, the hub locked: ``twin record --bench``)."""
     if isinstance(reality, OutsidePhysics):
         if gui:
             raise PhysicsError("the outside rig (MuJoCo) has no window here", "leave --gui out")
-        return OutsideRobot(morph, reality)
-    return TwinRobot(morph, reality, gui=gui)
+        return OutsideRobot(morph, reality, lifted=lifted)
+    return TwinRobot(morph, reality, gui=gui, lifted=lifted)
 
 
 def parse_reality(data: dict[str, Any], source: str) -> Reality:

@@ -92,6 +92,7 @@ class SimRig:
         q0: Sequence[float] | None = None,
         counts_per_lap: float = ENCODER_COUNTS_PER_LAP,
         fps: float = CAMERA_FPS,
+        lifted: bool = False,
     ) -> None:
         morph = morphology(morphology_name)
         if q0 is None:  # the default gait's start pose: feet on the ground
@@ -104,7 +105,7 @@ class SimRig:
         self.clock = SimClock(0.0, stepper=self)
         self.encoder = VirtualEncoder(**encoder_kwargs(counts_per_lap, faults.encoder_dropouts, faults.seed), pty=False)
         self.shutter = Shutter(fps)
-        self.core = TwinRig(morph.name, jmap, faults, True, [self.encoder, self.shutter], q0, self.clock.now(), physics)
+        self.core = TwinRig(morph.name, jmap, faults, True, [self.encoder, self.shutter], q0, self.clock.now(), physics, lifted)  # lifted: the bench
         self.port = LoopbackPort(self.core, self.clock, name="virtual-bus (in process)")
         self.attachments = ({"kind": "hub_encoder", "port": self.encoder.port, "counts_per_lap": counts_per_lap},)
         self._timers: list[tuple[float, int, Callable[[], Any]]] = []

@@ -41,8 +41,10 @@ import numpy as np
 
 from hilgait.morphology import AX18_STALL_TORQUE_NM, AX18_TICK_RAD, Morphology
 from hilgait.robot.interface import HubReading, JointState
-from hilgait.sim_twin.physics import AX18Servo, TwinPhysics
+from hilgait.sim_twin.physics import TwinPhysics
 from hilgait.sim_twin.rig import HUB_JOINTS, rig_urdf
+from hilgait.sim_twin.servo_law import AX18Law, quantize_within, tick_limits
+from hilgait.sim_twin.trial_draw import NOISE_STREAM, TrialDraw, draw_trial
 
 
 @contextlib.contextmanager
@@ -70,24 +72,12 @@ with _quiet_stdio():  # PyBullet prints its build time on import
     from pybullet_utils.bullet_client import BulletClient
 
 PHYSICS_HZ = 240.0
+LIFT_M = 1.0  # the bench's world: the floor this far below its walking height (no foot reaches it)
+HUB_LOCK_NM = 1.0e3  # ... and the hub's axes held by velocity motors this strong (a locked hub)
 # A DC motor's torque falls linearly with speed, tau = tau_stall (1 - w / w0): the same as a
 # stall-torque-limited motor plus viscous damping b = tau_stall / w0 (0.18 N m s/rad, the default
 # ``physics.servo_model.damping_nm_s``). PyBullet's joint damping gives that curve for free, so
 # unloaded servos top out at the AX-18's 10.2 rad/s, under either servo law.
-VARIATION_STREAM = 0x7A1A  # a trial's draws: default_rng([variation.seed, VARIATION_STREAM, trial])
-NOISE_STREAM = 0x7A1B  # its reading noise: default_rng([variation.seed, NOISE_STREAM, trial])
-MAX_WARMTH_DROP = 0.9  # a warm servo keeps at least 10 % of its torque limit
-
-
-def tick_limits(lower: np.ndarray, upper: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """The first and last whole tick inside each joint's limits."""
-    return np.ceil(np.asarray(lower) / AX18_TICK_RAD - 1e-9), np.floor(np.asarray(upper) / AX18_TICK_RAD + 1e-9)
-
-
-def quantize_within(q: np.ndarray, lo_ticks: np.ndarray, hi_ticks: np.ndarray) -> np.ndarray:
-    """Round to the nearest tick, clamped to the ticks inside the limits (any input, even huge)."""
-    # minimum/maximum rather than np.clip: same result, a third of the call overhead on the hot path
-    return np.minimum(np.maximum(np.rint(np.asarray(q, dtype=float) / AX18_TICK_RAD), lo_ticks), hi_ticks) * AX18_TICK_RAD
 
 
 def _per_joint(value: object, n: int, what: str, ok: Callable[[np.ndarray], bool]) -> np.ndarray:
@@ -97,99 +87,6 @@ def _per_joint(value: object, n: int, what: str, ok: Callable[[np.ndarray], bool
         raise ValueError(f"{what} must be one value or {n}, one per joint; got {value!r}")
     dtype = bool if a.dtype == bool else float
     return np.full(n, a, dtype=dtype) if a.ndim == 0 else a.astype(dtype)  # a copy: the caller's array may change
-
-
-@dataclass(frozen=True)
-class TrialDraw:
-    """What a trial of a varying rig drew (all 1 for a rig without variation): factors on the nominal physics."""
-
-    trial: int
-    ground_friction: float  # x contact.ground_friction (the ground's side of each contact)
-    hub_friction: float  # x every hub friction (yaw Coulomb and viscous, pitch Coulomb)
-    torque: np.ndarray  # per servo, x the commanded torque limit: 1 - warmth drop
-
-
-def draw_trial(physics: TwinPhysics, trial: int, n_servos: int) -> TrialDraw:
-    """Trial ``trial``'s factors: lognormal exp(s z) for the frictions (positive, median 1, ~s relative
-    1-sigma), 1 - min(s |z|, 0.9) per servo for warmth; z ~ N(0, 1) from ``(variation.seed, trial)``."""
-    v = physics.variation
-    if not (v.ground_friction or v.hub_friction or v.servo_warmth):
-        return TrialDraw(trial, 1.0, 1.0, np.ones(n_servos))
-    z = np.random.default_rng([v.seed, VARIATION_STREAM, trial]).standard_normal(2 + n_servos)
-    return TrialDraw(
-        trial, float(np.exp(v.ground_friction * z[0])), float(np.exp(v.hub_friction * z[1])),
-        1.0 - np.minimum(v.servo_warmth * np.abs(z[2:]), MAX_WARMTH_DROP),
-    )
-
-
-class AX18Law:
-    """The AX-18A's compliance law, as a torque per joint each physics step (``servo = "ax18"``).
-
-    With e the error the servo acts on, in ticks of 0.29 deg (``physics.AX18Servo``):
-      tau = 0                                                        |e| <= margin
-      tau = sign(e) L min(1, punch + (1 - punch) (|e| - margin) / slope)   otherwise
-    L the torque limit (commanded, times the trial's warmth factor). The joint's damping
-    b = tau_stall / w0 stays on, so the net torque is tau - b qd: at full command L (1 - qd / w0) for
-    L = stall, the torque-speed line (a PWM-limited DC motor: a lower limit lowers the no-load speed too).
-
-    The error: e = g - q where
-    * g is the goal as the servo sees it ``latency_s`` after it was written (a short history of
-      (sim time, goal) is kept), moved towards at most ``speed_limit`` rad/s (the moving-speed
-      register as a ramped set point; inf = no ramp);
-    * backlash (a stateless model): the gearbox's gap of ``backlash_deg`` is a dead zone between
-      motor and horn, so the error the motor can act on is reduced by up to half the gap,
-      e_seen = sign(e) max(|e| - backlash / 2, 0). Inside it the horn is free (but for the
-      damping), so it wanders +/- backlash / 2 under a changing load. No hysteresis is modelled:
-      at servo speeds the motor crosses a 1-degree gap in ~1.5 ms, under one physics step. (So it
-      acts as a margin wider by backlash / 2: a fit cannot tell the two apart.)
-    Torque enable and torque limit take effect at once; only goals are late.
-    """
-
-    def __init__(self, servo: AX18Servo, n: int) -> None:
-        self.margin = servo.compliance_margin_ticks
-        self.slope = servo.compliance_slope_ticks
-        self.punch = servo.punch_fraction
-        self.half_gap = math.radians(servo.backlash_deg) / 2.0
-        self.latency = servo.latency_s
-        self.tau = np.zeros(n)  # the torque applied in the last step, N m (what the servo reports as load)
-        self.reset(np.zeros(n))
-
-    def reset(self, goal: np.ndarray) -> None:
-        self._history: list[tuple[float, np.ndarray]] = [(-math.inf, goal.copy())]
-        self.setpoint = goal.copy()
-        self.tau = np.zeros_like(self.tau)
-
-    def commanded(self, t: float, goal: np.ndarray) -> None:
-        """A goal written at sim time ``t``."""
-        if self.latency > 0.0:
-            self._history.append((t, goal.copy()))
-        else:
-            self._history = [(t, goal.copy())]
-
-    def goal_at(self, t: float) -> np.ndarray:
-        """The goal in force at the servo at sim time ``t``: the last one written at or before ``t - latency_s``."""
-        h = self._history
-        cut = t - self.latency + 1e-9
-        k = 0
-        while k + 1 < len(h) and h[k + 1][0] <= cut:
-            k += 1
-        if k:
-            del h[:k]
-        return h[0][1]
-
-    def torque(self, t: float, q: np.ndarray, enabled: np.ndarray, limit: np.ndarray, speed_limit: np.ndarray, dt: float) -> np.ndarray:
-        goal = self.goal_at(t)
-        if np.isinf(speed_limit).all():
-            self.setpoint = goal
-        else:  # the set point ramps from where a limp joint is when its torque comes on
-            step = speed_limit * dt
-            start = np.where(enabled, self.setpoint, q)
-            self.setpoint = start + np.clip(goal - start, -step, step)
-        e = self.setpoint - q
-        seen = np.maximum(np.abs(e) - self.half_gap, 0.0) / AX18_TICK_RAD  # ticks
-        frac = np.where(seen > self.margin, np.minimum(self.punch + (1.0 - self.punch) * (seen - self.margin) / self.slope, 1.0), 0.0)
-        self.tau = np.where(enabled, np.sign(e) * frac * limit, 0.0)
-        return self.tau
 
 
 def connect(gui: bool = False) -> BulletClient:
@@ -247,12 +144,16 @@ class JointCommand:
 class TwinRobot:
     """The PyBullet rig as a ``Robot``; torque is on only inside ``with`` (or per servo by ``command``).
 
-    ``physics``: every constant of the rig (``TwinPhysics()``: the twin as it always was).
+    ``physics``: every constant of the rig (``TwinPhysics()``: the twin as it always was). ``lifted``: the
+    bench's world (``twin record --bench``): the robot lifted ``LIFT_M`` off the floor, the hub locked.
     """
 
-    def __init__(self, morph: Morphology, physics: TwinPhysics = TwinPhysics(), gui: bool = False, client: BulletClient | None = None) -> None:
+    def __init__(
+        self, morph: Morphology, physics: TwinPhysics = TwinPhysics(), gui: bool = False, client: BulletClient | None = None, lifted: bool = False,
+    ) -> None:
         if not isinstance(physics, TwinPhysics):
             raise TypeError(f"physics must be a TwinPhysics, got {physics!r}")
+        self._lifted = bool(lifted)
         self._morph = morph
         self._physics = physics
         self._gui = gui
@@ -287,6 +188,11 @@ class TwinRobot:
         return self._physics
 
     @property
+    def lifted(self) -> bool:
+        """True in the bench's world: lifted off the floor, the hub locked."""
+        return self._lifted
+
+    @property
     def trial(self) -> int:
         """The current trial's number (``reset`` starts the next one)."""
         return self._trial
@@ -315,7 +221,7 @@ class TwinRobot:
         p.setTimeStep(1.0 / PHYSICS_HZ)
         p.setPhysicsEngineParameter(numSolverIterations=50, deterministicOverlappingPairs=1)
         plane = p.createCollisionShape(pybullet.GEOM_PLANE)
-        self._ground = p.createMultiBody(0, plane)
+        self._ground = p.createMultiBody(0, plane, basePosition=[0.0, 0.0, -LIFT_M]) if self._lifted else p.createMultiBody(0, plane)
         p.changeDynamics(self._ground, -1, lateralFriction=friction * draw.ground_friction)
         contact = phys.contact
         if contact.contact_stiffness > 0.0:
@@ -336,12 +242,7 @@ class TwinRobot:
                 p.changeDynamics(self._body, j, contactStiffness=contact.contact_stiffness, contactDamping=contact.contact_damping)
         for j in self._joints:
             p.changeDynamics(self._body, j, jointDamping=phys.servo_model.damping_nm_s)
-        # The hub axes are free: replace PyBullet's default velocity motors by bearing friction.
-        hub, k = phys.hub, draw.hub_friction
-        p.setJointMotorControl2(self._body, self._hub[0], pybullet.VELOCITY_CONTROL, targetVelocity=0.0, force=hub.yaw_coulomb_nm * k)
-        p.setJointMotorControl2(self._body, self._hub[1], pybullet.VELOCITY_CONTROL, targetVelocity=0.0, force=hub.pitch_coulomb_nm * k)
-        if hub.yaw_viscous_nm_s > 0.0:
-            p.changeDynamics(self._body, self._hub[0], jointDamping=hub.yaw_viscous_nm_s * k)
+        self._hub_bearings(draw.hub_friction)
         q0 = np.zeros(len(self._joints)) if q0 is None else np.clip(np.asarray(q0, dtype=float), self._lower, self._upper)
         for j, q in zip(self._joints, q0):
             p.resetJointState(self._body, j, float(q), 0.0)
@@ -365,13 +266,19 @@ class TwinRobot:
         draw = self._start_trial(trial)
         phys, p = self._physics, self._p
         p.changeDynamics(self._ground, -1, lateralFriction=phys.contact.ground_friction * draw.ground_friction)
-        hub, k = phys.hub, draw.hub_friction
-        p.setJointMotorControl2(self._body, self._hub[0], pybullet.VELOCITY_CONTROL, targetVelocity=0.0, force=hub.yaw_coulomb_nm * k)
-        p.setJointMotorControl2(self._body, self._hub[1], pybullet.VELOCITY_CONTROL, targetVelocity=0.0, force=hub.pitch_coulomb_nm * k)
-        if hub.yaw_viscous_nm_s > 0.0:
-            p.changeDynamics(self._body, self._hub[0], jointDamping=hub.yaw_viscous_nm_s * k)
+        self._hub_bearings(draw.hub_friction)
         self._plan = None  # the stiff law's forces carry the warmth factor
         self._apply_motors()
+
+    def _hub_bearings(self, k: float) -> None:
+        """The hub's axes: PyBullet's default velocity motors become bearing friction (times this trial's factor ``k``),
+        or, lifted on the bench, motors strong enough to hold the hub still (``HUB_LOCK_NM``)."""
+        p, hub = self._p, self._physics.hub
+        yaw, pitch = (HUB_LOCK_NM, HUB_LOCK_NM) if self._lifted else (hub.yaw_coulomb_nm * k, hub.pitch_coulomb_nm * k)
+        p.setJointMotorControl2(self._body, self._hub[0], pybullet.VELOCITY_CONTROL, targetVelocity=0.0, force=yaw)
+        p.setJointMotorControl2(self._body, self._hub[1], pybullet.VELOCITY_CONTROL, targetVelocity=0.0, force=pitch)
+        if hub.yaw_viscous_nm_s > 0.0 and not self._lifted:
+            p.changeDynamics(self._body, self._hub[0], jointDamping=hub.yaw_viscous_nm_s * k)
 
     def _start_trial(self, trial: int | None) -> TrialDraw:
         k = self._trial + 1 if trial is None else int(trial)

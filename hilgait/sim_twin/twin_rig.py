@@ -68,13 +68,13 @@ class TwinRig:
 
     def __init__(
         self, morph_name: str, jmap: JointMap, faults: Faults, wire_time: bool, attachments: Sequence[RigAttachment], q0: Sequence[float] | None,
-        now: float, physics: Reality = TwinPhysics(),
+        now: float, physics: Reality = TwinPhysics(), lifted: bool = False,
     ) -> None:
         self.morph = morphology(morph_name)
         self.jmap = jmap
         self._dirs = [j.direction for j in jmap.joints]  # per servo: its sign and centre tick (``_present_registers``)
         self._centres = [ax18.CENTRE_TICK + j.zero_offset_ticks for j in jmap.joints]
-        self.twin = build_robot(self.morph, physics)  # the PyBullet twin, or the outside rig (MuJoCo) for its reality file
+        self.twin = build_robot(self.morph, physics, lifted=lifted)  # the PyBullet twin, or the outside rig (MuJoCo); lifted: the bench's world
         self.bus = VirtualBus(jmap.ids, faults, wire_time)
         self.temps = np.array([float(s.get("present_temperature")) for s in self.bus.servos])
         self.attachments = list(attachments)

@@ -160,12 +160,14 @@ def start_rig(
     q0: Sequence[float] | None = None,
     timeout_s: float = 60.0,
     physics: Reality = TwinPhysics(),
+    lifted: bool = False,
 ) -> RigHandle:
     """Spawn the rig process; return once its bus port and attachments are ready.
 
     ``joint_map`` is the physical mounting of the virtual servos (default: the
     morphology's default map), so a driver with a wrong map sees wrong angles.
-    ``physics``: the rig's own (a reality file), sent to the rig process as data.
+    ``physics``: the rig's own (a reality file), sent to the rig process as data. ``lifted``: the bench's
+    world (``twin record --bench``): the robot lifted off the floor, the hub locked.
     """
     morph = morphology(morphology_name)
     if q0 is None:  # the default gait's start pose: feet on the ground (q = 0 would put them through it)
@@ -176,7 +178,7 @@ def start_rig(
     ctx = multiprocessing.get_context("spawn")
     parent, child = ctx.Pipe()
     process = ctx.Process(
-        target=_serve, args=(child, morph.name, jmap.to_dict(), faults, wire_time, tuple(attachments), None if q0 is None else list(q0), physics),
+        target=_serve, args=(child, morph.name, jmap.to_dict(), faults, wire_time, tuple(attachments), None if q0 is None else list(q0), physics, lifted),
         name="hilgait-virtual-rig", daemon=True,
     )
     process.start()
@@ -200,14 +202,14 @@ class _Rig:
 
     def __init__(
         self, morph_name: str, jmap: JointMap, faults: Faults, wire_time: bool, specs: Sequence[AttachmentSpec], q0: list | None,
-        physics: Reality = TwinPhysics(),
+        physics: Reality = TwinPhysics(), lifted: bool = False,
     ) -> None:
         self.master, self.slave = os.openpty()
         tty.setraw(self.slave)  # no echo, no line discipline, before any host opens it
         os.set_blocking(self.master, False)
         self.port = os.ttyname(self.slave)
         self.attachments = [spec.build() for spec in specs]
-        self.core = TwinRig(morph_name, jmap, faults, wire_time, self.attachments, q0, time.monotonic(), physics)
+        self.core = TwinRig(morph_name, jmap, faults, wire_time, self.attachments, q0, time.monotonic(), physics, lifted)
         self.replies: list[tuple[float, bytes]] = []
 
     def on_bytes(self, data: bytes, now: float) -> None:
@@ -230,13 +232,13 @@ class _Rig:
 
 def _serve(
     conn: Any, morph_name: str, jmap_dict: dict, faults: Faults, wire_time: bool, specs: Sequence[AttachmentSpec], q0: list | None,
-    physics: Reality = TwinPhysics(),
+    physics: Reality = TwinPhysics(), lifted: bool = False,
 ) -> None:
     # The terminal's Ctrl-C goes to the whole foreground process group: the rig must outlive it,
     # so the session can still switch every servo off before the parent ends the rig.
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     try:
-        rig = _Rig(morph_name, joint_map_from_dict(jmap_dict), faults, wire_time, specs, q0, physics)
+        rig = _Rig(morph_name, joint_map_from_dict(jmap_dict), faults, wire_time, specs, q0, physics, lifted)
     except Exception as exc:  # report, do not hang the parent
         conn.send(("error", f"{type(exc).__name__}: {exc}"))
         return

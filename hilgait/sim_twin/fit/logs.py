@@ -1,5 +1,9 @@
 """The logs a fit reads: trial logs found in folders and files, loaded and checked, split by genome; and a fast logged "reality".
 
+A servo bench log (``twin record --bench``) is checked as it is loaded: one
+whose hub moved or whose feet touched the floor is refused, naming the file
+(``trials.trial.bench.check_bench``).
+
 Validation holds out whole gaits (``split_by_genome``: every walk of a genome
 goes to the same side; a seeded ``holdout`` fraction, at least
 ``MIN_HOLDOUT`` genomes, is held out).
@@ -14,9 +18,11 @@ from typing import Any
 import numpy as np
 
 from hilgait.gait.controller import joint_trajectory
+from hilgait.morphology import morphology
 from hilgait.sim_twin.evaluate import RealityEvaluator
 from hilgait.sim_twin.fit.spec import FitError
 from hilgait.sim_twin.physics import TwinPhysics
+from hilgait.trials.trial.bench import check_bench, is_bench
 from hilgait.trials.trial.log import LogError, TrialRecord, load_log, recorder_for, trial_header
 from hilgait.trials.trial.loop import run_trial
 from hilgait.trials.trial.outcome import Outcome
@@ -88,6 +94,8 @@ def load_logs(paths: Sequence[Path]) -> tuple[list[TrialRecord], list[Path], lis
             continue
         if records and rec.morphology != records[0].morphology:
             raise FitError(f"trial log {path}: a {rec.morphology} robot's log among {records[0].morphology} logs ({used[0]})", "fit one morphology at a time")
+        if is_bench(rec):
+            check_bench(rec, path, morphology(rec.morphology))
         records.append(rec)
         used.append(path)
     if skipped:

@@ -9,7 +9,7 @@ boundaries.
 Loss of one trial (``trial_loss``), replaying the warm-up and the first
 ``periods`` scored periods (all of them in validation)::
 
-    L = w_q (rms_q / 2 deg)^2 + w_d (rms_d / 1 cm)^2
+    L = w_q (rms_q / 2 deg)^2 + w_d (rms_d / 1 cm)^2 [+ w_l (rms_l / 0.2 N m)^2 on a bench log]
 
 ``rms_q``: the RMS over joints and logged reads of twin minus logged position
 (rad; missing reads left out); ``rms_d``: the RMS over the replayed periods of
@@ -17,6 +17,16 @@ twin minus logged hub distance per period (m). 2 degrees is ~7 servo ticks, a
 tracking error the eye sees; 1 cm a period is a speed error of 0.01 m/s at
 the default 1 s period, a tenth of a slow gait's speed. ``w_q = w_d = 1``
 (``weights``). The fit minimizes the mean over training trials.
+
+A bench log (``trials.trial.bench``: the robot lifted, the hub locked, one
+joint stepped or chirped under a torque limit and a speed cap) is replayed on
+a lifted twin under the same limits, and its loss adds the servos' load
+register where it was logged: ``rms_l`` the RMS over the logged loads of the
+load the twin reports (``read().effort``: the ``ax18`` law's drive torque, the
+duty the AX-18's load register reads) minus the logged load (N m), weight
+``LOAD_WEIGHT``, scale 0.2 N m (~11 % of the AX-18's stall torque: the register
+is the drive's duty, a coarse estimate of torque, not a torque sensor).
+Walking logs keep the loss above.
 """
 
 from __future__ import annotations
@@ -39,12 +49,19 @@ from hilgait.trials.trial.log import TrialRecord
 
 SIGMA_Q_RAD = math.radians(2.0)  # loss scale of the joint-tracking RMS
 SIGMA_D_M = 0.01  # loss scale of the per-period distance RMS
+SIGMA_L_NM = 0.2  # loss scale of a bench log's load RMS
+LOAD_WEIGHT = 1.0  # w_l
 TIME_SLACK_S = 1e-5  # float32 times (~2 us off at 15 s) must not push a tick on the physics grid one step late
 
 
-def make_twin(morph: Morphology, physics: TwinPhysics = TwinPhysics()) -> TwinRobot:
-    """A twin of ``morph`` with ``physics``."""
-    return TwinRobot(morph, physics=physics)
+def make_twin(morph: Morphology, physics: TwinPhysics = TwinPhysics(), lifted: bool = False) -> TwinRobot:
+    """A twin of ``morph`` with ``physics`` (``lifted``: in the bench's world)."""
+    return TwinRobot(morph, physics=physics, lifted=lifted)
+
+
+def is_bench_log(rec: TrialRecord) -> bool:
+    """A servo bench log (its header's ``bench`` table): replayed lifted, under its limits, its loads in the loss."""
+    return isinstance(rec.header.get("bench"), dict)
 
 
 @dataclass(frozen=True)
@@ -55,6 +72,12 @@ class Replay:
     q_n: int  # how many reads
     period_distance: np.ndarray  # m, the twin's hub distance per replayed scored period
     logged_distance: np.ndarray  # m, the log's
+    load_sq: float = 0.0  # a bench log's: sum of squared load errors (N m^2) over the logged loads
+    load_n: int = 0
+
+    @property
+    def load_rms(self) -> float:
+        return math.sqrt(self.load_sq / self.load_n) if self.load_n else math.nan
 
     @property
     def q_rms(self) -> float:
@@ -81,12 +104,19 @@ def replay(twin: TwinRobot, rec: TrialRecord, periods: int | None = None) -> Rep
     twin.reset(rec.start_pose())
     j = len(rec.joint_names)
     q = np.empty((last + 1, j))
+    load = np.empty((last + 1, j))
     arc = np.empty(last + 1)
+    bench = rec.header.get("bench") if is_bench_log(rec) else None
     with twin:
         hold = twin.commanded.goal.copy()
+        if bench is not None:
+            w = bench.get("speed_limit_rad_s")
+            twin.command(hold, torque_limit=float(bench["torque_limit_nm"]), speed_limit=math.inf if w is None else float(w))
         for k in range(last + 1):
             twin.step_until(t[k] - t[0] - TIME_SLACK_S)
-            q[k] = twin.read().position
+            state = twin.read()
+            q[k] = state.position
+            load[k] = state.effort
             arc[k] = twin.odometer.read().arc
             if k < last:
                 g = goal[k]
@@ -103,15 +133,21 @@ def replay(twin: TwinRobot, rec: TrialRecord, periods: int | None = None) -> Rep
             err_sq += float(np.sum(e**2))
             n += int(ok.sum())
     logged = rec.arc.astype(float)
-    return Replay(err_sq, n, np.diff(arc[bounds]), np.diff(logged[bounds]))
+    load_sq, load_n = 0.0, 0
+    if bench is not None:
+        ll = rec.load[: last + 1].astype(float)
+        ok = np.isfinite(ll)
+        load_sq, load_n = float(np.sum((load[ok] - ll[ok]) ** 2)), int(ok.sum())
+    return Replay(err_sq, n, np.diff(arc[bounds]), np.diff(logged[bounds]), load_sq, load_n)
 
 
 def trial_loss(r: Replay, weights: tuple[float, float] = (1.0, 1.0)) -> float:
-    """w_q (rms_q / 2 deg)^2 + w_d (rms_d / 1 cm)^2 (the module docstring)."""
+    """w_q (rms_q / 2 deg)^2 + w_d (rms_d / 1 cm)^2, + w_l (rms_l / 0.2 N m)^2 where a bench log's loads were logged (the module docstring)."""
     wq, wd = weights
     q = 0.0 if not r.q_n else (r.q_rms / SIGMA_Q_RAD) ** 2
     d = 0.0 if not len(r.period_distance) else (r.d_rms / SIGMA_D_M) ** 2
-    return wq * q + wd * d
+    load = 0.0 if not r.load_n else LOAD_WEIGHT * (r.load_rms / SIGMA_L_NM) ** 2
+    return wq * q + wd * d + load
 
 _RECORDS: list[TrialRecord] = []
 _TWIN: dict[str, Any] = {"key": None, "twin": None}
@@ -138,19 +174,19 @@ def _physics_key(physics: TwinPhysics) -> str:
     return json.dumps(d, sort_keys=True)
 
 
-def _worker_twin(morph_name: str, physics: TwinPhysics) -> TwinRobot:
-    key = morph_name + _physics_key(physics)
+def _worker_twin(morph_name: str, physics: TwinPhysics, lifted: bool = False) -> TwinRobot:
+    key = morph_name + str(lifted) + _physics_key(physics)
     if _TWIN["key"] != key:
         if _TWIN["twin"] is not None:
             _TWIN["twin"].close()
-        _TWIN["twin"], _TWIN["key"] = make_twin(morphology(morph_name), physics), key
+        _TWIN["twin"], _TWIN["key"] = make_twin(morphology(morph_name), physics, lifted), key
     return _TWIN["twin"]
 
 
 def _replay_task(task: tuple[TwinPhysics, int, int | None]) -> Replay:
     physics, index, periods = task
     rec = _RECORDS[index]
-    return replay(_worker_twin(rec.morphology, physics), rec, periods)
+    return replay(_worker_twin(rec.morphology, physics, is_bench_log(rec)), rec, periods)
 
 
 class Replayer:

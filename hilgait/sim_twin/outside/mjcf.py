@@ -17,6 +17,10 @@ Chain as the twin's: world -> ``hub_yaw`` (vertical hinge, unlimited) ->
 * contact is MuJoCo's soft contact (solref/solimp, torsional friction), the
   floor's friction wins (geom priority); the robot never collides with itself;
 * the hub's bearings are MuJoCo frictionloss (dry friction as a constraint).
+
+``lifted``: the bench's world (``twin record --bench``): the floor ``LIFT_M``
+lower and both hub axes held at 0 by joint equalities (a locked hub); the
+walking rig's text is unchanged.
 """
 
 from __future__ import annotations
@@ -28,6 +32,7 @@ from hilgait.sim_twin.outside.spec import OutsidePhysics
 from hilgait.sim_twin.rig import LINK_WIDTH, SOLE_THICKNESS, TIP_RADIUS, layout
 
 PITCH_RANGE = 0.35  # rad, the hub's pitch stop (as the twin's)
+LIFT_M = 1.0  # the bench: the floor this far below its walking height
 MIN_PLAY_RAD = math.radians(0.01)  # a tendon range must be an interval: backlash 0 is this much
 
 
@@ -83,8 +88,8 @@ def _leg(side: str, y: float, morph: Morphology, p: OutsidePhysics) -> str:
     )
 
 
-def rig_mjcf(morph: Morphology, p: OutsidePhysics) -> str:
-    """The outside rig's MJCF text for one morphology (SI units, radians)."""
+def rig_mjcf(morph: Morphology, p: OutsidePhysics, lifted: bool = False) -> str:
+    """The outside rig's MJCF text for one morphology (SI units, radians); ``lifted``: the bench's world."""
     lay = layout(morph)
     r = morph.hub_radius
     m, c, hub = p.masses, p.contact, p.hub
@@ -106,12 +111,16 @@ def rig_mjcf(morph: Morphology, p: OutsidePhysics) -> str:
         for n in morph.joint_names
     )
     lock = "".join(f'<joint name="{n}_block" joint1="{n}" active="false"/>' for n in morph.joint_names)
+    floor_at = ""
+    if lifted:
+        lock += '<joint name="hub_yaw_lock" joint1="hub_yaw"/><joint name="hub_pitch_lock" joint1="hub_pitch"/>'
+        floor_at = f' pos="0 0 {-LIFT_M}"'
     return (
         f'<mujoco model="hilgait_outside_{morph.name}"><compiler angle="radian" inertiafromgeom="false" autolimits="true"/>'
         f'<option timestep="{p.world.timestep_s:.6f}" gravity="0 0 -9.81" integrator="implicitfast" iterations="{p.world.solver_iterations}" cone="elliptic"/>'
         '<default><geom contype="2" conaffinity="1" condim="4" friction="0.01 0.0001 0.0001" rgba="0.7 0.7 0.7 1"/>'
         '<default class="robot"><geom contype="2" conaffinity="1"/></default></default>'
-        f'<worldbody><geom name="floor" type="plane" size="5 5 0.1" contype="1" conaffinity="2" condim="4" priority="1" '
+        f'<worldbody><geom name="floor"{floor_at} type="plane" size="5 5 0.1" contype="1" conaffinity="2" condim="4" priority="1" '
         f'friction="{c.friction:.6f} {c.torsional_friction:.6f} 0.0001" solref="{solref}" solimp="{solimp}"/>'
         f'<body name="yaw" pos="0 0 {lay.pivot_height}"><inertial pos="0 0 0" mass="0.01" diaginertia="1e-5 1e-5 1e-5"/>'
         f'<joint name="hub_yaw" type="hinge" axis="0 0 1" limited="false" frictionloss="{hub.yaw_coulomb_nm:.6f}" damping="{hub.yaw_viscous_nm_s:.6f}"/>'

@@ -87,13 +87,15 @@ class OutsideOdometer:
 
 
 class OutsideRobot:
-    """The MuJoCo rig as a ``Robot``; torque is on only inside ``with`` (or per servo by ``command``)."""
+    """The MuJoCo rig as a ``Robot``; torque is on only inside ``with`` (or per servo by ``command``).
+    ``lifted``: the bench's world (lifted off the floor, the hub locked)."""
 
-    def __init__(self, morph: Morphology, physics: OutsidePhysics = OutsidePhysics()) -> None:
+    def __init__(self, morph: Morphology, physics: OutsidePhysics = OutsidePhysics(), lifted: bool = False) -> None:
         mj = self._mj = _mujoco()
         self._morph = morph
         self._physics = physics
-        self.model = mj.MjModel.from_xml_string(rig_mjcf(morph, physics))
+        self._lifted = bool(lifted)
+        self.model = mj.MjModel.from_xml_string(rig_mjcf(morph, physics, self._lifted))
         self.data = mj.MjData(self.model)
         m = self.model
         joint = lambda name: m.joint(name).id  # noqa: E731
@@ -130,6 +132,10 @@ class OutsideRobot:
     @property
     def physics(self) -> OutsidePhysics:
         return self._physics
+
+    @property
+    def lifted(self) -> bool:
+        return self._lifted
 
     @property
     def trial(self) -> int:

@@ -150,20 +150,21 @@ def _camera_feed(source: str, cal: Calibration) -> Iterator[CameraFeed]:
 @contextlib.contextmanager
 def open_dry_run(
     morphology_name: str, faults: Faults = DRY_RUN_FAULTS, policy: SafetyPolicy = SafetyPolicy(), camera: bool = True, reality: Reality = TwinPhysics(),
-    realtime: bool = False,
+    realtime: bool = False, lifted: bool = False,
 ) -> Iterator[Rig]:
     """The hardware path against the twin: real SDK, reader, tracker and filter; virtual servos, encoder and camera.
 
     ``reality``: the virtual rig's own physics (``--reality FILE``), whatever twin the session's optimizer uses.
     ``realtime``: the rig process on ptys in wall time, instead of the in-process rig on simulated time.
+    ``lifted``: the rig in the bench's world (lifted off the floor, the hub locked: ``twin record --bench``).
     """
     if realtime:
-        with _realtime_dry_run(morphology_name, faults, policy, camera, reality) as rig:
+        with _realtime_dry_run(morphology_name, faults, policy, camera, reality, lifted) as rig:
             yield rig
         return
     morph = morphology(morphology_name)
     with contextlib.ExitStack() as stack:
-        sim = stack.enter_context(SimRig(morph.name, faults, reality))
+        sim = stack.enter_context(SimRig(morph.name, faults, reality, lifted=lifted))
         encoder = stack.enter_context(
             HubEncoder(sim.encoder.port, ENCODER_COUNTS_PER_LAP, morph.hub_radius, clock=sim.clock, opener=sim.encoder.opener)
         )
@@ -181,11 +182,14 @@ def open_dry_run(
 
 
 @contextlib.contextmanager
-def _realtime_dry_run(morphology_name: str, faults: Faults, policy: SafetyPolicy, camera: bool, reality: Reality) -> Iterator[Rig]:
+def _realtime_dry_run(morphology_name: str, faults: Faults, policy: SafetyPolicy, camera: bool, reality: Reality, lifted: bool = False) -> Iterator[Rig]:
     morph = morphology(morphology_name)
     with contextlib.ExitStack() as stack:
         handle = stack.enter_context(
-            start_rig(morph.name, faults=faults, attachments=[encoder_spec(ENCODER_COUNTS_PER_LAP, faults.encoder_dropouts, faults.seed)], physics=reality)
+            start_rig(
+                morph.name, faults=faults, attachments=[encoder_spec(ENCODER_COUNTS_PER_LAP, faults.encoder_dropouts, faults.seed)], physics=reality,
+                lifted=lifted,
+            )
         )
         encoder = stack.enter_context(HubEncoder(handle.attachments[0]["port"], ENCODER_COUNTS_PER_LAP, morph.hub_radius))
         feed = None
