@@ -35,7 +35,7 @@ from hilgait.trials.session.config import merged_config
 from hilgait.trials.trial.bench import BenchTrial, bench_design, run_bench_trial
 from hilgait.trials.trial.log import TrialRecord, save_npz
 
-QUICK = {"amplitudes_deg": (10.0,), "speeds_rad_s": (math.inf,), "torque_fractions": (1.0, 0.5)}  # --quick: a rehearsal
+QUICK: dict[str, tuple[float, ...]] = {"amplitudes_deg": (10.0,), "speeds_rad_s": (math.inf,), "torque_fractions": (1.0, 0.5)}  # --quick: a rehearsal
 
 
 class SimulatedBench:
@@ -142,7 +142,7 @@ def record_bench(
         raise UserError("twin record --bench drives the robot: give --config rig.toml", "or rehearse it on the virtual rig with --dry-run")
     cfg = merged_config(config, None, {"morphology": morphology_name} if morphology_name else {}, None)
     morph = morphology(cfg.session.morphology)
-    trials = bench_design(morph, **QUICK) if quick else bench_design(morph)
+    trials = bench_design(morph, QUICK["amplitudes_deg"], QUICK["speeds_rad_s"], QUICK["torque_fractions"]) if quick else bench_design(morph)
     folder = out if out is not None else Path("logs") / f"{time.strftime('%Y%m%d-%H%M%S')}-bench-{morph.name}"
     if folder.exists() and any(folder.iterdir()):
         raise UserError(f"--out {folder}: the folder exists and is not empty", "give a new folder for the bench logs")
