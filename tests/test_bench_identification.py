@@ -136,3 +136,35 @@ def test_a_bench_log_whose_hub_moved_is_refused() -> None:
 def test_bench_flags_are_refused_without_bench(capsys: pytest.CaptureFixture[str]) -> None:
     assert main(["twin", "record", "--dry-run", "--quick"]) == 2
     assert "--bench" in capsys.readouterr().err
+
+
+def _walks(n: int) -> list[TrialRecord]:
+    from hilgait.gait.genome import genome_length
+    from hilgait.optimizer.bo import latin_hypercube
+    from hilgait.sim_twin.fit import LoggedReality
+    from hilgait.trials.trial.plan import TrialConfig
+
+    rig = LoggedReality("nofoot", TrialConfig(periods=2, warmup_periods=1), LATE)
+    try:
+        return [rig.walk(g).log for g in latin_hypercube(n, genome_length(NOFOOT), np.random.default_rng(4))]  # type: ignore[misc]
+    finally:
+        rig.close()
+
+
+def test_twin_fit_bench_and_walk_stages_itself(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    bench = _save(simulated_bench(NOFOOT, LATE, bench_design(NOFOOT, **QUICK)), tmp_path / "bench")
+    walk = tmp_path / "walk"
+    walk.mkdir()
+    for i, r in enumerate(_walks(6)):
+        save_npz(r, walk / f"trial-{i}.npz")
+    out = tmp_path / "twin.toml"
+    args = ["twin", "fit", str(bench), str(walk), "--out", str(out), "--evaluations", "6", "--workers", "1", "--quiet", "--ensemble", "0", "--force"]
+    assert main([*args, "--params", "ax18.latency_s,hub.yaw_coulomb_nm"]) == 0
+    printed = capsys.readouterr().out
+    assert "stage 1 of 2: the servo on the bench (8 logs, --params ax18.latency_s)" in printed
+    assert "stage 2 of 2: the rest on the walks, the servo fixed (6 logs, --params hub.yaw_coulomb_nm)" in printed
+    twin = tomllib.loads(out.read_text())
+    assert set(twin["fit"]["params"]) == {"hub.yaw_coulomb_nm"} and twin["servo"] == "ax18"
+    assert twin["ax18"]["latency_s"] > 0.0  # the bench's latency, kept through the walking stage
+    assert main([*args, "--params", "ax18.latency_s"]) == 2  # two stages need constants for each
+    assert "give some of each" in capsys.readouterr().err

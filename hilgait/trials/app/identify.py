@@ -18,6 +18,7 @@
 from __future__ import annotations
 
 import time
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
@@ -29,13 +30,15 @@ from hilgait.gait.genome import genome_length
 from hilgait.morphology import morphology
 from hilgait.optimizer.bo import latin_hypercube
 from hilgait.sim_twin.fit import FitError, FitSpec, collect_logs, fit, format_report, load_logs
+from hilgait.sim_twin.fit.spec import AX18_PARAMS, BODY_PARAMS
 from hilgait.sim_twin.physics import TwinPhysics, save_physics
 from hilgait.trials.app.onrobot import Design
 from hilgait.trials.app.physics_files import read_physics
 from hilgait.trials.app.session import SessionSpec, launch
 from hilgait.trials.session.journal import Journal
 from hilgait.trials.session.settings import SessionSettings
-from hilgait.trials.trial.log import export_record, load_npz
+from hilgait.trials.trial.bench import is_bench
+from hilgait.trials.trial.log import TrialRecord, export_record, load_npz
 
 RECORD_GAITS = 30
 RECORD_REWALK = 10
@@ -103,6 +106,32 @@ class _Bar:
             self.progress.advance(self.task, n)
 
 
+BENCH_PARAMS = (*AX18_PARAMS, "servo_model.damping_nm_s")  # what a servo bench identifies (the servo law's constants, its back-EMF)
+
+
+def fit_stages(records: list[TrialRecord], spec: FitSpec) -> list[tuple[str, list[int], FitSpec]]:
+    """The fit's stages: (what, record indices, spec). Walking logs alone: one fit as asked. Bench logs alone: the servo's
+    constants (``BENCH_PARAMS`` unless --params). Both: the servo on the bench first, where the body and the floor cannot
+    trade off against it, then the rest (--params' other keys, default the body's) on the walks with that servo fixed."""
+    bench = [i for i, r in enumerate(records) if is_bench(r)]
+    walk = [i for i, r in enumerate(records) if not is_bench(r)]
+    if not bench:
+        return [("walking logs", walk, spec)]
+    servo = BENCH_PARAMS if spec.params is None else tuple(p for p in spec.params if p in BENCH_PARAMS or p.startswith(("ax18.", "stiff.")))
+    if not walk:
+        return [("the servo on the bench", bench, replace(spec, params=servo or spec.params))]
+    rest = BODY_PARAMS if spec.params is None else tuple(p for p in spec.params if p not in servo)
+    if not servo or not rest:
+        raise FitError(
+            f"--params {','.join(spec.params or ())}: bench and walking logs are fitted in two stages, the servo's constants on the bench, "
+            "the rest on the walks: give some of each", f"e.g. --params {','.join(BENCH_PARAMS[:2])},{','.join(BODY_PARAMS)}, or leave --params out",
+        )
+    return [
+        ("the servo on the bench", bench, replace(spec, params=servo, ensemble=0)),
+        ("the rest on the walks, the servo fixed", walk, replace(spec, params=rest)),
+    ]
+
+
 def fit_twin(logs: list[Path], out: Path, flags: dict[str, Any], from_twin: Path | None = None, quiet: bool = False, force: bool = False) -> int:
     """``hilgait twin fit``: load and check every log (refused before any work), fit, print, then write ``out`` (a worse twin: ``force`` only).
 
@@ -116,18 +145,28 @@ def fit_twin(logs: list[Path], out: Path, flags: dict[str, Any], from_twin: Path
         raise UserError(f"--out {out}: the twin file must end in .toml")
     if not out.parent.is_dir():
         raise UserError(f"--out {out}: the folder {out.parent} does not exist")
+    stages = fit_stages(records, spec)
     started = time.monotonic()
+    start_name = "the default twin" if base == TwinPhysics() else "the --from twin it started from"
     try:
         columns = (TextColumn("{task.description}"), BarColumn(bar_width=16), MofNCompleteColumn(), TimeElapsedColumn(), TimeRemainingColumn())
         with Progress(*columns, disable=quiet) as bar:  # a 16-wide bar: the line fits 80 columns
-            report = fit(records, [str(p) for p in used], spec, base, _Bar(bar))
+            report = None
+            for n, (what, which, stage_spec) in enumerate(stages):
+                if report is not None:  # the next stage starts from the last one's twin, its servo law kept
+                    base, start_name = report.physics, "the bench's servo twin it started from"
+                    stage_spec = replace(stage_spec, servo=base.servo)
+                    print(format_report(report))
+                if len(stages) > 1:
+                    print(f"stage {n + 1} of {len(stages)}: {what} ({len(which)} logs, --params {','.join(stage_spec.params or ())})")
+                report = fit([records[i] for i in which], [str(used[i]) for i in which], stage_spec, base, _Bar(bar))
+            assert report is not None
     except KeyboardInterrupt:
         print(f"interrupted after {time.monotonic() - started:.0f} s: nothing written ({out} is as it was)")
         raise
     report.notes.extend(notes)
     print(format_report(report))
     fitted, start = report.held_out_losses()
-    start_name = "the default twin" if base == TwinPhysics() else "the --from twin it started from"
     worse = f"held-out loss {fitted:.3g} (fitted, {report.physics.servo} law) against {start:.3g} ({start_name})"
     if fitted > start and not force:
         raise FitError(
