@@ -9,7 +9,7 @@ process's ptys (prints the 100 Hz tick's lateness, p50/p99 over every tick).
 Prints the load average too: the machine is shared. Numbers go to
 docs/benchmarks.md; nothing is asserted.
 
-    .venv/bin/python benchmarks/dry_run.py [--trials 4] [--morphology active] [--realtime]
+    .venv/bin/python benchmarks/dry_run.py [--trials 4] [--periods 12] [--rewalk 3] [--morphology active] [--realtime]
 """
 
 from __future__ import annotations
@@ -31,11 +31,14 @@ from hilgait.trials.session.config import parse_config
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--trials", type=int, default=4)
+    ap.add_argument("--periods", type=int, default=12, help="scored gait periods per trial (2 warm-up periods before them)")
+    ap.add_argument("--rewalk", type=int, default=3, help="re-walks of each of the top 3 at the end (0: none)")
     ap.add_argument("--morphology", default="active")
     ap.add_argument("--realtime", action="store_true", help="the rig process on ptys, in wall time")
     args = ap.parse_args()
     cfg = parse_config({"rig": {"robot": "dynamixel", "morphology": args.morphology, "port": "virtual"},
-                        "session": {"optimizer": "random", "pop": args.trials, "gens": 1, "reference_every": 0, "reevaluate_elite": False}})
+                        "session": {"optimizer": "random", "pop": args.trials, "gens": 1, "reference_every": 0, "reevaluate_elite": False,
+                                    "periods": args.periods, "rewalk": args.rewalk}})
     folder = Path(tempfile.mkdtemp()) / "bench"
     journal = start_session(folder, cfg)
     print(f"load average before: {os.getloadavg()}")
@@ -47,8 +50,7 @@ def main() -> None:
     print(f"load average after:  {os.getloadavg()}")
     rows = journal.trial_rows()
     valid = sum(r["valid"] for r in rows)
-    print(f"{len(rows)} trials ({valid} valid), {took:.1f} s wall, {cpu:.1f} s CPU of this process: "
-          f"{3600 * len(rows) / took:.0f} trials per hour (15.5 s of walking each)")
+    print(f"{len(rows)} trials ({valid} valid), {took:.1f} s wall, {cpu:.1f} s CPU of this process: {3600 * len(rows) / took:.0f} trials per hour")
     if simulated is not None:
         print(f"simulated time {simulated:.1f} s: {simulated / took:.2f}x real time on the wall clock, {simulated / cpu:.2f}x per CPU second (one core)")
     p50 = np.array([r["extra"]["tick_lateness_p50_ms"] for r in rows])

@@ -90,11 +90,15 @@ class Track:
 
 
 def ray_to_circle(xy: np.ndarray, centre: np.ndarray, normal: np.ndarray, zero: np.ndarray) -> tuple[float, float, float]:
-    """(angle, rho, depth) of the undistorted normalized image point ``xy`` on the circle's plane."""
-    d = np.array([xy[0], xy[1], 1.0])
-    s = float(normal @ centre) / float(normal @ d)
-    v = s * d - centre
-    return math.atan2(float(v @ np.cross(normal, zero)), float(v @ zero)), float(np.linalg.norm(v)), s
+    """(angle, rho, depth) of the undistorted normalized image point ``xy`` on the circle's plane.
+
+    Scalar arithmetic on the three-vectors (it runs for every frame; numpy's cross product alone cost more than the rest)."""
+    x, y = float(xy[0]), float(xy[1])
+    (n0, n1, n2), (c0, c1, c2), (e0, e1, e2) = normal.tolist(), centre.tolist(), zero.tolist()
+    s = (n0 * c0 + n1 * c1 + n2 * c2) / (n0 * x + n1 * y + n2)  # d = (x, y, 1) meets the plane at s d
+    v0, v1, v2 = s * x - c0, s * y - c1, s - c2
+    u0, u1, u2 = n1 * e2 - n2 * e1, n2 * e0 - n0 * e2, n0 * e1 - n1 * e0  # n x e0: the circle's 90-degree direction
+    return math.atan2(v0 * u0 + v1 * u1 + v2 * u2, v0 * e0 + v1 * e1 + v2 * e2), math.sqrt(v0 * v0 + v1 * v1 + v2 * v2), s
 
 
 class MarkerTracker:
