@@ -19,7 +19,7 @@ demo: $(BIN)/.installed
 	$(BIN)/hilgait demo
 
 test: $(BIN)/.installed
-	time $(PYTEST)
+	time $(PYTEST) --durations=20
 
 # Everything that does not walk in real time (no virtual rig process, real-time dry run, SIGKILL, Ray or pty terminal; dry runs on
 # simulated time are in) and takes no more than a few seconds: under 2 minutes on 2 cores.

@@ -8,6 +8,7 @@ implementation here and the whole suite runs on it too.
 
 from __future__ import annotations
 
+import time
 from collections.abc import Callable
 from dataclasses import dataclass
 
@@ -58,11 +59,26 @@ def dynamixel_virtual(morph: Morphology) -> RobotUnderTest:
     """DynamixelRobot through the real dynamixel-sdk to the virtual rig process on a pty (real time): the OS serial path
     (pyserial, termios, a reply crossing processes), which the in-process ``dynamixel_sim`` does not exercise."""
     from hilgait.robot.dynamixel import DynamixelRobot
+    from hilgait.robot.readplan import BusTooSlow, ReadPlan
     from hilgait.sim_twin.virtual_rig import start_rig
+
+    class PatientDynamixel(DynamixelRobot):
+        """The real driver; a bus that a busy host made measure too slow for the tick is waited for and measured again
+        (a few times) before the refusal stands: the conformance suite is not about that refusal."""
+
+        def measure(self) -> ReadPlan:
+            for k in range(4):
+                try:
+                    return super().measure()
+                except BusTooSlow:
+                    if k == 3:
+                        raise
+                    time.sleep(10.0)
+            raise AssertionError("unreachable")
 
     rig = start_rig(morph.name)
     return RobotUnderTest(
-        robot=DynamixelRobot(rig.port, morph, read_speed_load=True, margin_ms=20.0),  # a loaded CI host can stall the rig process for ms
+        robot=PatientDynamixel(rig.port, morph, read_speed_load=True, margin_ms=20.0),  # a loaded CI host can stall the rig process for ms
         odometer=rig.odometer(),
         start=rig.reset,
         torque_off=lambda: not any(rig.truth().torque),

@@ -355,14 +355,19 @@ def test_a_real_time_dry_run_resumes_in_real_time(tmp_path: Path, capsys: pytest
     out = tmp_path / "dry"
     argv = ["dry-run", "--realtime", "--optimizer", "random", "--pop", "2", "--gens", "1", "--periods", "1", "--warmup", "0", "--rewalk", "0",
             "--no-live", "--out", str(out)]
+    said = ""
     for k in range(3):
         code = main(argv)
         if code == 0 or k == 2:
             break
-        assert "too slow" in capsys.readouterr().err and not out.exists()  # a busy host: refused before anything was written
+        refused = capsys.readouterr()
+        said += refused.out
+        assert "too slow" in refused.err and f"continue with  hilgait evolve --resume {out}" in refused.err, refused.err
+        argv = ["evolve", "--resume", str(out), "--no-live"]  # a busy host refused before walking: wait, resume as told
         time.sleep(20.0)
     assert code == 0
-    assert "real time (the rig process on ptys)" in capsys.readouterr().out
+    said += capsys.readouterr().out
+    assert "real time (the rig process on ptys)" in said
     with Journal.open(out) as journal:
         assert journal.meta(CLOCK) == WALL
     assert main(["evolve", "--resume", str(out), "--no-live"]) in (0, 2)  # 2: the busy host's refusal, said in one line

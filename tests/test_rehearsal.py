@@ -20,7 +20,11 @@ EXAMPLE = Path(__file__).resolve().parents[1] / "examples" / "virtual-rig.toml"
 
 
 @pytest.mark.realtime
-def test_the_example_config_runs_the_real_evolve_path_on_the_virtual_rig(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+def test_the_example_config_runs_the_real_evolve_path_on_the_virtual_rig(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """Real time is what it rehearses (the stand-in robot on ptys). A session that a busy host made refuse before it
+    walked ("the bus is too slow for the safety checks") is waited for and resumed, as its one-line error says."""
     monkeypatch.chdir(tmp_path)
     shutil.copy(EXAMPLE, tmp_path / "rig.toml")
     rig = subprocess.Popen(
@@ -35,7 +39,15 @@ def test_the_example_config_runs_the_real_evolve_path_on_the_virtual_rig(tmp_pat
         assert os.path.realpath("virtual-rig/servos").startswith("/dev/pts/") and os.path.realpath("virtual-rig/encoder").startswith("/dev/pts/")
         assert load_calibration("virtual-rig/calibration.toml").hub.counts_per_lap == 2400.0
         argv = ["evolve", "--config", "rig.toml", "--pop", "2", "--gens", "1", "--periods", "1", "--warmup", "0", "--rewalk", "0", "--no-live", "--out", "s"]
-        assert main(argv) == 0
+        for k in range(4):
+            code = main(argv)
+            if code == 0 or k == 3:
+                break
+            err = capsys.readouterr().err
+            assert "too slow" in err and "continue with  hilgait evolve --resume s" in err, err  # a busy host: wait, resume as told
+            argv = ["evolve", "--resume", "s", "--no-live"]
+            time.sleep(15.0)
+        assert code == 0, capsys.readouterr().err
         with Journal.open(tmp_path / "s") as journal:
             assert journal.count_trials()[0] == 2 and journal.settings.robot == "dynamixel"
             assert "counts_per_lap" in journal.meta("calibration")
