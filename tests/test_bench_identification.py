@@ -133,9 +133,15 @@ def test_a_bench_log_whose_hub_moved_is_refused() -> None:
     assert "bench-007.npz" in str(info.value) and "lock the hub" in info.value.hint
 
 
-def test_bench_flags_are_refused_without_bench(capsys: pytest.CaptureFixture[str]) -> None:
+def test_bench_flags_are_refused_without_bench_and_the_bench_without_a_robot(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     assert main(["twin", "record", "--dry-run", "--quick"]) == 2
     assert "--bench" in capsys.readouterr().err
+    assert main(["twin", "record", "--bench"]) == 2  # the robot needs its config
+    assert "give --config rig.toml" in capsys.readouterr().err
+    (tmp_path / "full").mkdir()
+    (tmp_path / "full" / "bench-000.npz").write_bytes(b"")
+    assert main(["twin", "record", "--bench", "--dry-run", "--out", str(tmp_path / "full")]) == 2  # never over another bench's logs
+    assert "not empty" in capsys.readouterr().err
 
 
 def _walks(n: int) -> list[TrialRecord]:
