@@ -22,7 +22,7 @@ test: $(BIN)/.installed
 	time $(PYTEST) --durations=20
 
 # Everything that does not walk in real time (no virtual rig process, real-time dry run, SIGKILL, Ray or pty terminal; dry runs on
-# simulated time are in) and takes no more than a few seconds: under 2 minutes on 2 cores.
+# simulated time are in) and takes no more than a few seconds of CPU (the goal: under 2 minutes on 2 cores; docs/benchmarks.md).
 test-fast: $(BIN)/.installed
 	time $(PYTEST) -m "not realtime"
 
