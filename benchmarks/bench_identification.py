@@ -4,11 +4,11 @@
    (in process: ``simulated_bench``); ``twin fit`` of the servo constants alone on it, with the load register in
    the loss and without (the loads left out, as a rig that logs none).
 2. ``--gaits`` walking trials (a Latin hypercube, short trials) on the outside rig; ``twin fit`` walking-only
-   (its defaults: the servo's five constants and the body's three) and staged (the bench's servo fixed, the
+   (its defaults: the servo's five constants and the body's three) and staged (the bench's servo, fitted with loads, fixed; the
    body's three constants fitted), with the same budget.
 3. ``--unseen`` random gaits walked once on the rig and predicted by each twin: Spearman, median |speed error|.
 
-    nice .venv/bin/python benchmarks/bench_identification.py --evaluations 40
+    nice .venv/bin/python benchmarks/bench_identification.py --evaluations 36
 """
 
 from __future__ import annotations
