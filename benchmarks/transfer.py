@@ -49,6 +49,7 @@ import argparse
 import json
 import math
 import time
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
@@ -167,7 +168,9 @@ def evolve_on(physics: TwinPhysics, morph: str, seed: int, workers: int, pop: in
     return best
 
 
-def ensemble_case(rig_name: str, morph: str, args: argparse.Namespace) -> dict:
+def ensemble_case(rig_name: str, morph: str, args: argparse.Namespace, save: Callable[[dict], None] = lambda r: None) -> dict:
+    """The ensemble rows for one rig and morphology; ``save`` is called with the results so far after each stage (a long run
+    keeps what it measured)."""
     rig = outside(rig_name)
     t = time.monotonic()
     logs = record(rig, morph, args.gaits, args.rewalk, args.seed)
@@ -194,6 +197,13 @@ def ensemble_case(rig_name: str, morph: str, args: argparse.Namespace) -> dict:
             unseen[name]["median_range_m_s"] = float(np.median(np.ptp(per, axis=0)))
             unseen[name]["member_spearman"] = [float(spearmanr(p, measured).statistic) for p in per]
     transfer: dict[str, list[dict]] = {}
+    partial = {
+        "rig": rig_name, "morphology": morph, "trials": len(logs), "unseen": args.unseen, "walks": args.walks, "members": args.members,
+        "record_s": record_s, "fit_s": report.wall_time_s, "evaluations": spec.evaluations, "unseen_by_twin": unseen,
+        "rig_walk1_vs_walk2": float(spearmanr(walks[0], walks[1]).statistic), "fit_ensemble": report.ensemble, "transfer": transfer,
+        "ensemble_members": [m.to_dict() for m in report.physics.ensemble], "rig_walks": walks.tolist(),
+    }
+    save(partial)
     rig_walker = RealityEvaluator(morph, TrialConfig(), rig, TRANSFER_FIRST_TRIAL)
     t = time.monotonic()
     try:
@@ -204,6 +214,7 @@ def ensemble_case(rig_name: str, morph: str, args: argparse.Namespace) -> dict:
                 rewalks = [rig_walker(g).speed for _ in range(3)]
                 transfer[name].append({"seed": seed, "twin_fitness": f, "twin_speed": v, "rig_speeds": rewalks, "genome": g.tolist()})
                 print(f"  {name} seed {seed}: claims {v:.3f} m/s on its twin, walks {np.mean(rewalks):.3f} on the rig", flush=True)
+                save(partial)
     finally:
         rig_walker.close()
     transfer_s = time.monotonic() - t
@@ -212,13 +223,7 @@ def ensemble_case(rig_name: str, morph: str, args: argparse.Namespace) -> dict:
         design.setdefault(tuple(np.round(r.genome, 9)), []).append(r.measured_speed)  # type: ignore[arg-type]
     rewalked = [float(np.mean(v)) for v in design.values() if len(v) > 1]
     known = max([float(np.mean(c["rig_speeds"])) for rows in transfer.values() for c in rows] + [float(measured.max())] + rewalked)
-    return {
-        "rig": rig_name, "morphology": morph, "trials": len(logs), "unseen": args.unseen, "walks": args.walks, "members": args.members,
-        "record_s": record_s, "fit_s": report.wall_time_s, "transfer_s": transfer_s, "evaluations": spec.evaluations,
-        "unseen_by_twin": unseen, "rig_walk1_vs_walk2": float(spearmanr(walks[0], walks[1]).statistic),
-        "fit_ensemble": report.ensemble, "transfer": transfer, "rig_best_known_m_s": known,
-        "ensemble_members": [m.to_dict() for m in report.physics.ensemble],
-    }
+    return {**partial, "transfer_s": transfer_s, "rig_best_known_m_s": known}
 
 
 def ensemble_rows(r: dict) -> list[str]:
@@ -290,10 +295,14 @@ def main() -> None:
         results = json.loads(args.out.read_text()) if args.out.exists() else []
         for rig in args.rigs.split(","):
             for morph in args.morphologies.split(","):
-                r = ensemble_case(rig, morph, args)
+                def save(r: dict, rig: str = rig, morph: str = morph, results: list = results) -> None:
+                    kept = [x for x in results if (x["rig"], x["morphology"]) != (rig, morph)] + [r]
+                    args.out.parent.mkdir(parents=True, exist_ok=True)
+                    args.out.write_text(json.dumps(kept, indent=1, default=float) + "\n")
+
+                r = ensemble_case(rig, morph, args, save)
+                save(r)
                 results = [x for x in results if (x["rig"], x["morphology"]) != (rig, morph)] + [r]
-                args.out.parent.mkdir(parents=True, exist_ok=True)
-                args.out.write_text(json.dumps(results, indent=1, default=float) + "\n")
                 print("| case | default | fitted | ensemble | randomized | rig itself |\n|---|---|---|---|---|---|")
                 print("\n".join(ensemble_rows(r)), flush=True)
                 print(f"  (record {r['record_s'] / 60:.1f} min, fit {r['fit_s'] / 60:.1f} min, transfer {r['transfer_s'] / 60:.1f} min; "
