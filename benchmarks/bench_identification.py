@@ -24,7 +24,7 @@ from scipy.stats import spearmanr
 
 from hilgait.gait.genome import genome_length
 from hilgait.morphology import morphology
-from hilgait.optimizer.bo import latin_hypercube
+from hilgait.optimizer.design import latin_hypercube
 from hilgait.sim_twin.evaluate import RealityEvaluator, TwinEvaluator
 from hilgait.sim_twin.fit import FitSpec, LoggedReality, fit, physics_value
 from hilgait.sim_twin.fit.spec import AX18_PARAMS, BODY_PARAMS

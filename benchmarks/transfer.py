@@ -58,7 +58,7 @@ from scipy.stats import spearmanr
 from hilgait.gait.genome import genome_length
 from hilgait.morphology import morphology
 from hilgait.optimizer import make_optimizer
-from hilgait.optimizer.bo import latin_hypercube
+from hilgait.optimizer.design import latin_hypercube
 from hilgait.sim_twin.evaluate import RealityEvaluator, TwinEvaluator
 from hilgait.sim_twin.fit import FitSpec, LoggedReality, fit, physics_value
 from hilgait.sim_twin.outside.spec import OutsidePhysics, load_outside

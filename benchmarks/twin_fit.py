@@ -31,7 +31,7 @@ import numpy as np
 
 from hilgait.gait.genome import genome_length
 from hilgait.morphology import morphology
-from hilgait.optimizer.bo import latin_hypercube
+from hilgait.optimizer.design import latin_hypercube
 from hilgait.sim_twin.fit import FitSpec, LoggedReality, fit, physics_value
 from hilgait.sim_twin.physics import TwinPhysics, load_physics
 from hilgait.trials.trial.log import TrialRecord

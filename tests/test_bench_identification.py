@@ -146,7 +146,7 @@ def test_bench_flags_are_refused_without_bench_and_the_bench_without_a_robot(tmp
 
 def _walks(n: int) -> list[TrialRecord]:
     from hilgait.gait.genome import genome_length
-    from hilgait.optimizer.bo import latin_hypercube
+    from hilgait.optimizer.design import latin_hypercube
     from hilgait.sim_twin.fit import LoggedReality
     from hilgait.trials.trial.plan import TrialConfig
 

@@ -12,7 +12,8 @@ from hilgait.cli import main
 from hilgait.gait.genome import default_genome, genome_length
 from hilgait.morphology import morphology
 from hilgait.optimizer import Prior
-from hilgait.optimizer.bo import BayesOpt, latin_hypercube
+from hilgait.optimizer.bo import BayesOpt
+from hilgait.optimizer.design import latin_hypercube
 from hilgait.sim_twin.evaluate import TwinEvaluator
 from hilgait.sim_twin.fit import LoggedReality
 from hilgait.sim_twin.physics import (

@@ -28,7 +28,7 @@ from rich.progress import BarColumn, MofNCompleteColumn, Progress, TaskID, TextC
 from hilgait.errors import UserError
 from hilgait.gait.genome import genome_length
 from hilgait.morphology import morphology
-from hilgait.optimizer.bo import latin_hypercube
+from hilgait.optimizer.design import latin_hypercube
 from hilgait.sim_twin.fit import FitError, FitSpec, collect_logs, fit, format_report, load_logs
 from hilgait.sim_twin.fit.spec import AX18_PARAMS, BODY_PARAMS
 from hilgait.sim_twin.physics import TwinPhysics, save_physics

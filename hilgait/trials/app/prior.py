@@ -18,7 +18,7 @@ from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, T
 from hilgait.gait.genome import genome_length
 from hilgait.morphology import morphology
 from hilgait.optimizer import Prior
-from hilgait.optimizer.bo import latin_hypercube
+from hilgait.optimizer.design import latin_hypercube
 from hilgait.sim_twin.physics import describe_physics, physics_from_setting
 from hilgait.trials.evaluation.twin import make_evaluator
 from hilgait.trials.session.settings import SessionSettings
