@@ -11,7 +11,7 @@ import pytest
 from hilgait.cli import main
 from hilgait.gait.genome import genome_length
 from hilgait.morphology import morphology
-from hilgait.optimizer.bo import latin_hypercube
+from hilgait.optimizer.design import latin_hypercube
 from hilgait.sim_twin.fit import FitError, FitSpec, LoggedReality, fit, format_report, physics_value, split_by_genome
 from hilgait.sim_twin.fit.replay import make_twin, replay
 from hilgait.sim_twin.physics import TwinPhysics, load_physics, save_physics
@@ -217,8 +217,12 @@ def test_fit_workers_leave_the_terminals_ctrl_c_to_the_fit() -> None:
     import sys
 
     probe = (
-        "import signal; from hilgait.sim_twin.fit import replay; replay._init_worker([]); a = signal.getsignal(signal.SIGINT);"
-        " replay._init_pool_worker([]); print(a is signal.default_int_handler, signal.getsignal(signal.SIGINT) is signal.SIG_IGN)"
+        "import os, signal; from hilgait.sim_twin.fit import replay; n = os.nice(0); replay._init_worker([]);"
+        " a = signal.getsignal(signal.SIGINT); b = os.nice(0) == n;"
+        " replay._init_pool_worker([]); print(a is signal.default_int_handler, b, signal.getsignal(signal.SIGINT) is signal.SIG_IGN, os.nice(0) > n)"
     )
     out = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True, check=True, timeout=120).stdout  # its own process: it renices
-    assert out.split() == ["True", "True"]  # a fit without a pool (--workers 1) keeps Ctrl-C; only pool workers ignore it
+    # A fit without a pool (--workers 1) keeps Ctrl-C and its caller's priority (niceness cannot be lowered back: a test
+    # process or a session that fitted in process would run every later real-time trial at a lower priority);
+    # only pool workers ignore Ctrl-C and renice.
+    assert out.split() == ["True", "True", "True", "True"]

@@ -154,18 +154,20 @@ _TWIN: dict[str, Any] = {"key": None, "twin": None}
 
 
 def _init_pool_worker(records: list[TrialRecord]) -> None:
-    """A pool worker: the terminal's Ctrl-C is the fit's to handle (no 'Process SpawnPoolWorker-1:' traceback)."""
+    """A pool worker: the terminal's Ctrl-C is the fit's to handle (no 'Process SpawnPoolWorker-1:' traceback), and it
+    yields the CPU to the user's other work. Only pool workers renice: niceness cannot be lowered again, so an
+    in-process fit (``workers=1``) would leave its caller (a session, a test process) at a lower priority for good."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    try:
+        os.nice(5)
+    except OSError:
+        pass
     _init_worker(records)
 
 
 def _init_worker(records: list[TrialRecord]) -> None:
     global _RECORDS
     _RECORDS = records
-    try:
-        os.nice(5)
-    except OSError:
-        pass
 
 
 def _physics_key(physics: TwinPhysics) -> str:
