@@ -30,9 +30,9 @@ from hilgait.sim_twin.fit import FitSpec, LoggedReality, fit, physics_value
 from hilgait.sim_twin.fit.spec import AX18_PARAMS, BODY_PARAMS
 from hilgait.sim_twin.outside.spec import load_outside
 from hilgait.sim_twin.physics import TwinPhysics
+from hilgait.trial.bench import bench_design
+from hilgait.trial.plan import TrialConfig
 from hilgait.trials.app.servo_bench import simulated_bench
-from hilgait.trials.trial.bench import bench_design
-from hilgait.trials.trial.plan import TrialConfig
 
 RIG = Path(__file__).resolve().parents[1] / "examples" / "reality" / "outside.toml"
 SERVO = (*AX18_PARAMS, "servo_model.damping_nm_s")

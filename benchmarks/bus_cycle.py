@@ -30,7 +30,7 @@ from dynamixel_sdk import GroupSyncWrite
 from hilgait.morphology import morphology
 from hilgait.robot.dynamixel import DynamixelRobot
 from hilgait.robot.readplan import BusTooSlow
-from hilgait.sim_twin.virtual_rig import start_rig
+from hilgait.sim_twin.pty_rig import start_rig
 
 TICK = 0.01
 

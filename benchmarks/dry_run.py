@@ -22,9 +22,9 @@ from pathlib import Path
 
 import numpy as np
 
-from hilgait.sim_twin.simrig import SimRig
+from hilgait.sim_twin.inprocess_rig import SimRig
+from hilgait.trials.app.hardware import open_dry_run
 from hilgait.trials.app.onrobot import run_rig_session, start_session
-from hilgait.trials.app.rigs import open_dry_run
 from hilgait.trials.session.config import parse_config
 
 

@@ -26,11 +26,11 @@ from hilgait.gait.controller import joint_trajectory
 from hilgait.gait.genome import default_genome, genome_length
 from hilgait.morphology import morphology
 from hilgait.sim_twin.twin import TwinRobot
+from hilgait.trial.outcome import Outcome
+from hilgait.trial.plan import TrialConfig
+from hilgait.trial.runner import TrialRunner
 from hilgait.trials.session.journal import Journal
 from hilgait.trials.session.settings import on_robot_defaults
-from hilgait.trials.trial.outcome import Outcome
-from hilgait.trials.trial.plan import TrialConfig
-from hilgait.trials.trial.runner import TrialRunner
 
 POP = 24
 

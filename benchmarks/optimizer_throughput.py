@@ -15,8 +15,8 @@ import numpy as np
 
 from hilgait.gait.genome import genome_length
 from hilgait.morphology import morphology
+from hilgait.trial.plan import TrialConfig
 from hilgait.trials.evaluation.twin import PoolEvaluator, RayEvaluator, SerialEvaluator
-from hilgait.trials.trial.plan import TrialConfig
 
 
 def measure(name: str, make, genomes: np.ndarray) -> tuple[float, list]:

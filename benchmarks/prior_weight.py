@@ -35,9 +35,9 @@ from hilgait.optimizer.bo import BayesOpt
 from hilgait.sim_twin.evaluate import RealityEvaluator
 from hilgait.sim_twin.fit import LoggedReality
 from hilgait.sim_twin.physics import load_physics, physics_setting
+from hilgait.trial.plan import TrialConfig
 from hilgait.trials.app.prior import twin_prior
 from hilgait.trials.session.settings import SessionSettings
-from hilgait.trials.trial.plan import TrialConfig
 
 PRIOR_SEED = 7
 

@@ -25,10 +25,10 @@ import numpy as np
 from hilgait.gait.genome import genome_length
 from hilgait.morphology import morphology
 from hilgait.sim_twin.physics import TwinPhysics
+from hilgait.trial.outcome import Outcome
+from hilgait.trial.plan import TrialConfig
+from hilgait.trial.result import TrialResult
 from hilgait.trials.evaluation.twin import RayEvaluator, SerialEvaluator, _RayWorker
-from hilgait.trials.trial.outcome import Outcome
-from hilgait.trials.trial.plan import TrialConfig
-from hilgait.trials.trial.result import TrialResult
 
 HILGAIT = [sys.executable, "-m", "hilgait"]
 

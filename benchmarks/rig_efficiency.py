@@ -70,12 +70,12 @@ from hilgait.robot.safety import SafetyPolicy, StallWatch, Telemetry, blocked_jo
 from hilgait.sim_twin.evaluate import RealityEvaluator
 from hilgait.sim_twin.fit import FitSpec, LoggedReality, fit
 from hilgait.sim_twin.physics import TwinPhysics, load_physics, physics_setting, save_physics
+from hilgait.trial.log import TrialRecord
+from hilgait.trial.plan import TrialConfig
+from hilgait.trial.result import standing_result
 from hilgait.trials.app.plots import sample_efficiency_plot
 from hilgait.trials.app.prior import twin_prior
 from hilgait.trials.session.settings import SessionSettings
-from hilgait.trials.trial.log import TrialRecord
-from hilgait.trials.trial.plan import TrialConfig
-from hilgait.trials.trial.result import standing_result
 
 # method -> (optimizer kind, pop (None: the optimizer's default), prior twin)
 METHODS: dict[str, tuple[str, int | None, str | None]] = {

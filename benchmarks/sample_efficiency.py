@@ -27,9 +27,9 @@ import numpy as np
 from hilgait.gait.genome import genome_length
 from hilgait.morphology import morphology
 from hilgait.optimizer import make_optimizer, restore
+from hilgait.trial.plan import TrialConfig
 from hilgait.trials.app.plots import sample_efficiency_plot
 from hilgait.trials.evaluation.twin import make_evaluator
-from hilgait.trials.trial.plan import TrialConfig
 
 METHODS = {"ga256": ("ga", 256), "ga16": ("ga", 16), "cmaes": ("cmaes", None), "random": ("random", 16)}
 CHECKPOINTS = (100, 300, 1000, 3000, 12800)

@@ -63,9 +63,9 @@ from hilgait.sim_twin.evaluate import RealityEvaluator, TwinEvaluator
 from hilgait.sim_twin.fit import FitSpec, LoggedReality, fit, physics_value
 from hilgait.sim_twin.outside.spec import OutsidePhysics, load_outside
 from hilgait.sim_twin.physics import TwinPhysics, parse_physics
+from hilgait.trial.log import TrialRecord
+from hilgait.trial.plan import TrialConfig
 from hilgait.trials.evaluation.twin import make_evaluator
-from hilgait.trials.trial.log import TrialRecord
-from hilgait.trials.trial.plan import TrialConfig
 
 REALITY_FILES = Path(__file__).resolve().parents[1] / "examples" / "reality"
 UNSEEN_FIRST_TRIAL = 100_001  # the unseen gaits' rig walks: trial numbers of their own, after the recording's

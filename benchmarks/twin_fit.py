@@ -34,8 +34,8 @@ from hilgait.morphology import morphology
 from hilgait.optimizer.design import latin_hypercube
 from hilgait.sim_twin.fit import FitSpec, LoggedReality, fit, physics_value
 from hilgait.sim_twin.physics import TwinPhysics, load_physics
-from hilgait.trials.trial.log import TrialRecord
-from hilgait.trials.trial.plan import TrialConfig
+from hilgait.trial.log import TrialRecord
+from hilgait.trial.plan import TrialConfig
 
 REALITY_FILES = Path(__file__).resolve().parents[1] / "examples" / "reality"
 RIGS = ("soft", "stiff-laggy", "heavy")  # examples/reality/<name>.toml: documented in docs/twin.md ("Reality files")

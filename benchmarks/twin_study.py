@@ -43,9 +43,9 @@ from twin_fit import REALITY_FILES, reality, record
 from hilgait.sim_twin.evaluate import RealityEvaluator, TwinEvaluator
 from hilgait.sim_twin.fit import FitSpec, fit, physics_value
 from hilgait.sim_twin.physics import TwinPhysics, load_physics, save_physics
+from hilgait.trial.plan import TrialConfig
 from hilgait.trials.app.study import MUTATIONS, run_folder, run_study
 from hilgait.trials.session.journal import Journal
-from hilgait.trials.trial.plan import TrialConfig
 
 MORPHS = ("nofoot", "static", "active")
 STUDIES = ("default", "fitted", "reality")  # the physics each study evolved on

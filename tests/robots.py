@@ -43,7 +43,7 @@ def dynamixel_sim(morph: Morphology) -> RobotUnderTest:
     """DynamixelRobot through the real dynamixel-sdk to the byte-exact virtual AX-18 bus in process (``SimRig``: a loopback
     port, simulated time): the driver's whole path but the OS serial port, at any host load."""
     from hilgait.robot.dynamixel import DynamixelRobot
-    from hilgait.sim_twin.simrig import SimRig
+    from hilgait.sim_twin.inprocess_rig import SimRig
 
     rig = SimRig(morph.name)
     return RobotUnderTest(
@@ -60,7 +60,7 @@ def dynamixel_virtual(morph: Morphology) -> RobotUnderTest:
     (pyserial, termios, a reply crossing processes), which the in-process ``dynamixel_sim`` does not exercise."""
     from hilgait.robot.dynamixel import DynamixelRobot
     from hilgait.robot.readplan import BusTooSlow, ReadPlan
-    from hilgait.sim_twin.virtual_rig import start_rig
+    from hilgait.sim_twin.pty_rig import start_rig
 
     class PatientDynamixel(DynamixelRobot):
         """The real driver; a bus that a busy host made measure too slow for the tick is waited for and measured again

@@ -19,7 +19,7 @@ LAYERS = (
     ("hilgait.gait", "hilgait.optimizer"),
     ("hilgait.robot",),
     ("hilgait.calibration",),
-    ("hilgait.trials.trial",),
+    ("hilgait.trial",),
     ("hilgait.sim_twin",),
     ("hilgait.trials.session",),
     ("hilgait.trials.evaluation",),

@@ -28,17 +28,17 @@ from hypothesis import strategies as st
 from hilgait.clock import SimClock
 from hilgait.morphology import morphology
 from hilgait.robot.dynamixel import DynamixelRobot
-from hilgait.robot.faults import BusError, ServoFault
+from hilgait.robot.errors import BusError, ServoFault
 from hilgait.robot.protocol1 import BROADCAST_ID, PING, READ, WRITE
 from hilgait.robot.servo_bus import Bus, scan
 from hilgait.sim_twin.bad_replies import KINDS, BadReply, spoil
+from hilgait.sim_twin.inprocess_rig import SimRig
 from hilgait.sim_twin.loopback import LoopbackPort, Replies
-from hilgait.sim_twin.simrig import SimRig
 from hilgait.sim_twin.virtual_bus import VirtualBus
+from hilgait.trial.outcome import Invalid
+from hilgait.trials.app.hardware import open_dry_run
 from hilgait.trials.app.onrobot import run_rig_session, start_session
-from hilgait.trials.app.rigs import open_dry_run
 from hilgait.trials.session.config import parse_config
-from hilgait.trials.trial.outcome import Invalid
 
 IDS = (1, 2, 3, 4, 5, 6)
 ACTIVE = morphology("active")

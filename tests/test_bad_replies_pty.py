@@ -21,14 +21,14 @@ from bad_bus import bad_bus
 from hilgait.calibration.file import Calibration, HubCal, save_calibration
 from hilgait.morphology import morphology
 from hilgait.robot.dynamixel import PAUSE_S, DynamixelRobot
-from hilgait.robot.faults import BusError
+from hilgait.robot.errors import BusError
 from hilgait.robot.jointmap import default_joint_map
 from hilgait.robot.protocol1 import READ
 from hilgait.robot.servo_bus import Bus
 from hilgait.sim_twin.bad_replies import KINDS, BadReply
-from hilgait.trials.app.rigs import ENCODER_COUNTS_PER_LAP
+from hilgait.trial.outcome import Invalid
+from hilgait.trials.app.hardware import ENCODER_COUNTS_PER_LAP
 from hilgait.trials.session.journal import Journal
-from hilgait.trials.trial.outcome import Invalid
 
 pytestmark = pytest.mark.realtime  # a pty served by another process, in real time
 

@@ -17,9 +17,9 @@ from hilgait.sim_twin.outside.robot import OutsideRobot
 from hilgait.sim_twin.physics import TwinPhysics
 from hilgait.sim_twin.reality import load_reality
 from hilgait.sim_twin.twin import TwinRobot
+from hilgait.trial.bench import WORLD, bench_design, check_bench, foot_depth, run_bench_trial
+from hilgait.trial.log import LogError, TrialRecord, load_log, save_npz
 from hilgait.trials.app.servo_bench import QUICK, SimulatedBench, simulated_bench
-from hilgait.trials.trial.bench import WORLD, bench_design, check_bench, foot_depth, run_bench_trial
-from hilgait.trials.trial.log import LogError, TrialRecord, load_log, save_npz
 
 OUTSIDE = Path(__file__).resolve().parents[1] / "examples" / "reality" / "outside.toml"
 NOFOOT = morphology("nofoot")
@@ -148,7 +148,7 @@ def _walks(n: int) -> list[TrialRecord]:
     from hilgait.gait.genome import genome_length
     from hilgait.optimizer.design import latin_hypercube
     from hilgait.sim_twin.fit import LoggedReality
-    from hilgait.trials.trial.plan import TrialConfig
+    from hilgait.trial.plan import TrialConfig
 
     rig = LoggedReality("nofoot", TrialConfig(periods=2, warmup_periods=1), LATE)
     try:

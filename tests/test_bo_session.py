@@ -14,13 +14,13 @@ from hilgait.cli import main
 from hilgait.gait.genome import genome_length
 from hilgait.morphology import morphology
 from hilgait.optimizer import BayesOpt
+from hilgait.trial.outcome import Invalid, Outcome
+from hilgait.trial.result import TrialResult
 from hilgait.trials.app.report import write_report
 from hilgait.trials.session.journal import Journal
 from hilgait.trials.session.loop import PRIOR, last_optimizer, run_session
 from hilgait.trials.session.rewalk import CANDIDATES, candidates, model_best
 from hilgait.trials.session.settings import SessionSettings
-from hilgait.trials.trial.outcome import Invalid, Outcome
-from hilgait.trials.trial.result import TrialResult
 
 
 def walk(fitness: float) -> Outcome:

@@ -19,12 +19,12 @@ from hilgait.morphology import morphology
 from hilgait.robot import ax18
 from hilgait.robot.ax18 import REG
 from hilgait.robot.dynamixel import DynamixelRobot
-from hilgait.robot.faults import LoadStop
+from hilgait.robot.errors import LoadStop
 from hilgait.robot.readplan import BusTooSlow
 from hilgait.sim_twin.faults import Faults
-from hilgait.sim_twin.virtual_rig import start_rig
-from hilgait.trials.trial.plan import TrialConfig
-from hilgait.trials.trial.runner import TrialRunner
+from hilgait.sim_twin.pty_rig import start_rig
+from hilgait.trial.plan import TrialConfig
+from hilgait.trial.runner import TrialRunner
 
 ACTIVE = morphology("active")
 TICK = 0.01

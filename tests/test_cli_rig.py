@@ -27,7 +27,7 @@ from hilgait.morphology import AX18_TICK_RAD as TICK_RAD
 from hilgait.morphology import morphology
 from hilgait.robot.jointmap import default_joint_map
 from hilgait.sim_twin.faults import Faults
-from hilgait.sim_twin.virtual_rig import start_rig
+from hilgait.sim_twin.pty_rig import start_rig
 from hilgait.trials.session.journal import Journal
 
 pytestmark = pytest.mark.realtime

@@ -14,6 +14,8 @@ from hilgait.cli import main
 from hilgait.errors import UserError
 from hilgait.gait.genome import genes, genome_length
 from hilgait.morphology import morphology
+from hilgait.trial.outcome import Invalid, Outcome
+from hilgait.trial.result import TrialResult
 from hilgait.trials.app.compare import compare, run_compare
 from hilgait.trials.app.compare.stats import (
     bootstrap_ci,
@@ -26,8 +28,6 @@ from hilgait.trials.app.compare.stats import (
 )
 from hilgait.trials.session.journal import Journal
 from hilgait.trials.session.settings import SessionSettings
-from hilgait.trials.trial.outcome import Invalid, Outcome
-from hilgait.trials.trial.result import TrialResult
 
 MORPHS = ("nofoot", "static", "active")
 

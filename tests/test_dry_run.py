@@ -31,14 +31,14 @@ from hilgait.cli import main
 from hilgait.robot.readplan import FIX, BusTooSlow
 from hilgait.robot.safety import SafetyPolicy
 from hilgait.sim_twin.faults import Faults
-from hilgait.sim_twin.simrig import SimRig
-from hilgait.sim_twin.virtual_rig import AttachmentSpec, start_rig
+from hilgait.sim_twin.inprocess_rig import SimRig
+from hilgait.sim_twin.pty_rig import AttachmentSpec, start_rig
+from hilgait.trial.outcome import Invalid
+from hilgait.trials.app.hardware import DRY_RUN_FAULTS, ENCODER_COUNTS_PER_LAP, Rig, open_dry_run
 from hilgait.trials.app.onrobot import CLOCK, SIMULATED, WALL, bus_too_slow_hint, run_rig_session, start_session
-from hilgait.trials.app.rigs import DRY_RUN_FAULTS, ENCODER_COUNTS_PER_LAP, Rig, open_dry_run
-from hilgait.trials.evaluation.rig import SessionStopped
+from hilgait.trials.evaluation.robot import SessionStopped
 from hilgait.trials.session.config import parse_config
 from hilgait.trials.session.journal import Journal
-from hilgait.trials.trial.outcome import Invalid
 
 SHORT = {"periods": 2, "warmup_periods": 1, "move_s": 0.5, "rewalk": 0, "reference_every": 0}
 BRIEF = {"periods": 1, "warmup_periods": 0}  # a fault test's trials: 0.5 s into the pose, 1 s of walking (trial 2 walks at ~1.8-3.3 s)

@@ -16,7 +16,7 @@ from hilgait.robot.aruco import aruco_detector, detect_marker
 from hilgait.robot.camera import Frame, MarkerTracker
 from hilgait.robot.fusion import CAMERA, ENCODER, HubFilter, Measurement
 from hilgait.robot.interface import JointState
-from hilgait.sim_twin.simrig import SimRig
+from hilgait.sim_twin.inprocess_rig import SimRig
 from hilgait.sim_twin.synthetic_camera import Pinhole, SyntheticCamera, lap_track, track_truth
 
 PIN = Pinhole()
@@ -100,7 +100,7 @@ def test_the_present_registers_are_the_joint_maps_and_the_unit_conversions() -> 
             assert load == ax18.nm_to_load_raw(sign * state.effort).tolist()
 
 
-def test_a_simrig_runs_opencv_in_its_thread_and_gives_the_threads_back() -> None:
+def test_an_inprocess_rig_runs_opencv_in_its_thread_and_gives_the_threads_back() -> None:
     before = cv2.getNumThreads()
     with SimRig("active"):
         assert cv2.getNumThreads() == 1  # setNumThreads(0): no pool, the caller's thread

@@ -16,12 +16,12 @@ from hilgait.gait.controller import joint_trajectory
 from hilgait.gait.genome import default_genome, genome_length
 from hilgait.morphology import MORPHOLOGIES, morphology
 from hilgait.robot.dynamixel import DynamixelRobot
-from hilgait.robot.faults import BusError, LoadStop, ServoFault, ThermalStop
+from hilgait.robot.errors import BusError, LoadStop, ServoFault, ThermalStop
 from hilgait.robot.jointmap import default_joint_map
 from hilgait.robot.latency import latency_advice
 from hilgait.robot.servo_bus import Bus, scan
-from hilgait.sim_twin.simrig import SimRig
-from hilgait.sim_twin.virtual_rig import start_rig
+from hilgait.sim_twin.inprocess_rig import SimRig
+from hilgait.sim_twin.pty_rig import start_rig
 
 ACTIVE = morphology("active")
 
@@ -173,8 +173,8 @@ def test_no_goal_ever_leaves_the_limits(name, data) -> None:
 
 def test_a_whole_trial_never_trips_the_servos_angle_limit(rig) -> None:
     """The virtual servos log every goal they receive: all inside the EEPROM limits they were given."""
-    from hilgait.trials.trial.loop import run_trial
-    from hilgait.trials.trial.plan import TrialConfig
+    from hilgait.trial.loop import run_trial
+    from hilgait.trial.plan import TrialConfig
 
     genome = np.clip(default_genome(ACTIVE) + 0.4, 0, 1)
     rig.reset(joint_trajectory(genome, ACTIVE, np.zeros(1)).q[0])

@@ -26,11 +26,11 @@ from hilgait.sim_twin.physics import (
     physics_setting,
     save_physics,
 )
+from hilgait.trial.log import save_npz
+from hilgait.trial.plan import TrialConfig
 from hilgait.trials.evaluation.twin import PoolEvaluator, SerialEvaluator
 from hilgait.trials.session.journal import Journal
 from hilgait.trials.session.loop import PRIOR
-from hilgait.trials.trial.log import save_npz
-from hilgait.trials.trial.plan import TrialConfig
 
 TINY = TrialConfig(periods=1, warmup_periods=0)
 SLIPPERY = TwinPhysics().with_values(**{"contact.ground_friction": 0.35, "hub.yaw_coulomb_nm": 0.15})

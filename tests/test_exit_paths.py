@@ -20,10 +20,10 @@ from dynamixel_sdk import PacketHandler, PortHandler
 
 from hilgait.morphology import morphology
 from hilgait.robot.dynamixel import DynamixelRobot
-from hilgait.robot.faults import BusError
+from hilgait.robot.errors import BusError
 from hilgait.robot.servo_bus import AxPort
-from hilgait.sim_twin.simrig import SimRig
-from hilgait.sim_twin.virtual_rig import start_rig
+from hilgait.sim_twin.inprocess_rig import SimRig
+from hilgait.sim_twin.pty_rig import start_rig
 
 STATIC = morphology("static")
 
@@ -33,8 +33,8 @@ from hilgait.gait.genome import default_genome
 from hilgait.morphology import morphology
 from hilgait.robot.dynamixel import DynamixelRobot
 from hilgait.robot.interface import HubReading
-from hilgait.trials.trial.loop import run_trial
-from hilgait.trials.trial.plan import TrialConfig
+from hilgait.trial.loop import run_trial
+from hilgait.trial.plan import TrialConfig
 
 class NoHub:
     def read(self):

@@ -24,8 +24,8 @@ from typing import Any
 import pytest
 
 from hilgait.cli import main
+from hilgait.trial.outcome import Invalid
 from hilgait.trials.session.journal import SCHEMA_VERSION, Journal, JournalError
-from hilgait.trials.trial.outcome import Invalid
 
 DATA = Path(__file__).parent / "data" / "journal_v1"
 # The trials after the cut are walked again here. Seen: 1.6e-15 relative across two CPUs (81.64410004204034 vs ...021),

@@ -8,7 +8,7 @@ from dynamixel_sdk import COMM_RX_CORRUPT, COMM_RX_TIMEOUT, COMM_SUCCESS, Packet
 from hilgait.clock import SimClock
 from hilgait.morphology import morphology
 from hilgait.robot.dynamixel import DynamixelRobot
-from hilgait.robot.faults import BusError
+from hilgait.robot.errors import BusError
 from hilgait.sim_twin.faults import Faults
 from hilgait.sim_twin.loopback import LoopbackPort
 from hilgait.sim_twin.virtual_bus import VirtualBus

@@ -9,8 +9,8 @@ import pytest
 
 from hilgait.calibration.file import Calibration, HubCal, save_calibration
 from hilgait.cli import main
-from hilgait.sim_twin.virtual_rig import AttachmentSpec, start_rig
-from hilgait.trials.app.rigs import ENCODER_COUNTS_PER_LAP
+from hilgait.sim_twin.pty_rig import AttachmentSpec, start_rig
+from hilgait.trials.app.hardware import ENCODER_COUNTS_PER_LAP
 from hilgait.trials.session.journal import Journal
 
 

@@ -13,11 +13,11 @@ import pytest
 
 from hilgait.errors import UserError
 from hilgait.optimizer import OptunaOptimizer, make_optimizer, optuna_samplers, restore
+from hilgait.trial.outcome import Invalid, Outcome
+from hilgait.trial.result import TrialResult
 from hilgait.trials.session.journal import Journal
 from hilgait.trials.session.loop import run_session
 from hilgait.trials.session.settings import SessionSettings, SettingsError
-from hilgait.trials.trial.outcome import Invalid, Outcome
-from hilgait.trials.trial.result import TrialResult
 
 optuna = pytest.importorskip("optuna")
 pytest.importorskip("cmaes")

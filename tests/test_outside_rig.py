@@ -20,10 +20,10 @@ from hilgait.sim_twin.outside.spec import OutsidePhysics, load_outside, outside_
 from hilgait.sim_twin.physics import AX18Servo, PhysicsError, TwinPhysics
 from hilgait.sim_twin.reality import load_reality, reality_from_setting
 from hilgait.sim_twin.twin import TwinRobot
+from hilgait.trial.plan import TrialConfig
 from hilgait.trials.app.physics_files import REALITY
 from hilgait.trials.app.session import SessionSpec, launch
 from hilgait.trials.session.journal import Journal
-from hilgait.trials.trial.plan import TrialConfig
 
 REALITY_FILES = Path(__file__).resolve().parents[1] / "examples" / "reality"
 OUTSIDE = REALITY_FILES / "outside.toml"

@@ -22,12 +22,12 @@ from hilgait.errors import UserError
 from hilgait.gait.genome import default_genome
 from hilgait.morphology import morphology
 from hilgait.sim_twin.physics import load_physics
+from hilgait.trial.plan import TrialConfig
+from hilgait.trial.result import TrialResult
 from hilgait.trials.evaluation.twin import PoolEvaluator, RayEvaluator, SerialEvaluator, _RayWorker, check_ray_address, make_evaluator, ray_endpoint
 from hilgait.trials.session.journal import Journal
 from hilgait.trials.session.loop import run_session
 from hilgait.trials.session.settings import SessionSettings
-from hilgait.trials.trial.plan import TrialConfig
-from hilgait.trials.trial.result import TrialResult
 
 REALITY = Path(__file__).resolve().parents[1] / "examples" / "reality"
 

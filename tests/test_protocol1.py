@@ -9,7 +9,7 @@ from hypothesis import strategies as st
 
 from hilgait.morphology import AX18_TICK_RAD
 from hilgait.robot import ax18
-from hilgait.robot.faults import ErrorBits, ServoFault
+from hilgait.robot.errors import ErrorBits, ServoFault
 from hilgait.robot.protocol1 import (
     ACTION,
     BROADCAST_ID,

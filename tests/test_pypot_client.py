@@ -29,8 +29,8 @@ from pathlib import Path
 import pytest
 
 from hilgait.robot.protocol1 import BROADCAST_ID, READ, SYNC_WRITE, PacketParser, decode, encode, sync_write_params
+from hilgait.sim_twin.pty_rig import RigTruth, start_rig
 from hilgait.sim_twin.virtual_bus import VirtualBus
-from hilgait.sim_twin.virtual_rig import RigTruth, start_rig
 
 ROOT = Path(__file__).resolve().parents[1]
 PYPOT_VENV = ROOT / ".venv-pypot"

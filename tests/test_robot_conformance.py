@@ -15,8 +15,8 @@ from hilgait.gait.controller import joint_trajectory
 from hilgait.gait.genome import default_genome, zero_stride_genome
 from hilgait.morphology import AX18_TICK_RAD, MORPHOLOGIES, morphology
 from hilgait.robot.interface import Odometer, Robot
-from hilgait.trials.trial.loop import run_trial
-from hilgait.trials.trial.plan import TrialConfig
+from hilgait.trial.loop import run_trial
+from hilgait.trial.plan import TrialConfig
 
 
 def _open(request):

@@ -7,7 +7,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from hilgait.robot.faults import LoadStop, ThermalStop, VoltageStop
+from hilgait.robot.errors import LoadStop, ThermalStop, VoltageStop
 from hilgait.robot.safety import (
     SafetyPolicy,
     StallWatch,

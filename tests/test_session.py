@@ -12,13 +12,13 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from hilgait.trial.outcome import Invalid, Outcome
+from hilgait.trial.result import TrialResult
 from hilgait.trials.app.export import export_session
 from hilgait.trials.evaluation.twin import SerialEvaluator
 from hilgait.trials.session.journal import Journal, JournalError
 from hilgait.trials.session.loop import MAX_UNCOUNTED, TrialError, run_session
 from hilgait.trials.session.settings import SessionSettings, SettingsError
-from hilgait.trials.trial.outcome import Invalid, Outcome
-from hilgait.trials.trial.result import TrialResult
 
 
 def peak_result(x: np.ndarray) -> TrialResult:

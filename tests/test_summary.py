@@ -12,6 +12,8 @@ import json
 
 import numpy as np
 
+from hilgait.trial.outcome import Invalid, Outcome
+from hilgait.trial.result import TrialResult
 from hilgait.trials.app.compare.sessions import read_session
 from hilgait.trials.app.export import export_session
 from hilgait.trials.app.report import write_report
@@ -19,8 +21,6 @@ from hilgait.trials.session.journal import Journal
 from hilgait.trials.session.loop import run_session
 from hilgait.trials.session.rewalk import REWALK, session_best
 from hilgait.trials.session.settings import SessionSettings
-from hilgait.trials.trial.outcome import Invalid, Outcome
-from hilgait.trials.trial.result import TrialResult
 from tests.test_session import PeakEvaluator
 
 

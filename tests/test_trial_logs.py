@@ -16,14 +16,14 @@ from hilgait.gait.genome import default_genome
 from hilgait.morphology import morphology
 from hilgait.sim_twin.fit import FitError, LoggedReality, load_logs
 from hilgait.sim_twin.twin import TwinRobot
+from hilgait.trial.log import LogError, export_record, load_log, load_npz, save_npz
+from hilgait.trial.plan import TrialConfig
+from hilgait.trial.runner import TrialRunner
+from hilgait.trials.app.hardware import open_twin
 from hilgait.trials.app.onrobot import run_rig_session, start_session
 from hilgait.trials.app.report import write_report
-from hilgait.trials.app.rigs import open_twin
 from hilgait.trials.session.config import parse_config
 from hilgait.trials.session.journal import Journal
-from hilgait.trials.trial.log import LogError, export_record, load_log, load_npz, save_npz
-from hilgait.trials.trial.plan import TrialConfig
-from hilgait.trials.trial.runner import TrialRunner
 
 SHORT = TrialConfig(periods=2, warmup_periods=1)
 
@@ -62,7 +62,7 @@ def test_the_runner_logs_every_tick_goal_reading_and_hub() -> None:
 
 def test_a_round_robin_reading_is_logged_missing_not_repeated() -> None:
     """A joint not read in a tick is NaN in the log (with its own read times for the others), and stays missing in the exchange format."""
-    from hilgait.trials.trial.log import recorder_for
+    from hilgait.trial.log import recorder_for
 
     rec = recorder_for("nofoot", SHORT)
     rec.start(10.0)
@@ -203,9 +203,9 @@ def test_the_fast_reality_path_logs_its_trials_into_a_session(tmp_path: Path) ->
 def test_journal_queries_are_not_slowed_by_logs(tmp_path: Path) -> None:
     """Logs are sidecar files: a trial row holds only their name (benchmarks/journal_queries.py measures 800 trials)."""
     _, rec = _runner_log("nofoot")
+    from hilgait.trial.outcome import Outcome
+    from hilgait.trial.result import TrialResult
     from hilgait.trials.session.settings import SessionSettings
-    from hilgait.trials.trial.outcome import Outcome
-    from hilgait.trials.trial.result import TrialResult
 
     r = TrialResult(1.0, 0.1, 0.05, 1.0, 0, (0.05, 0.05))
     with Journal.create(tmp_path / "j", SessionSettings(morphology="nofoot")) as journal:

@@ -11,7 +11,7 @@ from hilgait.gait.genome import default_genome
 from hilgait.morphology import AX18_TICK_RAD, MORPHOLOGIES, morphology
 from hilgait.sim_twin.evaluate import TwinEvaluator
 from hilgait.sim_twin.twin import TwinRobot, quantize_within, tick_limits
-from hilgait.trials.trial.plan import TrialConfig
+from hilgait.trial.plan import TrialConfig
 
 SHORT = TrialConfig(periods=3, warmup_periods=1)
 

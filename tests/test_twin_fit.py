@@ -15,8 +15,8 @@ from hilgait.optimizer.design import latin_hypercube
 from hilgait.sim_twin.fit import FitError, FitSpec, LoggedReality, fit, format_report, physics_value, split_by_genome
 from hilgait.sim_twin.fit.replay import make_twin, replay
 from hilgait.sim_twin.physics import TwinPhysics, load_physics, save_physics
-from hilgait.trials.trial.log import TrialRecord, save_npz
-from hilgait.trials.trial.plan import TrialConfig
+from hilgait.trial.log import TrialRecord, save_npz
+from hilgait.trial.plan import TrialConfig
 
 TINY = TrialConfig(periods=2, warmup_periods=1)
 # A rig unlike the default twin: slippery ground, a stiff hub bearing (the CI case: the benchmark fits the servo law too)

@@ -18,10 +18,10 @@ from hilgait.morphology import AX18_TICK_RAD, morphology
 from hilgait.sim_twin.evaluate import RealityEvaluator, TwinEvaluator
 from hilgait.sim_twin.physics import TwinPhysics, load_physics, physics_from_setting, physics_setting, save_physics
 from hilgait.sim_twin.twin import PHYSICS_HZ, StepHook, TwinRobot, pybullet
+from hilgait.trial.plan import TrialConfig
 from hilgait.trials.evaluation.twin import make_evaluator
 from hilgait.trials.session.config import ConfigError, parse_config
 from hilgait.trials.session.journal import Journal
-from hilgait.trials.trial.plan import TrialConfig
 
 REALITY = Path(__file__).resolve().parents[1] / "examples" / "reality"
 SHORT = TrialConfig(periods=2, warmup_periods=1)
@@ -341,7 +341,7 @@ def test_a_study_folder_run_on_another_twin_is_refused(tmp_path: Path, capsys: p
 
 
 def test_the_virtual_rig_process_builds_its_twin_from_the_reality_physics() -> None:
-    from hilgait.sim_twin.virtual_rig import start_rig
+    from hilgait.sim_twin.pty_rig import start_rig
 
     with pytest.raises(RuntimeError, match="physics must be a TwinPhysics"):  # what start_rig sends is what the rig process builds on
         start_rig("nofoot", physics={"servo": "ax18"}, timeout_s=30.0)  # type: ignore[arg-type]

@@ -8,11 +8,11 @@ import numpy as np
 import pytest
 from dynamixel_sdk import COMM_RX_CORRUPT, COMM_RX_TIMEOUT, COMM_SUCCESS, GroupSyncWrite, PacketHandler, PortHandler
 
-from hilgait.robot.faults import ErrorBits
+from hilgait.robot.errors import ErrorBits
 from hilgait.robot.protocol1 import encode
 from hilgait.sim_twin.faults import Faults, FaultsError, parse_faults
+from hilgait.sim_twin.pty_rig import start_rig
 from hilgait.sim_twin.virtual_bus import VirtualBus, thermal_step
-from hilgait.sim_twin.virtual_rig import start_rig
 
 
 @pytest.fixture(scope="module")

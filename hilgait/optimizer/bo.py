@@ -39,7 +39,7 @@ weight at the new ones (one coordinate-ascent sweep per tell). A prior that
 ranks gaits like the robot keeps ``a`` near 1; one that ranks them no better
 than chance fades to ``a -> 0`` and bo behaves as without it (the candidate
 set aside). A state saved before the weight (no ``learn_weight`` key) keeps
-``a = 1`` and ``b`` the residuals' mean for the whole session, as it did.
+``a = 1`` and ``b`` the residuals' mean for the whole session, the model it was saved with.
 The session never waits on the twin, so off the set the
 prior is its nearest candidate's value (piecewise constant: near a walked
 genome the GP's residual, learned from the robot, decides). The candidates
@@ -52,7 +52,7 @@ is. With a prior the set alone caps BO at the best candidate the robot can
 walk: on the soft reality rig every prior run claimed the same candidate
 (0.785 m/s re-walked) for 400 trials while BO without a prior refined past it
 (docs/benchmarks.md, "Few-trial optimization"); a state saved before that
-change (no ``local_with_prior`` key) resumes without them, as it was. The
+change (no ``local_with_prior`` key) resumes without them, the candidates it was saved with. The
 session should put injected genomes in the candidate set.
 
 **Acquisition: expected improvement** over the candidates,

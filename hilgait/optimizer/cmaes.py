@@ -144,7 +144,7 @@ class CMAES:
             **({} if self.asked is None else {"asked": [[list(x) for x in gen] for gen in self.asked]}),
             "generation": self.generation,
         }
-        if self.injected:  # absent without a warm start: the same state as before injection existed
+        if self.injected:  # absent without a warm start: a state without the key is a session that never injected
             state["injected"] = {str(g): v for g, v in self.injected.items()}
         return state
 

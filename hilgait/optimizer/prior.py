@@ -9,8 +9,8 @@ digest, so it is stored with the optimizer's JSON state and resume is exact.
 
 An ensemble twin's prior also has ``std``, the members' spread at each
 candidate: its mean is the members' mean, and bo adds the spread to the GP's
-kernel (``gp.SpreadKernel``). A prior without it is digested, stored and used
-as before.
+kernel (``gp.SpreadKernel``). A prior without it (a single twin)
+is digested, stored and used with no spread term.
 """
 
 from __future__ import annotations

@@ -16,7 +16,7 @@ from dataclasses import dataclass
 
 from hilgait.errors import UserError
 from hilgait.morphology import morphology
-from hilgait.robot.faults import RobotError
+from hilgait.robot.errors import RobotError
 from hilgait.robot.jointmap import JointMap, default_joint_map, load_joint_map
 from hilgait.robot.latency import latency_advice
 from hilgait.robot.readplan import BusTooSlow, plan_reads

@@ -46,7 +46,7 @@ from hilgait.clock import Clock, WallClock
 from hilgait.morphology import AX18_STALL_TORQUE_NM, Morphology
 from hilgait.robot import ax18
 from hilgait.robot.ax18 import REG
-from hilgait.robot.faults import BusError, ServoFault
+from hilgait.robot.errors import BusError, ServoFault
 from hilgait.robot.interface import JointState
 from hilgait.robot.jointmap import JointMap, default_joint_map
 from hilgait.robot.readplan import ReadPlan, ReadSchedule, plan_reads

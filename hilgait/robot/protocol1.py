@@ -10,7 +10,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from hilgait.robot.faults import ServoFault
+from hilgait.robot.errors import ServoFault
 
 BROADCAST_ID = 0xFE
 PING, READ, WRITE, REG_WRITE, ACTION, RESET, SYNC_WRITE = 0x01, 0x02, 0x03, 0x04, 0x05, 0x06, 0x83

@@ -24,7 +24,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from hilgait.robot.faults import LoadStop, ThermalStop, VoltageStop
+from hilgait.robot.errors import LoadStop, ThermalStop, VoltageStop
 
 
 @dataclass(frozen=True)

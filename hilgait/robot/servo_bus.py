@@ -25,7 +25,7 @@ from dynamixel_sdk import COMM_PORT_BUSY, COMM_RX_CORRUPT, COMM_RX_TIMEOUT, COMM
 from hilgait.clock import Clock, WallClock
 from hilgait.robot import ax18
 from hilgait.robot.ax18 import REG
-from hilgait.robot.faults import BusError, ErrorBits, ServoFault
+from hilgait.robot.errors import BusError, ErrorBits, ServoFault
 from hilgait.robot.protocol1 import BROADCAST_ID, PING, READ, WRITE
 from hilgait.robot.readplan import BusTiming
 

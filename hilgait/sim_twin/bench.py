@@ -20,8 +20,8 @@ from hilgait.gait.genome import default_genome
 from hilgait.morphology import morphology
 from hilgait.sim_twin.physics import TwinPhysics
 from hilgait.sim_twin.twin import PHYSICS_HZ, StepHook, TwinRobot
-from hilgait.trials.trial.loop import run_trial
-from hilgait.trials.trial.plan import TrialConfig
+from hilgait.trial.loop import run_trial
+from hilgait.trial.plan import TrialConfig
 
 
 @dataclass(frozen=True)

@@ -32,9 +32,9 @@ from hilgait.gait.controller import joint_trajectory
 from hilgait.morphology import morphology
 from hilgait.sim_twin.physics import TwinPhysics, ensemble_fitness
 from hilgait.sim_twin.reality import Reality, SimulatedRobot, build_robot
-from hilgait.trials.trial.loop import run_trial
-from hilgait.trials.trial.plan import TrialConfig
-from hilgait.trials.trial.result import TrialResult
+from hilgait.trial.loop import run_trial
+from hilgait.trial.plan import TrialConfig
+from hilgait.trial.result import TrialResult
 
 
 class TwinEvaluator:

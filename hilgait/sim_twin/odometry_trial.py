@@ -26,8 +26,8 @@ from hilgait.robot.interface import HubReading, Odometer
 from hilgait.sim_twin.synthetic_camera import Pinhole, SyntheticCamera, lap_track, track_truth
 from hilgait.sim_twin.twin import PHYSICS_HZ, TwinRobot
 from hilgait.sim_twin.virtual_encoder import VirtualEncoder
-from hilgait.trials.trial.loop import run_trial
-from hilgait.trials.trial.plan import TrialConfig
+from hilgait.trial.loop import run_trial
+from hilgait.trial.plan import TrialConfig
 
 
 def synthetic_calibration(camera: Pinhole = Pinhole(), seed: int = 11) -> tuple[CameraCal, MarkerCal]:

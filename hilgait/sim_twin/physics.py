@@ -1,6 +1,6 @@
 """The twin's physics as data: every constant in which a real rig can differ from the twin, and its TOML file.
 
-``TwinPhysics()`` is today's twin, bit for bit (the ``stiff`` servo law: a
+``TwinPhysics()`` is the default twin, fingerprinted bit for bit in tests (the ``stiff`` servo law: a
 PyBullet position motor with gain 0.3 at 1.8 N m). A rig is not that: an
 AX-18 is a soft P controller (``servo = "ax18"``: torque from the position
 error through the compliance margin and slope, punch, the torque limit and
@@ -172,7 +172,7 @@ class TwinPhysics:
         return out
 
     def to_dict(self) -> dict[str, Any]:
-        """The file's document: the ensemble keys only when there is one (a single twin's file is as before)."""
+        """The file's document: the ensemble keys only when there is one (a single twin's file holds no ensemble keys)."""
         out = {"version": VERSION, **asdict(replace(self, ensemble=()))}
         del out["ensemble"], out["ensemble_statistic"], out["randomize"]
         if self.ensemble:

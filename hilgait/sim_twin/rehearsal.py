@@ -22,7 +22,7 @@ from hilgait.calibration.file import Calibration, HubCal, save_calibration
 from hilgait.errors import UserError
 from hilgait.morphology import morphology
 from hilgait.sim_twin.faults import Faults
-from hilgait.sim_twin.virtual_rig import AttachmentSpec, RigHandle, start_rig
+from hilgait.sim_twin.pty_rig import AttachmentSpec, RigHandle, start_rig
 
 ENCODER_COUNTS_PER_LAP = 2400.0  # the virtual encoder's (a 600-line quadrature encoder)
 LINKS = ("servos", "encoder")

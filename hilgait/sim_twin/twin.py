@@ -1,7 +1,7 @@
 """``TwinRobot``: the rig in PyBullet, behind the same ``Robot`` interface as the hardware.
 
 Every physical constant comes from a ``TwinPhysics`` (``hilgait.sim_twin.physics``;
-the default is the twin as it always was). Servos are AX-18As under one of
+the default, ``TwinPhysics()``, is the ``stiff`` servo law and the rig's nominal constants). Servos are AX-18As under one of
 two laws: ``stiff``, PyBullet's position motor capped at the torque limit
 (1.8 N m), or ``ax18``, the servo's own compliance law as a torque each
 physics step (``AX18Law``). Both have the DC motor's torque-speed line
@@ -42,9 +42,9 @@ import numpy as np
 from hilgait.morphology import AX18_STALL_TORQUE_NM, AX18_TICK_RAD, Morphology
 from hilgait.robot.interface import HubReading, JointState
 from hilgait.sim_twin.physics import TwinPhysics
-from hilgait.sim_twin.rig import HUB_JOINTS, rig_urdf
 from hilgait.sim_twin.servo_law import AX18Law, quantize_within, tick_limits
 from hilgait.sim_twin.trial_draw import NOISE_STREAM, TrialDraw, draw_trial
+from hilgait.sim_twin.urdf import HUB_JOINTS, rig_urdf
 
 
 @contextlib.contextmanager
@@ -144,7 +144,7 @@ class JointCommand:
 class TwinRobot:
     """The PyBullet rig as a ``Robot``; torque is on only inside ``with`` (or per servo by ``command``).
 
-    ``physics``: every constant of the rig (``TwinPhysics()``: the twin as it always was). ``lifted``: the
+    ``physics``: every constant of the rig (``TwinPhysics()``: the default twin, fingerprinted in tests/test_twin_physics.py). ``lifted``: the
     bench's world (``twin record --bench``): the robot lifted ``LIFT_M`` off the floor, the hub locked.
     """
 

@@ -10,7 +10,7 @@ goal is clamped), overheating and input voltage (from the present values). A
 servo above its temperature limit with the overheat bit in its shutdown mask
 turns its torque off, as the AX does.
 
-Physics is not here: the rig (``virtual_rig``) reads ``goal_ticks``/``torque``
+Physics is not here: the rig (``pty_rig``) reads ``goal_ticks``/``torque``
 and feeds back present position, speed, load, voltage and the temperature of
 ``thermal_step``. Wire time: with ``wire_time=True`` a reply is due when its
 last byte would have arrived at the configured baud (10 bits per byte), after
@@ -33,7 +33,7 @@ import numpy as np
 
 from hilgait.morphology import AX18_STALL_TORQUE_NM
 from hilgait.robot.ax18 import CONTROL_TABLE, REG, TABLE_SIZE, baud_from_register
-from hilgait.robot.faults import ErrorBits
+from hilgait.robot.errors import ErrorBits
 from hilgait.robot.protocol1 import (
     ACTION,
     BROADCAST_ID,

@@ -2,7 +2,7 @@
 
 A servo bench log (``twin record --bench``) is checked as it is loaded: one
 whose hub moved or whose feet touched the floor is refused, naming the file
-(``trials.trial.bench.check_bench``).
+(``trial.bench.check_bench``).
 
 Validation holds out whole gaits (``split_by_genome``: every walk of a genome
 goes to the same side; a seeded ``holdout`` fraction, at least
@@ -22,11 +22,11 @@ from hilgait.morphology import morphology
 from hilgait.sim_twin.evaluate import RealityEvaluator
 from hilgait.sim_twin.fit.spec import FitError
 from hilgait.sim_twin.physics import TwinPhysics
-from hilgait.trials.trial.bench import check_bench, is_bench
-from hilgait.trials.trial.log import LogError, TrialRecord, load_log, recorder_for, trial_header
-from hilgait.trials.trial.loop import run_trial
-from hilgait.trials.trial.outcome import Outcome
-from hilgait.trials.trial.plan import TrialConfig
+from hilgait.trial.bench import check_bench, is_bench
+from hilgait.trial.log import LogError, TrialRecord, load_log, recorder_for, trial_header
+from hilgait.trial.loop import run_trial
+from hilgait.trial.outcome import Outcome
+from hilgait.trial.plan import TrialConfig
 
 MIN_HOLDOUT = 3  # held-out genomes, at least
 

@@ -18,7 +18,7 @@ tracking error the eye sees; 1 cm a period is a speed error of 0.01 m/s at
 the default 1 s period, a tenth of a slow gait's speed. ``w_q = w_d = 1``
 (``weights``). The fit minimizes the mean over training trials.
 
-A bench log (``trials.trial.bench``: the robot lifted, the hub locked, one
+A bench log (``trial.bench``: the robot lifted, the hub locked, one
 joint stepped or chirped under a torque limit and a speed cap) is replayed on
 a lifted twin under the same limits, and its loss adds the servos' load
 register where it was logged: ``rms_l`` the RMS over the logged loads of the
@@ -45,7 +45,7 @@ import numpy as np
 from hilgait.morphology import Morphology, morphology
 from hilgait.sim_twin.physics import TwinPhysics
 from hilgait.sim_twin.twin import TwinRobot
-from hilgait.trials.trial.log import TrialRecord
+from hilgait.trial.log import TrialRecord
 
 SIGMA_Q_RAD = math.radians(2.0)  # loss scale of the joint-tracking RMS
 SIGMA_D_M = 0.01  # loss scale of the per-period distance RMS

@@ -26,7 +26,7 @@ from hilgait.sim_twin.fit.logs import MIN_HOLDOUT, genome_groups
 from hilgait.sim_twin.fit.replay import scored_periods
 from hilgait.sim_twin.fit.spec import FitSpec, physics_value
 from hilgait.sim_twin.physics import TwinPhysics
-from hilgait.trials.trial.log import TrialRecord
+from hilgait.trial.log import TrialRecord
 
 FAST_GAIT = 0.1  # m/s: relative errors only for gaits faster than this
 

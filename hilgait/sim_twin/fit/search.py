@@ -33,7 +33,7 @@ from hilgait.sim_twin.fit.replay import Replayer, speed_of, trial_loss
 from hilgait.sim_twin.fit.report import FitReport, LawFit, ensemble_metrics, metrics, periods_text, provenance, repeatability, replayed_periods
 from hilgait.sim_twin.fit.spec import FitError, FitSpec, candidate, params_for, physics_value, to_unit
 from hilgait.sim_twin.physics import TwinPhysics
-from hilgait.trials.trial.log import TrialRecord
+from hilgait.trial.log import TrialRecord
 
 
 class Progress(Protocol):

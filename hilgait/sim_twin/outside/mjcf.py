@@ -29,7 +29,7 @@ import math
 
 from hilgait.morphology import Morphology
 from hilgait.sim_twin.outside.spec import OutsidePhysics
-from hilgait.sim_twin.rig import LINK_WIDTH, SOLE_THICKNESS, TIP_RADIUS, layout
+from hilgait.sim_twin.urdf import LINK_WIDTH, SOLE_THICKNESS, TIP_RADIUS, layout
 
 PITCH_RANGE = 0.35  # rad, the hub's pitch stop (as the twin's)
 LIFT_M = 1.0  # the bench: the floor this far below its walking height

@@ -6,7 +6,7 @@ from hilgait.errors import UserError
 from hilgait.robot import ax18
 from hilgait.robot.doctor import doctor as run_doctor
 from hilgait.robot.doctor import scan_bus
-from hilgait.robot.faults import RobotError
+from hilgait.robot.errors import RobotError
 
 
 def check_baud(baud: int) -> None:

@@ -18,7 +18,7 @@ from hilgait.morphology import morphology
 from hilgait.robot.camera import VideoSource
 from hilgait.robot.dynamixel import DynamixelRobot
 from hilgait.robot.encoder import HubEncoder
-from hilgait.robot.faults import RobotError
+from hilgait.robot.errors import RobotError
 
 
 def _load(path: str) -> Calibration:

@@ -9,6 +9,7 @@ from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, T
 
 from hilgait.errors import UserError
 from hilgait.optimizer import Optimizer
+from hilgait.trial.outcome import Outcome
 from hilgait.trials.app.export import export_session
 from hilgait.trials.app.physics_files import session_physics, with_twin_file
 from hilgait.trials.app.prior import twin_prior
@@ -17,7 +18,6 @@ from hilgait.trials.session.journal import Journal, check_new_folder, session_fo
 from hilgait.trials.session.loop import PRIOR, TrialError, run_session
 from hilgait.trials.session.settings import SessionSettings
 from hilgait.trials.session.warmstart import with_seeds
-from hilgait.trials.trial.outcome import Outcome
 
 
 def evolve(

@@ -32,13 +32,13 @@ from hilgait.optimizer.design import latin_hypercube
 from hilgait.sim_twin.fit import FitError, FitSpec, collect_logs, fit, format_report, load_logs
 from hilgait.sim_twin.fit.spec import AX18_PARAMS, BODY_PARAMS
 from hilgait.sim_twin.physics import TwinPhysics, save_physics
+from hilgait.trial.bench import is_bench
+from hilgait.trial.log import TrialRecord, export_record, load_npz
 from hilgait.trials.app.onrobot import Design
 from hilgait.trials.app.physics_files import read_physics
 from hilgait.trials.app.session import SessionSpec, launch
 from hilgait.trials.session.journal import Journal
 from hilgait.trials.session.settings import SessionSettings
-from hilgait.trials.trial.bench import is_bench
-from hilgait.trials.trial.log import TrialRecord, export_record, load_npz
 
 RECORD_GAITS = 30
 RECORD_REWALK = 10

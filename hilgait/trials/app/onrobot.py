@@ -22,17 +22,17 @@ from hilgait.errors import UserError
 from hilgait.optimizer import Optimizer
 from hilgait.robot.readplan import BusTooSlow
 from hilgait.sim_twin.faults import Faults
+from hilgait.sim_twin.inprocess_rig import SimRig
 from hilgait.sim_twin.physics import TwinPhysics
 from hilgait.sim_twin.reality import Reality
-from hilgait.sim_twin.simrig import SimRig
 from hilgait.trials.app.export import export_session
+from hilgait.trials.app.hardware import Rig, open_dry_run, open_hardware, open_twin
 from hilgait.trials.app.live import live_view
 from hilgait.trials.app.physics_files import session_physics
 from hilgait.trials.app.prior import twin_prior
-from hilgait.trials.app.rigs import Rig, open_dry_run, open_hardware, open_twin
 from hilgait.trials.app.summary import prior_line, prior_short, summary_lines
 from hilgait.trials.evaluation.predict import SpeedPredictor
-from hilgait.trials.evaluation.rig import RigEvaluator, SessionStopped
+from hilgait.trials.evaluation.robot import RigEvaluator, SessionStopped
 from hilgait.trials.evaluation.view import SessionView
 from hilgait.trials.session.config import Config
 from hilgait.trials.session.journal import JOURNAL, Journal

@@ -11,17 +11,17 @@ from hilgait.errors import UserError
 from hilgait.gait.genome import default_genome, parse_genome
 from hilgait.morphology import Morphology, morphology
 from hilgait.robot.dynamixel import DynamixelRobot
-from hilgait.robot.faults import RobotError
+from hilgait.robot.errors import RobotError
 from hilgait.robot.interface import HubReading, JointState
 from hilgait.robot.jointmap import load_joint_map
 from hilgait.robot.latency import latency_advice
 from hilgait.sim_twin.evaluate import TwinEvaluator
 from hilgait.sim_twin.physics import TwinPhysics
+from hilgait.trial.loop import run_trial
+from hilgait.trial.plan import TrialConfig
+from hilgait.trial.result import TrialResult
 from hilgait.trials.app.bus import check_baud
 from hilgait.trials.app.physics_files import read_one_twin
-from hilgait.trials.trial.loop import run_trial
-from hilgait.trials.trial.plan import TrialConfig
-from hilgait.trials.trial.result import TrialResult
 
 
 def format_result(name: str, r: TrialResult) -> str:

@@ -1,6 +1,6 @@
 """``hilgait twin record --bench``: the servo bench on the robot (lifted, hub locked), on the virtual rig, or on a reality in process.
 
-The design and the log are the trial layer's (``trials.trial.bench``); here
+The design and the log are the trial layer's (``trial.bench``); here
 are the robots it drives: ``DriverBench`` (the Dynamixel driver: on the robot,
 or in a dry run on the virtual rig in the bench's lifted world, the real SDK
 and bus in between) and ``SimulatedBench`` (a simulated robot in process: the
@@ -29,11 +29,11 @@ from hilgait.robot.dynamixel import DynamixelRobot
 from hilgait.robot.interface import JointState, Odometer
 from hilgait.sim_twin.physics import TwinPhysics
 from hilgait.sim_twin.reality import Reality, SimulatedRobot, build_robot
+from hilgait.trial.bench import BenchTrial, bench_design, run_bench_trial
+from hilgait.trial.log import TrialRecord, save_npz
+from hilgait.trials.app.hardware import open_dry_run, open_hardware
 from hilgait.trials.app.physics_files import read_reality
-from hilgait.trials.app.rigs import open_dry_run, open_hardware
 from hilgait.trials.session.config import merged_config
-from hilgait.trials.trial.bench import BenchTrial, bench_design, run_bench_trial
-from hilgait.trials.trial.log import TrialRecord, save_npz
 
 QUICK: dict[str, tuple[float, ...]] = {"amplitudes_deg": (10.0,), "speeds_rad_s": (math.inf,), "torque_fractions": (1.0, 0.5)}  # --quick: a rehearsal
 

@@ -29,8 +29,8 @@ from hilgait.sim_twin.faults import Faults, parse_faults
 from hilgait.sim_twin.reality import describe_reality
 from hilgait.trials.app import onrobot
 from hilgait.trials.app.evolve import twin_session
+from hilgait.trials.app.hardware import DRY_RUN_FAULTS
 from hilgait.trials.app.physics_files import read_reality, reality_meta, stored_reality, with_config_twin
-from hilgait.trials.app.rigs import DRY_RUN_FAULTS
 from hilgait.trials.app.summary import summary_lines
 from hilgait.trials.session.config import Config, merged_config, parse_config
 from hilgait.trials.session.journal import Journal, check_new_folder, session_folder

@@ -31,8 +31,8 @@ from hilgait.gait.controller import joint_trajectory
 from hilgait.morphology import morphology
 from hilgait.sim_twin.physics import TwinPhysics
 from hilgait.sim_twin.twin import TwinRobot
-from hilgait.trials.trial.loop import run_trial
-from hilgait.trials.trial.plan import TrialConfig
+from hilgait.trial.loop import run_trial
+from hilgait.trial.plan import TrialConfig
 
 _TWINS: dict[tuple[str, str], TwinRobot] = {}  # per worker process: (morphology, physics as JSON) -> its twin
 

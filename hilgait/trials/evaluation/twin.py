@@ -1,6 +1,6 @@
 """Batch evaluation of genomes on the twin: serial, a local process pool, or Ray.
 
-Each is an ``Evaluator`` (``hilgait.trials.trial.outcome``): ``evaluate(genomes)``
+Each is an ``Evaluator`` (``hilgait.trial.outcome``): ``evaluate(genomes)``
 yields one ``Outcome`` per genome, in index order, as each finishes (so the
 session journals trial by trial).
 
@@ -41,9 +41,9 @@ import numpy as np
 from hilgait.errors import UserError
 from hilgait.sim_twin.evaluate import TwinEvaluator
 from hilgait.sim_twin.physics import TwinPhysics
-from hilgait.trials.trial.outcome import Evaluator, Outcome
-from hilgait.trials.trial.plan import TrialConfig
-from hilgait.trials.trial.result import TrialResult
+from hilgait.trial.outcome import Evaluator, Outcome
+from hilgait.trial.plan import TrialConfig
+from hilgait.trial.result import TrialResult
 
 _WORKER_EVALUATORS: dict[tuple[str, TrialConfig, str], TwinEvaluator] = {}  # per worker process: (morphology, config, physics) -> TwinEvaluator
 

@@ -55,10 +55,10 @@ from typing import Any
 import numpy as np
 
 from hilgait.errors import UserError
+from hilgait.trial.log import TrialRecord, save_npz
+from hilgait.trial.outcome import Invalid, Outcome
+from hilgait.trial.result import TrialResult
 from hilgait.trials.session.settings import SessionSettings, SettingsError, setting_names
-from hilgait.trials.trial.log import TrialRecord, save_npz
-from hilgait.trials.trial.outcome import Invalid, Outcome
-from hilgait.trials.trial.result import TrialResult
 
 JOURNAL = "journal.sqlite"
 SCHEMA_VERSION = 3

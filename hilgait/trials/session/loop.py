@@ -29,10 +29,10 @@ from hilgait.errors import UserError
 from hilgait.morphology import morphology
 from hilgait.optimizer import BayesOpt, Optimizer, Prior, restore
 from hilgait.optimizer.base import Observer
+from hilgait.trial.outcome import Evaluator, Invalid, Outcome
+from hilgait.trial.result import standing_result
 from hilgait.trials.session.journal import Journal, JournalError
 from hilgait.trials.session.rewalk import rewalk_phase
-from hilgait.trials.trial.outcome import Evaluator, Invalid, Outcome
-from hilgait.trials.trial.result import standing_result
 
 _OPERATOR = (Invalid.PAUSED, Invalid.SKIPPED, Invalid.ABORTED)
 MAX_UNCOUNTED = 10  # re-runs per slot for reasons that are not the genome's (host overruns) before the session gives up

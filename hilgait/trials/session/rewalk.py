@@ -27,8 +27,8 @@ from typing import Any
 import numpy as np
 
 from hilgait.optimizer import BayesOpt, Optimizer
+from hilgait.trial.outcome import Evaluator, Outcome
 from hilgait.trials.session.journal import Journal
-from hilgait.trials.trial.outcome import Evaluator, Outcome
 
 REWALK = "rewalk"
 CANDIDATES = "rewalk_candidates"  # journal meta key

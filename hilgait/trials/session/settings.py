@@ -23,7 +23,7 @@ from hilgait.gait.controller import GaitTiming
 from hilgait.gait.genome import genome_length
 from hilgait.morphology import MORPHOLOGIES, morphology
 from hilgait.optimizer import OPTIMIZERS, Optimizer, Prior, make_optimizer
-from hilgait.trials.trial.plan import TrialConfig
+from hilgait.trial.plan import TrialConfig
 
 ROBOTS = ("twin", "dynamixel")
 ON_ROBOT_BUDGET = {"pop": 24, "gens": 20}  # 24 trials of ~17.5 s is ~7 min a generation; 480 trials an evening

@@ -2,9 +2,9 @@
 
 It has no time of its own and no I/O: ``step(now)`` advances physics to
 ``now`` (one 240 Hz step when called at ``next_step_at()``), ``receive(data, now)``
-is the bus's side of the wire. The virtual rig process (``virtual_rig``) calls
+is the bus's side of the wire. The virtual rig process (``pty_rig``) calls
 them on the wall clock and serves the bus on a pty; the in-process rig
-(``simrig``) is a ``Stepper`` of a ``SimClock`` and serves it through a
+(``inprocess_rig``) is a ``Stepper`` of a ``SimClock`` and serves it through a
 ``LoopbackPort``. Either way the same code decides what the servos report.
 
 After a ``reset`` the robot is held still (physics paused, servos cooling, sensors

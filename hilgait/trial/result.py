@@ -8,13 +8,13 @@ import numpy as np
 
 from hilgait.gait.controller import joint_trajectory
 from hilgait.morphology import Morphology
-from hilgait.trials.trial.fitness import fitness
-from hilgait.trials.trial.plan import TrialConfig
+from hilgait.trial.fitness import fitness
+from hilgait.trial.plan import TrialConfig
 
 
 @dataclass(frozen=True)
 class TrialResult:
-    fitness: float  # Eq. 2 summed over the scored periods (see hilgait.trials.trial.fitness)
+    fitness: float  # Eq. 2 summed over the scored periods (see hilgait.trial.fitness)
     distance: float  # m, arc distance walked in the scored periods
     speed: float  # m/s, distance / scored duration
     joint_travel: float  # rad, summed |dq| over all joints in the scored periods

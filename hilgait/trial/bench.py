@@ -3,7 +3,7 @@
 Identifying the servo law where the body and the floor cannot trade off
 against it (as Rhoban's bam does on a pendulum bench): one joint moves, the
 others hold, at several amplitudes, speed caps and torque limits. A bench
-trial is logged in the trial-log format (``trials.trial.log``) with a
+trial is logged in the trial-log format (``trial.log``) with a
 ``bench`` table in its header (what moved, how, under which limits) and
 ``world = "lifted"``; ``twin fit`` replays it on a lifted twin.
 
@@ -37,8 +37,8 @@ from hilgait.gait.controller import GaitTiming
 from hilgait.gait.ik import leg_fk
 from hilgait.morphology import AX18_STALL_TORQUE_NM, Morphology
 from hilgait.robot.interface import JointState, Odometer
-from hilgait.trials.trial.log import LogError, TickRecorder, TrialRecord, expected_ticks, trial_settings
-from hilgait.trials.trial.plan import TrialConfig
+from hilgait.trial.log import LogError, TickRecorder, TrialRecord, expected_ticks, trial_settings
+from hilgait.trial.plan import TrialConfig
 
 WORLD = "lifted"  # a bench log's header["world"]
 TICK_HZ = 100.0

@@ -44,7 +44,7 @@ import numpy as np
 from hilgait.errors import UserError
 from hilgait.gait.controller import GaitTiming
 from hilgait.morphology import MORPHOLOGIES, morphology
-from hilgait.trials.trial.plan import TrialConfig
+from hilgait.trial.plan import TrialConfig
 
 FORMAT = "hilgait-trial-log"
 VERSION = 1

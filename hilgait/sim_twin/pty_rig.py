@@ -47,7 +47,7 @@ from hilgait.robot.jointmap import JointMap, default_joint_map, joint_map_from_d
 from hilgait.sim_twin.faults import Faults
 from hilgait.sim_twin.physics import TwinPhysics
 from hilgait.sim_twin.reality import Reality
-from hilgait.sim_twin.twin_rig import RigAttachment, RigTruth, TwinRig
+from hilgait.sim_twin.virtual_hardware import RigAttachment, RigTruth, TwinRig
 
 __all__ = ["AttachmentSpec", "RigAttachment", "RigHandle", "RigOdometer", "RigTruth", "start_rig"]
 

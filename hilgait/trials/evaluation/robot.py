@@ -38,15 +38,15 @@ import numpy as np
 from hilgait.errors import UserError
 from hilgait.gait.controller import joint_trajectory
 from hilgait.gait.genome import default_genome
-from hilgait.robot.faults import RobotError, SafetyStop
+from hilgait.robot.errors import RobotError, SafetyStop
 from hilgait.robot.interface import Odometer, Robot, Telemetered, Torque
 from hilgait.robot.safety import SafetyPolicy, Telemetry, check_start, cool_enough, needs_rest
+from hilgait.trial.outcome import Outcome
+from hilgait.trial.plan import TrialConfig
+from hilgait.trial.runner import TrialLog, TrialRunner, failed_outcome
 from hilgait.trials.evaluation.predict import SpeedPredictor
 from hilgait.trials.evaluation.view import SessionView
 from hilgait.trials.session.journal import Journal
-from hilgait.trials.trial.outcome import Outcome
-from hilgait.trials.trial.plan import TrialConfig
-from hilgait.trials.trial.runner import TrialLog, TrialRunner, failed_outcome
 
 
 class SessionStopped(UserError):

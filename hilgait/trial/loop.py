@@ -4,8 +4,8 @@ The loop ticks at ``tick_hz`` on the robot's clock: read joints and hub,
 write the next targets, sleep until the next tick. Targets are precomputed
 for every tick (the gait is a pure function of time). A trial starts with an
 unscored warm-up of ``warmup_periods``; then ``periods`` periods are scored by
-Eq. 2 (``hilgait.trials.trial.fitness``). Given a ``TickRecorder``, the loop logs
-every tick into it (``hilgait.trials.trial.log``), as the asyncio runner does.
+Eq. 2 (``hilgait.trial.fitness``). Given a ``TickRecorder``, the loop logs
+every tick into it (``hilgait.trial.log``), as the asyncio runner does.
 """
 
 from __future__ import annotations
@@ -14,9 +14,9 @@ import numpy as np
 
 from hilgait.gait.controller import joint_trajectory
 from hilgait.robot.interface import Odometer, Robot
-from hilgait.trials.trial.log import TickRecorder
-from hilgait.trials.trial.plan import TrialConfig
-from hilgait.trials.trial.result import TrialResult, at_ticks, result_from_ticks
+from hilgait.trial.log import TickRecorder
+from hilgait.trial.plan import TrialConfig
+from hilgait.trial.result import TrialResult, at_ticks, result_from_ticks
 
 
 def run_trial(robot: Robot, odometer: Odometer, genome: object, config: TrialConfig = TrialConfig(), recorder: TickRecorder | None = None) -> TrialResult:

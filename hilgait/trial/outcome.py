@@ -16,8 +16,8 @@ from typing import Any, Protocol
 
 import numpy as np
 
-from hilgait.trials.trial.log import TrialRecord
-from hilgait.trials.trial.result import TrialResult
+from hilgait.trial.log import TrialRecord
+from hilgait.trial.result import TrialResult
 
 
 class Invalid(enum.Enum):

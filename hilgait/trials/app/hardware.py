@@ -37,15 +37,15 @@ from hilgait.robot.jointmap import JointMap, default_joint_map, load_joint_map
 from hilgait.robot.ports import require_port
 from hilgait.robot.safety import SafetyPolicy
 from hilgait.sim_twin.faults import Faults
+from hilgait.sim_twin.inprocess_rig import SimRig
 from hilgait.sim_twin.odometry_trial import synthetic_calibration
 from hilgait.sim_twin.physics import TwinPhysics
+from hilgait.sim_twin.pty_rig import RigHandle, start_rig
 from hilgait.sim_twin.reality import Reality, is_varying_reality
 from hilgait.sim_twin.rehearsal import ENCODER_COUNTS_PER_LAP, encoder_spec, linked_morphology
-from hilgait.sim_twin.simrig import SimRig
 from hilgait.sim_twin.synthetic_camera import SyntheticCamera
 from hilgait.sim_twin.twin import TwinRobot
-from hilgait.sim_twin.virtual_rig import RigHandle, start_rig
-from hilgait.trials.evaluation.rig import RigRobot
+from hilgait.trials.evaluation.robot import RigRobot
 from hilgait.trials.session.config import Config, ConfigError
 
 # A dry run's camera drops 5 % of frames and its USB adapter adds 1 ms to every reply (an FTDI adapter at a 1 ms

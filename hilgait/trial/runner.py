@@ -37,13 +37,13 @@ import numpy as np
 from hilgait.clock import Clock, WallClock
 from hilgait.gait.controller import joint_trajectory
 from hilgait.robot.encoder import StaleOdometry
-from hilgait.robot.faults import BusError, LoadStop, RobotError, ServoFault, ThermalStop, VoltageStop
+from hilgait.robot.errors import BusError, LoadStop, RobotError, ServoFault, ThermalStop, VoltageStop
 from hilgait.robot.interface import HubReading, Odometer, Robot, Telemetered
 from hilgait.robot.safety import Telemetry
-from hilgait.trials.trial.log import TickRecorder, TrialRecord, recorder_for, trial_header
-from hilgait.trials.trial.outcome import Invalid, Outcome
-from hilgait.trials.trial.plan import TrialConfig
-from hilgait.trials.trial.result import TrialResult, at_ticks, result_from_ticks
+from hilgait.trial.log import TickRecorder, TrialRecord, recorder_for, trial_header
+from hilgait.trial.outcome import Invalid, Outcome
+from hilgait.trial.plan import TrialConfig
+from hilgait.trial.result import TrialResult, at_ticks, result_from_ticks
 
 MAX_OVERRUN = 0.2  # a trial whose scored part runs > 20% longer than planned (late ticks) is invalid
 
@@ -71,7 +71,7 @@ class TrialLog:
     live_distance: float = 0.0  # m, arc since the scored part began (for the operator view)
     live_speed: float = 0.0  # m/s, over the last period
     phase: str = "idle"  # move, warmup, scored, done
-    record: TrialRecord | None = None  # the per-tick log (``hilgait.trials.trial.log``), a stopped trial's as far as it got
+    record: TrialRecord | None = None  # the per-tick log (``hilgait.trial.log``), a stopped trial's as far as it got
     position_reads: list[int] = field(default_factory=list)  # per servo, position reads over the warm-up and scored ticks
     read_span_s: float = math.nan  # s, the time those reads span
 

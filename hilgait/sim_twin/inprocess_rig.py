@@ -44,12 +44,12 @@ from hilgait.robot.jointmap import JointMap, default_joint_map
 from hilgait.sim_twin.faults import Faults
 from hilgait.sim_twin.loopback import LoopbackPort
 from hilgait.sim_twin.physics import TwinPhysics
+from hilgait.sim_twin.pty_rig import RigOdometer
 from hilgait.sim_twin.reality import Reality
 from hilgait.sim_twin.rehearsal import ENCODER_COUNTS_PER_LAP, encoder_kwargs
 from hilgait.sim_twin.synthetic_camera import SyntheticCamera
-from hilgait.sim_twin.twin_rig import RigTruth, TwinRig
 from hilgait.sim_twin.virtual_encoder import VirtualEncoder
-from hilgait.sim_twin.virtual_rig import RigOdometer
+from hilgait.sim_twin.virtual_hardware import RigTruth, TwinRig
 
 CAMERA_FPS = 30.0
 
