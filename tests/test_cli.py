@@ -84,18 +84,19 @@ def test_study_writes_table_3_and_fig_5_and_a_second_run_resumes(tmp_path: Path,
 
 
 def test_demo_prints_its_progress_and_a_replay_command_for_the_best_gait(tmp_path: Path, monkeypatch, capsys) -> None:
-    """The demo's path and printout on a smaller budget than its own (pop 24 x 8: a minute or two)."""
-    import hilgait.trials.app.evolve as app
+    """The demo's path and printout on a smaller budget than its own (pop 24 x 8: a minute or two): the front door's
+    summary, whose walk-it command walks the session's best again."""
+    import hilgait.trials.app.demo as app
 
     monkeypatch.setattr(app, "DEMO", replace(app.DEMO, pop=4, gens=2, periods=2, warmup_periods=0))
     out = tmp_path / "demo"
     assert main(["demo", "--workers", "1", "--out", str(out)]) == 0
     lines = capsys.readouterr().out.splitlines()
     assert lines[0].startswith("hilgait demo: the paper's GA on the PyBullet twin, active morphology, pop 4 x 2 generations")
-    assert any(line.startswith("generation 1 mean ") and "; generation 2 mean " in line for line in lines)
-    assert f"log: {out}  (evaluations.csv, generations.csv, best.json, journal.sqlite)" in lines
-    assert (out / "fitness.png").is_file() and (out / "best.json").is_file()
-    replay = next(line for line in lines if line.startswith("replay the best gait: hilgait play "))
+    assert any(line.startswith("stopped: ") and "8 valid and 0 invalid trials" in line for line in lines)
+    assert f"session folder: {out}" in lines and f"plot: {out / 'fitness.png'}" in lines
+    assert (out / "fitness.png").is_file() and (out / "best.json").is_file() and (out / "journal.sqlite").is_file()
+    replay = next(line.strip() for line in lines if line.strip().startswith("walk it: hilgait play "))
     best = json.loads((out / "best.json").read_text())
     assert main(replay.split("hilgait ", 1)[1].split() + ["--periods", "2", "--warmup", "0"]) == 0
     walked = float(capsys.readouterr().out.split("fitness")[1].split()[0])

@@ -18,7 +18,7 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from hilgait.commands import check_workers
-    from hilgait.trials.app.evolve import demo
+    from hilgait.trials.app.demo import demo
 
     check_workers(args.workers)
     return demo(args.out, args.workers, args.twin)

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import os
 from pathlib import Path
 
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
@@ -11,32 +10,20 @@ from hilgait.errors import UserError
 from hilgait.optimizer import Optimizer
 from hilgait.trial.outcome import Outcome
 from hilgait.trials.app.export import export_session
-from hilgait.trials.app.physics_files import session_physics, with_twin_file
+from hilgait.trials.app.physics_files import session_physics
 from hilgait.trials.app.prior import twin_prior
 from hilgait.trials.evaluation.twin import make_evaluator
-from hilgait.trials.session.journal import Journal, check_new_folder, session_folder
+from hilgait.trials.session.journal import Journal
 from hilgait.trials.session.loop import PRIOR, TrialError, run_session
 from hilgait.trials.session.settings import SessionSettings
-from hilgait.trials.session.warmstart import with_seeds
-
-
-def evolve(
-    folder: Path, settings: SessionSettings | None, workers: int | None = None, ray: str | None = None, show: bool = True,
-) -> tuple[Journal, Optimizer, dict[str, Path]]:
-    """Run (``settings`` given) or resume (``settings`` None) the twin session in ``folder``, from settings as given
-    (``demo``, ``study``): a new folder is checked before anything starts and the warm start read; then ``twin_session``."""
-    if settings is None:
-        journal = Journal.open(folder)
-        return twin_session(folder, journal.settings, workers, ray, show, journal)
-    check_new_folder(folder)  # before anything is started or written
-    return twin_session(folder, with_seeds(settings), workers, ray, show)
 
 
 def twin_session(
     folder: Path, s: SessionSettings, workers: int | None = None, ray: str | None = None, show: bool = True, journal: Journal | None = None,
 ) -> tuple[Journal, Optimizer, dict[str, Path]]:
     """Run a new twin session in ``folder`` on ``s`` (its folder checked, its warm start read: a ``SessionSpec``'s), or
-    resume ``journal`` (``s``: its settings); export at the end.
+    resume ``journal`` (``s``: its settings); export at the end. Every twin session (``evolve``, ``demo``, ``study``'s
+    runs) comes here through ``session.launch``.
 
     The twin walks the session's own physics (``s.twin_physics``, stored in the journal), and
     its trials are numbered by journal attempt, so a resumed session walks exactly what the
@@ -83,29 +70,6 @@ def twin_session(
     finally:
         evaluator.close()
     return journal, opt, export_session(journal)
-
-
-DEMO = SessionSettings(morphology="active", optimizer="ga", pop=24, gens=8, mutation=0.5, seed=1)
-
-
-def demo(out: Path | None, workers: int | None, twin: Path | None = None) -> int:
-    """``hilgait demo``: the main job on its embedded default, the twin: a 1-2 minute GA session (on ``twin``'s physics if given)."""
-    settings = with_twin_file(DEMO, twin)
-    folder = session_folder(out, settings, "demo")
-    n = workers or os.cpu_count() or 1
-    print(f"hilgait demo: the paper's GA on the PyBullet twin, active morphology, pop {DEMO.pop} x {DEMO.gens} generations, {n} worker{'s' if n != 1 else ''}")
-    journal, _, files = evolve(folder, settings, workers=workers)
-    with journal:
-        gens = journal.generations()
-        best = journal.best()
-    assert best is not None  # a finished session has valid trials
-    first, last = gens[0], gens[-1]
-    print(f"generation 1 mean {first['mean']:.2f}, best {first['best']:.2f}; generation {len(gens)} mean {last['mean']:.2f}, best {last['best']:.2f}")
-    print(f"best gait: fitness {best['fitness']:.2f}, {best['distance']:.2f} m at {best['speed']:.3f} m/s")
-    print(f"log: {folder}  (evaluations.csv, generations.csv, best.json, journal.sqlite)")
-    print(f"plot: {files['fitness.png']}")
-    print(f"replay the best gait: hilgait play --morphology active --genome {','.join(f'{g:.4f}' for g in best['genome'])}")
-    return 0
 
 
 def _walked(journal: Journal) -> int:

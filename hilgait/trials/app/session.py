@@ -59,9 +59,13 @@ class SessionSpec:
         return self.config.session
 
     @classmethod
-    def twin(cls, given: dict[str, Any], twin: Path | None, out: Path | None, workers: int | None, ray: str | None) -> SessionSpec:
-        """A new session on the twin's evaluators (``evolve --robot twin``), flags over the defaults."""
-        cfg, folder = _new(Config(session=SessionSettings().with_values(**given)), "config", twin, out, "twin")
+    def twin(
+        cls, given: dict[str, Any], twin: Path | None, out: Path | None, workers: int | None, ray: str | None,
+        base: SessionSettings = SessionSettings(), kind: str = "twin",
+    ) -> SessionSpec:
+        """A new session on the twin's evaluators, ``given`` over ``base``: ``evolve --robot twin`` (flags over the
+        defaults) or ``demo`` (its own settings; ``kind`` names the folder)."""
+        cfg, folder = _new(Config(session=base.with_values(**given)), "config", twin, out, kind)
         return cls(folder, cfg, TWIN, workers=workers, ray=ray)
 
     @classmethod

@@ -13,9 +13,9 @@ from hilgait.errors import UserError
 from hilgait.gait.genome import genes
 from hilgait.morphology import morphology
 from hilgait.sim_twin.physics import describe_physics, physics_from_setting
-from hilgait.trials.app.evolve import evolve
 from hilgait.trials.app.physics_files import with_twin_file
 from hilgait.trials.app.plots import study_plot
+from hilgait.trials.app.session import SessionSpec, launch
 from hilgait.trials.session.journal import JOURNAL, Journal
 from hilgait.trials.session.settings import SessionSettings
 
@@ -69,26 +69,36 @@ def run_study(
     runs = [(m, p, s) for m in morphs for p in MUTATIONS for s in seeds]
     for i, (m, p, s) in enumerate(runs, 1):
         folder = run_folder(out, m, p, s)
-        settings: SessionSettings | None = SessionSettings(morphology=m, optimizer="ga", pop=pop, gens=gens, mutation=p, seed=s, twin_physics=physics[m])
-        if (folder / JOURNAL).exists():
-            with Journal.open(folder) as journal:
-                stored = journal.settings
-            if settings is not None and stored.twin_physics != settings.twin_physics:
-                ran = describe_physics(physics_from_setting(stored.twin_physics, f"{folder}: twin_physics"))
-                raise UserError(
-                    f"{folder} was run on another twin ({ran}), not the one {'--twin ' + str(files[m]) if files[m] else 'of the default twin'} gives",
-                    "give the --twin file it was run with, or use another --out",
-                )
-            if stored != settings:
-                raise UserError(f"{folder} was run with other settings ({stored.describe()})", "use another --out")
-            settings = None  # resume (a finished run just re-exports)
+        settings = SessionSettings(morphology=m, optimizer="ga", pop=pop, gens=gens, mutation=p, seed=s, twin_physics=physics[m])
+        if (folder / JOURNAL).exists():  # resumed (a finished run just re-exports), if it is this run
+            spec = SessionSpec.resume(folder, workers=workers, ray=ray)
+            _check_same_run(spec, settings, files[m])
+        else:
+            spec = SessionSpec.twin({}, None, folder, workers, ray, base=settings)
         print(f"[{i}/{len(runs)}] {m}, mutation {p}, seed {s} -> {folder}")
-        journal, _, _ = evolve(folder, settings, workers, ray)
-        journal.close()
+        launch(spec, live=False)
     table, curves = summarize(out, morphs, seeds, gens)
     print(table)
     print(f"study folder: {out}\ntable: {out / 'study.md'}, {out / 'study.csv'}\nplot: {out / 'study.png'}")
     return 0
+
+
+def _check_same_run(spec: SessionSpec, settings: SessionSettings, twin: Path | None) -> None:
+    """A run folder walked on another twin's physics, or with other settings, is another session: refused, not resumed."""
+    stored, folder = spec.settings, spec.folder
+    problem = None
+    if stored.twin_physics != settings.twin_physics:
+        ran = describe_physics(physics_from_setting(stored.twin_physics, f"{folder}: twin_physics"))
+        problem = UserError(
+            f"{folder} was run on another twin ({ran}), not the one {'--twin ' + str(twin) if twin else 'of the default twin'} gives",
+            "give the --twin file it was run with, or use another --out",
+        )
+    elif stored != settings:
+        problem = UserError(f"{folder} was run with other settings ({stored.describe()})", "use another --out")
+    if problem is not None:
+        if spec.journal is not None:
+            spec.journal.close()
+        raise problem
 
 
 def summarize(out: Path, morphs: list[str], seeds: list[int], gens: int) -> tuple[str, dict]:
