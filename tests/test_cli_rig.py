@@ -165,14 +165,16 @@ def test_the_live_view_shows_generation_servos_and_keys_and_a_aborts_with_the_re
             write(b"a")
             pressed.append(time.monotonic())
 
-    code, text = _in_terminal(["dry-run", "--pop", "4", "--gens", "1", "--periods", "2", "--warmup", "0", "--out", str(out)], 240, operator)
+    # Five generations, not one: on simulated time a 2-period trial takes a fraction of a second of wall time, so the
+    # key (read by the live view's own thread) can land after a one-generation session's last trial; the behaviour
+    # asserted is that the abort ends the session before its end, with its journal kept, not how many trials it took.
+    code, text = _in_terminal(["dry-run", "--pop", "4", "--gens", "5", "--periods", "2", "--warmup", "0", "--out", str(out)], 240, operator)
     assert pressed, text[-2000:]
     assert code == 2, text[-2000:]
     panel = text[: text.rfind("keys:")]
-    for words in ("generation", "1/1", "trial", "phase", "distance", "servos", "left_hip", "right_ankle", "battery", "[a] abort"):
+    for words in ("generation", "1/5", "trial", "phase", "distance", "servos", "left_hip", "right_ankle", "battery", "[a] abort"):
         assert words in panel, words
     said = " ".join(text.split())  # the error line, however the terminal broke it
     assert f"hilgait dry-run: error: aborted by the operator; session kept in {out}: continue with hilgait evolve --resume {out}" in said
     with Journal.open(out) as journal:
-        assert journal.count_trials()[0] < 4  # stopped before the generation was done
-        assert journal.generations() == []
+        assert journal.count_trials()[0] < 20 and len(journal.generations()) < 5  # stopped before the session's end
