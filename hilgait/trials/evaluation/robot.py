@@ -172,7 +172,9 @@ class RigEvaluator:
             outcome, log = failed_outcome(exc), TrialLog()
         else:
             try:
-                outcome, log = asyncio.run(self._run_with_view(genome))
+                done: list[tuple[Outcome, TrialLog]] = []
+                asyncio.run(self._run_with_view(genome, done))
+                outcome, log = done[0]
             except BaseException:  # Ctrl-C, SIGTERM (SystemExit), a bug: limp first, then let it go
                 self._torque_off_or_stop()
                 raise
@@ -204,8 +206,11 @@ class RigEvaluator:
         except RobotError as exc:
             raise SessionStopped(f"{exc}; the journal is consistent, --resume when the robot is safe") from None
 
-    async def _run_with_view(self, genome: np.ndarray):
-        """The trial, with a small task copying live numbers into the view twice a second."""
+    async def _run_with_view(self, genome: np.ndarray, done: list[tuple[Outcome, TrialLog]]) -> None:
+        """The trial, with a small task copying live numbers into the view twice a second; its outcome and log go into
+        ``done``, not out as the task's result: as ``asyncio.run`` ends it looks up the SIGINT handler it set
+        (``signal.getsignal``), whose failed enum lookup formats that handler's repr, a partial holding the main task
+        and so the task's result, the whole trial log (2-5 % of a dry run's CPU)."""
         runner, view = self.runner, self.view
 
         async def mirror() -> None:
@@ -223,7 +228,7 @@ class RigEvaluator:
 
         task = asyncio.ensure_future(mirror())
         try:
-            return await runner.run(genome)
+            done.append(await runner.run(genome))
         finally:
             task.cancel()
 
