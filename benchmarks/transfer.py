@@ -106,6 +106,17 @@ def compare(predicted: np.ndarray, measured: np.ndarray) -> dict:
     }
 
 
+def walk_unseen(rig: OutsidePhysics, morph: str, args: argparse.Namespace) -> tuple[np.ndarray, np.ndarray]:
+    """``args.unseen`` random gaits (seeded apart from the recorded ones), each walked ``args.walks`` times on the rig:
+    (genomes, speeds per walk and gait)."""
+    genomes = np.random.default_rng(args.seed + 1000).uniform(size=(args.unseen, genome_length(morphology(morph))))
+    walker = RealityEvaluator(morph, TrialConfig(), rig, UNSEEN_FIRST_TRIAL)
+    try:
+        return genomes, np.array([[walker(g).speed for g in genomes] for _ in range(args.walks)])
+    finally:
+        walker.close()
+
+
 def case(rig_name: str, morph: str, args: argparse.Namespace) -> dict:
     rig = outside(rig_name)
     t = time.monotonic()
@@ -116,12 +127,7 @@ def case(rig_name: str, morph: str, args: argparse.Namespace) -> dict:
     report = fit(logs, [f"{rig_name}/{morph}/{i}" for i in range(len(logs))], spec)
     law = min(report.laws, key=lambda f: f.validation["loss"])
     t = time.monotonic()
-    genomes = np.random.default_rng(args.seed + 1000).uniform(size=(args.unseen, genome_length(morphology(morph))))
-    walker = RealityEvaluator(morph, TrialConfig(), rig, UNSEEN_FIRST_TRIAL)
-    try:
-        walks = np.array([[walker(g).speed for g in genomes] for _ in range(args.walks)])
-    finally:
-        walker.close()
+    genomes, walks = walk_unseen(rig, morph, args)
     unseen_s = time.monotonic() - t
     measured = walks.mean(axis=0)
     default = speeds(TwinEvaluator(morph, TrialConfig(), physics=TwinPhysics()), genomes)
@@ -181,12 +187,7 @@ def ensemble_case(rig_name: str, morph: str, args: argparse.Namespace, save: Cal
         "default": TwinPhysics(), "fitted": report.physics.centre(), "ensemble": report.physics,
         "randomized": parse_physics({"randomize": {"members": args.members, "seed": 0}}, "domain randomization"),
     }
-    genomes = np.random.default_rng(args.seed + 1000).uniform(size=(args.unseen, genome_length(morphology(morph))))
-    walker = RealityEvaluator(morph, TrialConfig(), rig, UNSEEN_FIRST_TRIAL)
-    try:
-        walks = np.array([[walker(g).speed for g in genomes] for _ in range(args.walks)])
-    finally:
-        walker.close()
+    genomes, walks = walk_unseen(rig, morph, args)
     measured = walks.mean(axis=0)
     unseen: dict[str, dict] = {}
     for name, phys in twins.items():
