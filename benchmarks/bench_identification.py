@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import resource
 import time
 from dataclasses import replace
 from pathlib import Path
@@ -27,15 +28,16 @@ from hilgait.morphology import morphology
 from hilgait.optimizer.design import latin_hypercube
 from hilgait.sim_twin.evaluate import RealityEvaluator, TwinEvaluator
 from hilgait.sim_twin.fit import FitSpec, LoggedReality, fit, physics_value
-from hilgait.sim_twin.fit.spec import AX18_PARAMS, BODY_PARAMS
+from hilgait.sim_twin.fit.spec import BODY_PARAMS
 from hilgait.sim_twin.outside.spec import load_outside
 from hilgait.sim_twin.physics import TwinPhysics
 from hilgait.trial.bench import bench_design
 from hilgait.trial.plan import TrialConfig
+from hilgait.trials.app.identify import BENCH_PARAMS
 from hilgait.trials.app.servo_bench import simulated_bench
 
 RIG = Path(__file__).resolve().parents[1] / "examples" / "reality" / "outside.toml"
-SERVO = (*AX18_PARAMS, "servo_model.damping_nm_s")
+SERVO = BENCH_PARAMS  # twin fit BENCH's default subset (the ax18 law's five, the gear's friction, the back-EMF)
 
 
 def main() -> None:
@@ -45,18 +47,27 @@ def main() -> None:
     ap.add_argument("--unseen", type=int, default=12)
     ap.add_argument("--evaluations", type=int, default=40)
     ap.add_argument("--workers", type=int, default=2)
+    ap.add_argument("--skip-no-loads", action="store_true", help="leave out the bench fit without the load register (saves a sixth of the CPU)")
     ap.add_argument("--out", type=Path, default=Path(__file__).resolve().parent / "results" / "bench-identification.json")
     a = ap.parse_args()
     rig, morph = load_outside(RIG), morphology(a.morphology)
     config = TrialConfig(periods=6, warmup_periods=1)
     out: dict = {"rig": str(RIG.name), "morphology": morph.name, "evaluations": a.evaluations, "trial": "1 warm-up + 6 scored periods"}
     t0 = time.monotonic()
+
+    def save() -> None:  # after every stage: a run stopped half-way keeps what it measured
+        out["wall_s"] = round(time.monotonic() - t0, 1)
+        kids = resource.getrusage(resource.RUSAGE_CHILDREN)  # the fits' pool workers, once each pool has ended
+        out["cpu_s"] = round(time.process_time() + kids.ru_utime + kids.ru_stime, 1)
+        a.out.parent.mkdir(parents=True, exist_ok=True)
+        a.out.write_text(json.dumps(out, indent=1) + "\n")
+
     bench = simulated_bench(morph, rig, bench_design(morph))
     out["bench"] = {"trials": len(bench), "logged_s": float(sum(r.t[-1] for r in bench)), "record_wall_s": round(time.monotonic() - t0, 1)}
     print(f"bench: {len(bench)} trials, {out['bench']['logged_s']:.0f} s logged, {out['bench']['record_wall_s']} s", flush=True)
     no_loads = [replace(r, load=np.full_like(r.load, np.nan)) for r in bench]
     servo_fits = {}
-    for name, recs in (("with loads", bench), ("without loads", no_loads)):
+    for name, recs in (("with loads", bench), *((("without loads", no_loads),) if not a.skip_no_loads else ())):
         t = time.monotonic()
         rep = fit(recs, [f"bench-{i}" for i in range(len(recs))], FitSpec(params=SERVO, evaluations=a.evaluations, workers=a.workers, ensemble=0),
                   TwinPhysics(servo="ax18"))
@@ -67,6 +78,7 @@ def main() -> None:
             "held_out_joint_rms_deg": [rep.default["joint_rms_deg"], best.validation["joint_rms_deg"]], "wall_s": round(time.monotonic() - t, 1),
         }
         print(name, json.dumps(out[f"servo fit {name}"]), flush=True)
+        save()
     genomes = latin_hypercube(a.gaits, genome_length(morph), np.random.default_rng(1))
     walker = LoggedReality(morph.name, config, rig, 1)  # type: ignore[arg-type]
     t = time.monotonic()
@@ -89,6 +101,7 @@ def main() -> None:
             "wall_s": round(time.monotonic() - t, 1),
         }
         print(name, json.dumps(out[f"walk fit {name}"]), flush=True)
+        save()
     unseen = np.random.default_rng(7).random((a.unseen, genome_length(morph)))
     rig_ev = RealityEvaluator(morph.name, config, rig, 50_001)  # type: ignore[arg-type]
     measured = np.array([rig_ev(g).speed for g in unseen])
@@ -99,9 +112,7 @@ def main() -> None:
         ev.close()
         out[f"unseen {name}"] = {"spearman": float(spearmanr(pred, measured).statistic), "median_abs_error_m_s": float(np.median(np.abs(pred - measured)))}
         print("unseen", name, json.dumps(out[f"unseen {name}"]), flush=True)
-    out["wall_s"] = round(time.monotonic() - t0, 1)
-    a.out.parent.mkdir(parents=True, exist_ok=True)
-    a.out.write_text(json.dumps(out, indent=1) + "\n")
+    save()
     print(f"written to {a.out} ({out['wall_s']} s)")
 
 

@@ -15,7 +15,7 @@ are refused with the key named)::
     version = 1
     servo = "ax18"                 # "stiff" | "ax18"
     [stiff]   position_gain, velocity_gain
-    [ax18]    compliance_margin_ticks, compliance_slope_ticks, punch_fraction, backlash_deg, latency_s
+    [ax18]    compliance_margin_ticks, compliance_slope_ticks, punch_fraction, backlash_deg, latency_s, gear_coulomb_nm
     [masses]  body_scale, beam_scale, thigh_scale, shank_scale, foot_scale
     [contact] ground_friction, contact_stiffness, contact_damping  (0 stiffness = PyBullet's default rigid contact)
     [hub]     yaw_coulomb_nm, yaw_viscous_nm_s, pitch_coulomb_nm
@@ -74,7 +74,8 @@ class AX18Servo:
 
     tau = 0 inside the margin; outside it, punch + (limit - punch) * (|e| - margin) / slope, capped at
     the limit, signed with e, and along the torque-speed line; e is the goal (as the servo saw it
-    ``latency_s`` ago) minus the horn's angle after the gearbox's backlash.
+    ``latency_s`` ago) minus the horn's angle after the gearbox's backlash. The gear's dry friction
+    ``gear_coulomb_nm`` opposes the horn's motion, and holds it still against up to that much torque.
     """
 
     compliance_margin_ticks: float = 1.0  # dead band (register 26/27, default 1)
@@ -82,6 +83,7 @@ class AX18Servo:
     punch_fraction: float = 32.0 / 1023.0  # minimum torque outside the margin, of the limit (register 48, default 32)
     backlash_deg: float = 0.0  # gearbox dead zone, total
     latency_s: float = 0.0  # a goal takes effect this long after it is written (USB + bus)
+    gear_coulomb_nm: float = 0.0  # the gearbox's dry friction at the horn, N m (0: none, the twin as it was); torque on or off
 
 
 @dataclass(frozen=True)
@@ -173,7 +175,7 @@ class TwinPhysics:
 
     def to_dict(self) -> dict[str, Any]:
         """The file's document: the ensemble keys only when there is one (a single twin's file holds no ensemble keys)."""
-        out = {"version": VERSION, **asdict(replace(self, ensemble=()))}
+        out = {"version": VERSION, **_unchanged_keys(asdict(replace(self, ensemble=())))}
         del out["ensemble"], out["ensemble_statistic"], out["randomize"]
         if self.ensemble:
             out["ensemble_statistic"] = self.ensemble_statistic
@@ -183,8 +185,17 @@ class TwinPhysics:
         return out
 
 
+def _unchanged_keys(d: dict[str, Any]) -> dict[str, Any]:
+    """A document without the keys added since files were first written, where they hold their no-op default
+    (``ax18.gear_coulomb_nm`` 0): a twin without gear friction writes and stores what it did before, so files,
+    sessions and study folders made before it compare equal."""
+    if d["ax18"]["gear_coulomb_nm"] == 0.0:
+        d["ax18"] = {k: v for k, v in d["ax18"].items() if k != "gear_coulomb_nm"}
+    return d
+
+
 def _member_dict(m: TwinPhysics) -> dict[str, Any]:
-    d = asdict(m)
+    d = _unchanged_keys(asdict(m))
     del d["ensemble"], d["ensemble_statistic"], d["randomize"]
     if not d["fit"]:
         del d["fit"]
@@ -258,7 +269,7 @@ def check_ensemble(p: TwinPhysics, source: str = "twin physics") -> None:
 RANGES: dict[str, tuple[float, float]] = {
     "stiff.position_gain": (1e-3, 10.0), "stiff.velocity_gain": (0.0, 10.0),
     "ax18.compliance_margin_ticks": (0.0, 254.0), "ax18.compliance_slope_ticks": (1.0, 254.0), "ax18.punch_fraction": (0.0, 1.0),
-    "ax18.backlash_deg": (0.0, 10.0), "ax18.latency_s": (0.0, 0.1),
+    "ax18.backlash_deg": (0.0, 10.0), "ax18.latency_s": (0.0, 0.1), "ax18.gear_coulomb_nm": (0.0, 1.0),
     "masses.body_scale": (0.1, 10.0), "masses.beam_scale": (0.1, 10.0), "masses.thigh_scale": (0.1, 10.0),
     "masses.shank_scale": (0.1, 10.0), "masses.foot_scale": (0.1, 10.0),
     "contact.ground_friction": (0.01, 5.0), "contact.contact_stiffness": (0.0, 1e8), "contact.contact_damping": (0.0, 1e6),

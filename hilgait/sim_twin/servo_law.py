@@ -46,6 +46,15 @@ class AX18Law:
       at servo speeds the motor crosses a 1-degree gap in ~1.5 ms, under one physics step. (So it
       acts as a margin wider by backlash / 2: a fit cannot tell the two apart.)
     Torque enable and torque limit take effect at once; only goals are late.
+
+    The gear's dry (Coulomb) friction F = ``gear_coulomb_nm``, torque on or off (``friction``, per joint):
+      tau_f = -F sign(qd)                                            the horn moving
+      |tau_f| <= F, qd = 0                                            stuck, while the rest of the joint's torques
+                                                                      (drive, gravity, contact) sum to at most F
+    so a drive torque below F moves nothing: what a real gear does to a small error, which the stateless
+    backlash above could only mimic as a wider margin. Not an explicit torque: -F sign(qd) at 240 Hz would
+    chatter about qd = 0 instead of sticking, so PyBullet's velocity motor (target 0, at most F) holds it,
+    a constraint solved with the contacts, as the hub's bearings are (``TwinRobot._hub_bearings``).
     """
 
     def __init__(self, servo: AX18Servo, n: int) -> None:
@@ -54,6 +63,7 @@ class AX18Law:
         self.punch = servo.punch_fraction
         self.half_gap = math.radians(servo.backlash_deg) / 2.0
         self.latency = servo.latency_s
+        self.friction = [float(servo.gear_coulomb_nm)] * n  # N m, the most each gear resists motion with (tau_f)
         self.tau = np.zeros(n)  # the torque applied in the last step, N m (what the servo reports as load)
         self.reset(np.zeros(n))
 

@@ -253,9 +253,10 @@ class TwinRobot:
         self._plan: tuple | None = None
         if self._law is not None:
             self._law.reset(self._goal)
-            # Torque control: the position motors PyBullet made for every joint go (force 0), for good.
+            # Torque control: the position motors PyBullet made for every joint become the gear's dry friction
+            # (force 0 without it), for good; the law's torques come on top each step.
             pybullet.setJointMotorControlArray(
-                self._body, self._joints, pybullet.VELOCITY_CONTROL, targetVelocities=[0.0] * n, forces=[0.0] * n, physicsClientId=self._cid
+                self._body, self._joints, pybullet.VELOCITY_CONTROL, targetVelocities=[0.0] * n, forces=self._law.friction, physicsClientId=self._cid
             )
         self._apply_motors()
 

@@ -30,6 +30,7 @@ FIT_RANGES: dict[str, tuple[float, float, bool]] = {
     "ax18.punch_fraction": (0.0, 0.3, False),
     "ax18.backlash_deg": (0.0, 3.0, False),
     "ax18.latency_s": (0.0, 0.04, False),
+    "ax18.gear_coulomb_nm": (0.0, 0.3, False),  # the gear's dry friction: an AX-18's is a few hundredths of a N m at the horn
     "stiff.position_gain": (0.02, 2.0, True),
     "stiff.velocity_gain": (0.1, 3.0, True),
     "masses.body_scale": (0.5, 2.0, True), "masses.beam_scale": (0.5, 2.0, True), "masses.thigh_scale": (0.5, 2.0, True),

@@ -106,7 +106,9 @@ class _Bar:
             self.progress.advance(self.task, n)
 
 
-BENCH_PARAMS = (*AX18_PARAMS, "servo_model.damping_nm_s")  # what a servo bench identifies (the servo law's constants, its back-EMF)
+# what a servo bench identifies: the servo law's constants, its gear's dry friction and its back-EMF (walking fits leave the friction
+# out by default: inside a walking log it trades off against the body and the floor)
+BENCH_PARAMS = (*AX18_PARAMS, "ax18.gear_coulomb_nm", "servo_model.damping_nm_s")
 
 
 def fit_stages(records: list[TrialRecord], spec: FitSpec) -> list[tuple[str, list[int], FitSpec]]:
