@@ -79,7 +79,9 @@ def test_twin_fit_with_one_parameter_runs_a_one_dimensional_cma_es(tmp_path: Pat
     assert main(args) == 0  # pycma used to crash here ("dimension needed")
     fitted = tomllib.loads(out.read_text())
     assert set(fitted["fit"]["params"]) == {"ax18.latency_s"}
-    assert "twin written to" in capsys.readouterr().out
+    printed = capsys.readouterr().out
+    assert "twin written to" in printed and "held-out bench trials" in printed and "joint tracking RMS" in printed
+    assert "speed" not in printed and "repeatability" not in printed  # a bench log has no hub speed: no rows of zeros
 
 
 def test_twin_record_bench_on_the_virtual_rig_then_a_servo_fit_from_its_logs(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:

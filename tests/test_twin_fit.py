@@ -102,7 +102,8 @@ def test_twin_fit_from_an_earlier_twin_keeps_what_it_does_not_fit_and_holds_out_
     args = ["twin", "fit", str(folder), "--from", str(earlier), "--holdout", "0.5", "--out", str(out), "--params", ",".join(PARAMS),
             "--servo", "stiff", "--evaluations", "4", "--periods", "1", "--workers", "1", "--quiet"]
     assert main(args) == 0
-    assert f"twin written to {out}" in capsys.readouterr().out
+    printed = capsys.readouterr().out
+    assert f"twin written to {out}" in printed and "base twin   fitted twin" in printed and "default twin" not in printed
     assert load_physics(out).masses.body_scale == 1.3
     table = tomllib.loads(out.read_text())["fit"]
     assert table["test_trials"] == 6 and table["train_trials"] == 6 and "0.5 of the gaits" in table["split"]
@@ -209,6 +210,22 @@ def test_a_twin_fitted_on_another_morphology_is_refused_unless_only_its_servos_w
     assert f"--twin {servo}: fitted on the active robot; its fitted ax18.latency_s, ax18.punch_fraction (the servos' only) carry over" in capsys.readouterr().out
     assert main(["play", "--twin", str(body), "--morphology", "active", *walk]) == 0  # its own robot
     assert "fitted on" not in capsys.readouterr().out
+
+
+def test_twin_fit_from_a_twin_fitted_on_another_morphology_is_refused_naming_both(
+    tmp_path: Path, logs: list[TrialRecord], capsys: pytest.CaptureFixture[str]
+) -> None:
+    folder = tmp_path / "logs"
+    for i, r in enumerate(logs):
+        save_npz(r, folder / f"trial-{i + 1}.npz")
+    body = _fitted_on(tmp_path / "body.toml", "active", ("ax18.latency_s", "masses.body_scale"))
+    out = tmp_path / "twin.toml"
+    args = ["twin", "fit", str(folder), "--from", str(body), "--out", str(out), "--params", ",".join(PARAMS), "--evaluations", "4", "--workers", "1", "--quiet"]
+    assert main(args) == 2
+    err = capsys.readouterr().err
+    assert f"--from {body} was fitted on the active robot, not the nofoot one" in err and "the logs are the nofoot robot's" in err
+    assert "give --from a twin fitted on the nofoot robot's logs, or leave --from out" in err and "Traceback" not in err
+    assert not out.exists()
 
 
 def test_fit_workers_leave_the_terminals_ctrl_c_to_the_fit() -> None:

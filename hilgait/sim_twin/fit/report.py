@@ -110,6 +110,8 @@ class FitReport:
     notes: list[str]
     periods: list[int] = field(default_factory=list)  # the scored periods the training replays covered (each value once, ascending)
     ensemble: dict[str, Any] = field(default_factory=dict)  # the members' disagreement on the held-out gaits ({}: no ensemble)
+    start: str = "default twin"  # what the fit started from: "default twin", or "base twin" (--from, or a staged fit's earlier stage)
+    bench: bool = False  # the held-out logs are servo bench logs: the hub was locked, so no speeds to compare
 
     def best(self) -> LawFit:
         """The law kept: the lower held-out loss."""
@@ -186,20 +188,21 @@ def format_report(report: FitReport) -> str:
         )
     if len(report.laws) > 1:
         lines.append(f"  the {report.best().servo} law fits the held-out logs better")
-    lines.append("  held-out gaits                       default twin   fitted twin")
-    rows = (
+    lines.append(f"  {'held-out bench trials' if report.bench else 'held-out gaits':<36} {report.start:>12}   fitted twin")
+    speeds = (
         ("median |speed error| (m/s)", "median_abs_speed_error_m_s", "{:.3f}"),
         (f"median rel. error (> {FAST_GAIT} m/s)", "median_rel_speed_error_fast", "{:.1%}"),
         ("Spearman of speeds", "spearman", "{:.2f}"),
-        ("joint tracking RMS (deg)", "joint_rms_deg", "{:.2f}"),
-        ("loss", "loss", "{:.3g}"),
     )
+    rows = (*(() if report.bench else speeds), ("joint tracking RMS (deg)", "joint_rms_deg", "{:.2f}"), ("loss", "loss", "{:.3g}"))
     fitted = report.best().validation
     for label, key, fmt in rows:
         a, b = report.default.get(key, math.nan), fitted.get(key, math.nan)
         lines.append(f"  {label:<36} {_fmt(fmt, a):>12}   {_fmt(fmt, b):>11}")
     rep = report.repeatability
-    if rep.get("rewalked_genomes"):
+    if report.bench:
+        pass  # a bench log walks no gait: no speeds, no repeatability
+    elif rep.get("rewalked_genomes"):
         lines.append(
             f"  the rig's own repeatability ({rep['rewalked_genomes']} gaits walked twice): Spearman {_fmt('{:.2f}', rep['spearman_walk1_walk2'])}, "
             f"median |walk 1 - walk 2| {rep['median_abs_diff_m_s']:.3f} m/s"
@@ -207,7 +210,7 @@ def format_report(report: FitReport) -> str:
     else:
         lines.append("  the rig's own repeatability: no gait walked twice")
     e = report.ensemble
-    if e:
+    if e and not report.bench:
         lines.append(
             f"  ensemble of {e['members']} (a bootstrap over the gaits): on the held-out gaits the members' speeds differ by "
             f"{e['median_range_m_s']:.3f} m/s (median max - min; std {e['median_spread_std_m_s']:.3f}); the measured speed is inside "

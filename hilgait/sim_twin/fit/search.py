@@ -29,7 +29,7 @@ import numpy as np
 
 from hilgait.optimizer.cmaes import CMAES
 from hilgait.sim_twin.fit.logs import MIN_HOLDOUT, genome_groups, required_genomes, split_by_genome
-from hilgait.sim_twin.fit.replay import Replayer, speed_of, trial_loss
+from hilgait.sim_twin.fit.replay import Replayer, is_bench_log, speed_of, trial_loss
 from hilgait.sim_twin.fit.report import FitReport, LawFit, ensemble_metrics, metrics, periods_text, provenance, repeatability, replayed_periods
 from hilgait.sim_twin.fit.spec import FitError, FitSpec, candidate, params_for, physics_value, to_unit
 from hilgait.sim_twin.physics import TwinPhysics
@@ -173,7 +173,9 @@ def fit(
         best = min(fits, key=lambda f: f.validation["loss"])
         members, spread = fit_ensemble(rep, best, records, train, test, spec, progress) if spec.members >= 2 else ([], {})
     wall = time.monotonic() - started
-    report = FitReport(fits[0].physics, fits, default, repeatability(records), train, test, wall, notes, periods, spread)
+    start = "default twin" if base == TwinPhysics() else "base twin"
+    bench = all(is_bench_log(records[i]) for i in test)
+    report = FitReport(fits[0].physics, fits, default, repeatability(records), train, test, wall, notes, periods, spread, start, bench)
     report.physics = best.physics.with_values(fit=provenance(report, best, records, sources, spec))
     if members:
         report.physics = report.physics.with_values(ensemble=tuple(m.with_values(fit={"member": k}) for k, m in enumerate(members, 1)))

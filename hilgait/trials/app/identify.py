@@ -31,11 +31,11 @@ from hilgait.morphology import morphology
 from hilgait.optimizer.design import latin_hypercube
 from hilgait.sim_twin.fit import FitError, FitSpec, collect_logs, fit, format_report, load_logs
 from hilgait.sim_twin.fit.spec import AX18_PARAMS, BODY_PARAMS
-from hilgait.sim_twin.physics import TwinPhysics, save_physics
+from hilgait.sim_twin.physics import PhysicsError, TwinPhysics, save_physics
 from hilgait.trial.bench import is_bench
 from hilgait.trial.log import TrialRecord, export_record, load_npz
 from hilgait.trials.app.onrobot import Design
-from hilgait.trials.app.physics_files import read_physics
+from hilgait.trials.app.physics_files import check_fitted_on, read_physics
 from hilgait.trials.app.session import SessionSpec, launch
 from hilgait.trials.session.journal import Journal
 from hilgait.trials.session.settings import SessionSettings
@@ -134,6 +134,18 @@ def fit_stages(records: list[TrialRecord], spec: FitSpec) -> list[tuple[str, lis
     ]
 
 
+def check_base_morphology(base: TwinPhysics, path: Path, logged: str) -> None:
+    """Refuse a ``--from`` twin whose robot's constants were fitted on another morphology than the logs' (its servos' alone carry over)."""
+    try:
+        note = check_fitted_on(base, logged, f"--from {path}")
+    except PhysicsError as exc:
+        raise FitError(
+            f"{exc.message}; the logs are the {logged} robot's", f"give --from a twin fitted on the {logged} robot's logs, or leave --from out",
+        ) from None
+    if note:
+        print(note)
+
+
 def fit_twin(logs: list[Path], out: Path, flags: dict[str, Any], from_twin: Path | None = None, quiet: bool = False, force: bool = False) -> int:
     """``hilgait twin fit``: load and check every log (refused before any work), fit, print, then write ``out`` (a worse twin: ``force`` only).
 
@@ -143,6 +155,8 @@ def fit_twin(logs: list[Path], out: Path, flags: dict[str, Any], from_twin: Path
     base = read_physics(from_twin, "--from") if from_twin is not None else TwinPhysics()
     paths = collect_logs(logs)
     records, used, notes = load_logs(paths)
+    if from_twin is not None:
+        check_base_morphology(base, from_twin, records[0].morphology)
     if out.suffix != ".toml":
         raise UserError(f"--out {out}: the twin file must end in .toml")
     if not out.parent.is_dir():
