@@ -8,6 +8,7 @@ added to the residual's kernel (no hyperparameters: theta, and so every stored s
 
 from __future__ import annotations
 
+import functools
 import math
 import warnings
 from collections.abc import Sequence
@@ -132,42 +133,44 @@ def expected_improvement(mu: np.ndarray, sigma: np.ndarray, best: float) -> np.n
     return np.where(s > 0, d * cdf + s * pdf, np.maximum(d, 0.0))
 
 
-def _kernel_base() -> type:
-    from sklearn.gaussian_process.kernels import Kernel
-
-    return Kernel
-
-
-class SpreadKernel(_kernel_base()):  # type: ignore[misc]  # scikit-learn's Kernel, imported when bo is
+def SpreadKernel(points: np.ndarray, spread: np.ndarray, coef: float = 1.0, length: float = SPREAD_LENGTH) -> Any:  # noqa: N802  # a class, made on first use
     """k(x, x') = coef s(x) s(x') Matern_5/2(x, x'; ``length``): the ensemble prior's error, a field as uncertain as the
     members disagree (``spread``, their std at each of ``points``; off the set its nearest point's), in the residual's
-    standardized units (``coef`` = (a / s)^2). No hyperparameters: the GP's theta is unchanged."""
+    standardized units (``coef`` = (a / s)^2). No hyperparameters: the GP's theta is unchanged. A scikit-learn ``Kernel``,
+    whose class is made at the first call: importing scikit-learn (~1.5 s of CPU) waits until a GP is built, not bo's import."""
+    return _spread_kernel_class()(points, spread, coef, length)
 
-    def __init__(self, points: np.ndarray, spread: np.ndarray, coef: float = 1.0, length: float = SPREAD_LENGTH) -> None:
-        self.points, self.spread, self.coef, self.length = points, spread, coef, length
 
-    def _s(self, X: np.ndarray) -> np.ndarray:
-        return np.asarray(self.spread)[nearest(np.asarray(self.points), np.atleast_2d(X))]
+@functools.cache
+def _spread_kernel_class() -> type:
+    from sklearn.gaussian_process.kernels import Kernel, Matern
 
-    def __call__(self, X: np.ndarray, Y: np.ndarray | None = None, eval_gradient: bool = False) -> Any:
-        from sklearn.gaussian_process.kernels import Matern
+    class SpreadKernel(Kernel):  # scikit-learn's Kernel
+        def __init__(self, points: np.ndarray, spread: np.ndarray, coef: float = 1.0, length: float = SPREAD_LENGTH) -> None:
+            self.points, self.spread, self.coef, self.length = points, spread, coef, length
 
-        X = np.atleast_2d(X)
-        corr = Matern(self.length, "fixed", nu=2.5)
-        if Y is None:
-            s = self._s(X)
-            K = self.coef * np.outer(s, s) * corr(X)
-            return (K, np.empty((len(X), len(X), 0))) if eval_gradient else K
-        if eval_gradient:
-            raise ValueError("the gradient is defined only when Y is None")
-        Y = np.atleast_2d(Y)
-        return self.coef * np.outer(self._s(X), self._s(Y)) * corr(X, Y)
+        def _s(self, X: np.ndarray) -> np.ndarray:
+            return np.asarray(self.spread)[nearest(np.asarray(self.points), np.atleast_2d(X))]
 
-    def diag(self, X: np.ndarray) -> np.ndarray:
-        return self.coef * self._s(X) ** 2
+        def __call__(self, X: np.ndarray, Y: np.ndarray | None = None, eval_gradient: bool = False) -> Any:
+            X = np.atleast_2d(X)
+            corr = Matern(self.length, "fixed", nu=2.5)
+            if Y is None:
+                s = self._s(X)
+                K = self.coef * np.outer(s, s) * corr(X)
+                return (K, np.empty((len(X), len(X), 0))) if eval_gradient else K
+            if eval_gradient:
+                raise ValueError("the gradient is defined only when Y is None")
+            Y = np.atleast_2d(Y)
+            return self.coef * np.outer(self._s(X), self._s(Y)) * corr(X, Y)
 
-    def is_stationary(self) -> bool:
-        return False
+        def diag(self, X: np.ndarray) -> np.ndarray:
+            return self.coef * self._s(X) ** 2
 
-    def __repr__(self) -> str:
-        return f"SpreadKernel(m={len(self.points)}, coef={self.coef:.3g}, length={self.length:g})"
+        def is_stationary(self) -> bool:
+            return False
+
+        def __repr__(self) -> str:
+            return f"SpreadKernel(m={len(self.points)}, coef={self.coef:.3g}, length={self.length:g})"
+
+    return SpreadKernel

@@ -44,6 +44,7 @@ numbers); the state grows by ``pop * dim`` floats a generation.
 
 from __future__ import annotations
 
+import importlib
 import logging
 import warnings
 from collections.abc import Sequence
@@ -54,16 +55,11 @@ import numpy as np
 from hilgait.errors import UserError
 from hilgait.optimizer.base import budget_stop, check_adopt, check_inject, check_state, check_tell, to_list
 
-try:  # an optional extra: without it, building one of these is a UserError that says how to install it
-    import optuna
-    from optuna.exceptions import ExperimentalWarning
-    from optuna.trial import TrialState
-except ImportError:
-    optuna = None  # type: ignore[assignment]
-try:  # optuna-cmaes: Optuna's CmaEsSampler imports it only at its first relative sample, so check here
-    import cmaes
-except ImportError:
-    cmaes = None
+# An optional extra, imported by ``require_optuna`` when the first of these optimizers is built (Optuna and the cmaes
+# package pull in scipy.stats: ~1 s of CPU at every start of a process that never uses them); None: not installed.
+_LATER = "not imported yet"
+optuna: Any = _LATER
+cmaes: Any = _LATER  # optuna-cmaes: Optuna's CmaEsSampler imports it only at its first relative sample, so check here
 
 KINDS = ("optuna-tpe", "optuna-cmaes")
 # Largest per-gene difference between a replayed ask and the stored batch that is a float's noise (another CPU's
@@ -75,9 +71,21 @@ INSTALL = "pip install 'hilgait[optuna]'"
 
 def require_optuna(kind: str) -> None:
     """A UserError (with the install line) unless Optuna and, for ``optuna-cmaes``, the ``cmaes`` package import."""
+    global optuna, cmaes
+    if optuna is _LATER:
+        optuna = _import("optuna")
+    if kind == "optuna-cmaes" and cmaes is _LATER:
+        cmaes = _import("cmaes")
     missing = "optuna" if optuna is None else "cmaes" if kind == "optuna-cmaes" and cmaes is None else None
     if missing is not None:
         raise UserError(f"--optimizer {kind} needs the {missing} package, which is not installed", f"install it: {INSTALL}")
+
+
+def _import(name: str) -> Any:
+    try:
+        return importlib.import_module(name)
+    except ImportError:
+        return None
 
 
 class OptunaOptimizer:
@@ -104,19 +112,19 @@ class OptunaOptimizer:
         self._names = [f"g{i}" for i in range(self.dim)]
         optuna.logging.set_verbosity(logging.WARNING)  # Optuna's own logger: no line per trial
         with warnings.catch_warnings():
-            warnings.simplefilter("ignore", ExperimentalWarning)
+            warnings.simplefilter("ignore", optuna.exceptions.ExperimentalWarning)
             if kind == "optuna-tpe":
-                sampler: optuna.samplers.BaseSampler = optuna.samplers.TPESampler(seed=self.seed, multivariate=True, constant_liar=True)
+                sampler: Any = optuna.samplers.TPESampler(seed=self.seed, multivariate=True, constant_liar=True)
             else:
                 sampler = optuna.samplers.CmaEsSampler(seed=self.seed, popsize=self.pop, warn_independent_sampling=False)
         self._study = optuna.create_study(direction="maximize", sampler=sampler)
-        self._trials: list[optuna.trial.Trial] = []  # the pending ask's trials
+        self._trials: list[Any] = []  # the pending ask's trials
         self._pending: np.ndarray | None = None
 
     def ask(self) -> np.ndarray:
         if self._pending is None:
             with warnings.catch_warnings():
-                warnings.simplefilter("ignore", ExperimentalWarning)
+                warnings.simplefilter("ignore", optuna.exceptions.ExperimentalWarning)
                 self._trials, rows = [], []
                 for _ in range(self.pop):  # each trial suggested before the next is asked: the constant liar sees it
                     trial = self._study.ask()
@@ -155,7 +163,7 @@ class OptunaOptimizer:
     def _tell(self, values: list[float | None]) -> None:
         for trial, v in zip(self._trials, values):
             if v is None:
-                self._study.tell(trial, state=TrialState.FAIL)
+                self._study.tell(trial, state=optuna.trial.TrialState.FAIL)
             else:
                 self._study.tell(trial, v)
         self._trials, self._pending = [], None
