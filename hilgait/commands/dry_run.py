@@ -12,8 +12,10 @@ from __future__ import annotations
 
 import argparse
 from pathlib import Path
+from typing import Any
 
 from hilgait.commands import SESSION_DEFAULTS, add_reality_flag, add_session_flags, add_twin_flag, given_settings
+from hilgait.errors import UserError
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -34,6 +36,12 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--out", type=Path, default=None, help="session folder (default logs/<time>-dryrun-<morphology>-<optimizer>-s<seed>)")
     p.add_argument("--no-live", action="store_true", help="plain output instead of the live operator view")
     add_reality_flag(p)
+    p.add_argument("--rigs", type=int, default=None, metavar="N", help="N virtual rigs, one session (v1..vN, each in its own Ray actor, on --reality)")
+    p.add_argument(
+        "--realities", default=None, metavar="A.toml,B.toml",
+        help="one virtual rig per reality file, comma-separated, named by the files' names: rigs that walk differently",
+    )
+    p.add_argument("--ray", default=None, metavar="ADDRESS", help="with --rigs/--realities: run the virtual rigs on that Ray cluster (default a local Ray)")
     add_twin_flag(p, "the session's twin (predictions, a bo prior; overrides [twin].file)")
     p.set_defaults(func=run)
 
@@ -42,5 +50,37 @@ def run(args: argparse.Namespace) -> int:
     from hilgait.trials.app.session import SessionSpec, launch
 
     faults = args.faults if args.usb_latency_ms is None else ",".join(filter(None, (args.faults, f"usb_latency_ms={args.usb_latency_ms:g}")))
+    if args.rigs is not None or args.realities is not None:
+        return _fleet(args, faults)
+    if args.ray is not None:
+        raise UserError("--ray is for several virtual rigs", "add --rigs N or --realities A.toml,B.toml")
     spec = SessionSpec.dry_run(args.config, given_settings(args), faults, args.out, args.twin, args.reality, args.realtime)
     return launch(spec, live=not args.no_live)
+
+
+def _fleet(args: argparse.Namespace, faults: str) -> int:
+    """A dry run over several virtual rigs on simulated time (each its own actor, its own reality)."""
+    from hilgait.trials.app.fleet import RigSpec, default_realities
+    from hilgait.trials.app.onrobot import RigChoice
+    from hilgait.trials.app.physics_files import read_reality
+    from hilgait.trials.app.session import SessionSpec, launch
+    from hilgait.trials.session.config import Config
+
+    if args.realtime:
+        raise UserError("--realtime runs one virtual rig", "several virtual rigs run on simulated time: drop --realtime")
+    if args.rigs is not None and args.realities is not None:
+        raise UserError("give --rigs N or --realities A.toml,B.toml, not both")
+    if args.realities is not None:
+        if args.reality is not None:
+            raise UserError("--realities gives each rig its reality: drop --reality")
+        paths = [Path(n.strip()) for n in args.realities.split(",") if n.strip()]
+        stems = [p.stem for p in paths]
+        twice = sorted({n for n in stems if stems.count(n) > 1})
+        if twice:
+            raise UserError(f"--realities: two files name the rig {twice[0]}", "give each rig's reality once, in files of different names")
+        named: list[tuple[str, Any]] = [(p.stem, read_reality(p, f"--realities {p}")) for p in paths]
+    else:
+        named = default_realities(args.rigs, read_reality(args.reality) if args.reality is not None else None)
+    rigs = tuple(RigSpec(name, Config(), RigChoice(None, None, reality)) for name, reality in named)
+    spec = SessionSpec.fleet(args.config, given_settings(args), args.out, args.twin, rigs=rigs, ray=args.ray, faults_text=faults)
+    return launch(spec, live=False)

@@ -28,12 +28,17 @@ def register(sub: argparse._SubParsersAction) -> None:
         "warmup_periods": "2", "seed_from": "none", "rewalk": "3 on the robot, 0 on the twin",
     })
     add_backend_flags(p)
+    p.add_argument(
+        "--rigs", default=None, metavar="A.toml,B.toml",
+        help="several robots, one session: each rig's config, comma-separated (a local Ray, one actor per rig); with --resume: the rigs "
+        "(names or configs) of the session to go on with (default all)",
+    )
     add_twin_flag(p, "the twin the session evolves on (--robot twin) or predicts with (overrides [twin].file)")
     p.set_defaults(func=run)
 
 
 def run(args: argparse.Namespace) -> int:
-    from hilgait.trials.app.session import TWIN, SessionSpec, launch
+    from hilgait.trials.app.session import FLEET, TWIN, SessionSpec, launch
 
     given = given_settings(args)
     check_workers(args.workers)
@@ -41,14 +46,35 @@ def run(args: argparse.Namespace) -> int:
         extra = [f"--{flag.replace('_', '-')}" for flag in (*SETTING_FLAGS, "out", "config", "twin") if getattr(args, flag) is not None]
         if extra:
             raise UserError(f"--resume takes the settings stored in the session; drop {', '.join(extra)}")
-        spec = SessionSpec.resume(args.resume, args.port, args.workers, args.ray)
+        spec = SessionSpec.resume(args.resume, args.port, args.workers, args.ray, _names(args.rigs))
+    elif args.rigs is not None:
+        if args.config is not None or args.port is not None:
+            raise UserError("--rigs takes each rig's own config; drop --config and --port", "put each rig's port and [session] in its file")
+        spec = SessionSpec.fleet(None, given, args.out, args.twin, configs=tuple(Path(n) for n in _names(args.rigs) or ()), ray=args.ray)
+    elif args.ray is not None and (args.robot == "dynamixel" or args.config is not None):  # the rigs served on that cluster
+        if args.ray == "local":
+            raise UserError("--ray without an address on the robot: no rig is served on a new local Ray", "give the cluster's ADDRESS, or --rigs A.toml,B.toml")
+        spec = SessionSpec.fleet(args.config, given, args.out, args.twin, ray=args.ray)
     elif args.robot == "dynamixel" or args.config is not None:
         spec = SessionSpec.rig(args.config, {**given, "robot": args.robot}, args.port, args.out, args.twin)
     else:
         spec = SessionSpec.twin(given, args.twin, args.out, args.workers, args.ray)
     # the robot's path has its own SIGTERM (the driver turns it into SystemExit, torque off first)
-    with _sigterm_as_interrupt() if spec.walker == TWIN else contextlib.nullcontext():
+    with _sigterm_as_interrupt() if spec.walker in (TWIN, FLEET) else contextlib.nullcontext():
         return launch(spec, live=not args.no_live)
+
+
+def _names(text: str | None) -> tuple[str, ...] | None:
+    """``--rigs a,b``: the names or files, in order; a name twice is refused."""
+    if text is None:
+        return None
+    names = tuple(n.strip() for n in text.split(",") if n.strip())
+    if not names:
+        raise UserError("--rigs: no rig given", "give each rig's config (or, with --resume, its name), comma-separated")
+    twice = sorted({n for n in names if names.count(n) > 1})
+    if twice:
+        raise UserError(f"--rigs: {twice[0]} is given twice", "give each rig once")
+    return names
 
 
 @contextlib.contextmanager

@@ -3,7 +3,8 @@
 A spec is made by ``SessionSpec.twin`` (a new session on the twin's
 evaluators: serial, pool or Ray), ``SessionSpec.rig`` (a new session through
 the on-robot runner: the robot, or the twin behind it), ``SessionSpec.dry_run``
-(the virtual rig) or ``SessionSpec.resume`` (any of them, from its journal).
+(the virtual rig), ``SessionSpec.fleet`` (several rigs: robots, virtual rigs or
+the rigs served on a Ray cluster) or ``SessionSpec.resume`` (any of them, from its journal).
 A spec carries what was parsed, so nothing after it reads a file again: the
 settings merged once (flags over the config file over the defaults, the twin
 file and the warm start read in), the rig config, the rig to open as data,
@@ -20,13 +21,14 @@ exports; ``launch`` then prints the one summary every session ends with
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
 from hilgait.errors import UserError
 from hilgait.sim_twin.faults import Faults, parse_faults
 from hilgait.sim_twin.reality import describe_reality
+from hilgait.trials.app import fleet as fleets
 from hilgait.trials.app import onrobot
 from hilgait.trials.app.evolve import twin_session
 from hilgait.trials.app.hardware import DRY_RUN_FAULTS
@@ -37,7 +39,7 @@ from hilgait.trials.session.journal import Journal, check_new_folder, session_fo
 from hilgait.trials.session.settings import SessionSettings
 from hilgait.trials.session.warmstart import with_seeds
 
-TWIN, RIG = "twin", "rig"  # who walks the trials: the twin's evaluators, or the on-robot runner (robot, dry run, twin behind it)
+TWIN, RIG, FLEET = "twin", "rig", "fleet"  # who walks the trials: the twin's evaluators, the on-robot runner (robot, dry run, twin behind it), several rigs
 
 
 @dataclass(frozen=True)
@@ -53,6 +55,7 @@ class SessionSpec:
     workers: int | None = None  # TWIN: local worker processes (None: all cores)
     ray: str | None = None  # TWIN: a Ray address, "local" or "auto"
     notes: tuple[str, ...] = ()  # printed when the session starts (what a dry run walks, a resume's clock)
+    rigs: tuple[fleets.RigSpec, ...] = ()  # FLEET: the rigs to open (none with ``ray``: the rigs served on that cluster)
 
     @property
     def settings(self) -> SessionSettings:
@@ -105,10 +108,55 @@ class SessionSpec:
         return cls(folder, cfg, RIG, onrobot.RigChoice(None, faults, rig_physics, realtime), meta, notes=(note,))
 
     @classmethod
-    def resume(cls, folder: Path, port: str | None = None, workers: int | None = None, ray: str | None = None) -> SessionSpec:
+    def fleet(
+        cls, config: Path | None, given: dict[str, Any], out: Path | None, twin: Path | None, rigs: tuple[fleets.RigSpec, ...] | None = None,
+        configs: tuple[Path, ...] = (), ray: str | None = None, faults_text: str | None = None,
+    ) -> SessionSpec:
+        """A new session over several rigs: robots from their ``configs`` (``evolve --rigs a.toml,b.toml``; the first one's
+        [session] and [twin] are the session's), virtual ``rigs`` (``dry-run --rigs N``; ``faults_text`` their faults), or
+        the rigs served at ``ray`` (``evolve --ray ADDRESS``; ``config`` holds the session's settings)."""
+        dry = faults_text is not None
+        if configs:
+            specs = tuple(fleets.hardware_rigs(configs, given))
+            config = configs[0]
+        merged = merged_config(config, onrobot.DRY_RUN_DEFAULTS if dry else None, {**given, "robot": "dynamixel"}, "virtual" if dry else None)
+        cfg, folder = _new(merged, str(config) if config else "config", twin, out, "dryrun" if dry else "fleet")
+        meta: dict[str, Any] = {}
+        notes: tuple[str, ...] = ()
+        if dry:
+            faults = parse_faults(faults_text or "", DRY_RUN_FAULTS)
+            specs = tuple(fleets.virtual_rigs(cfg, faults, [(r.name, r.choice.reality) for r in rigs or ()]))
+            meta = {"dry_run": faults.to_dict(), onrobot.CLOCK: onrobot.SIMULATED}
+            notes = (f"dry run on {len(specs)} virtual rigs ({', '.join(r.name for r in specs)}): {cfg.session.describe()}, simulated time",)
+        elif not configs:
+            specs = ()
+        else:
+            specs = tuple(replace(r, config=Config(r.config.rig, r.config.safety, cfg.session, r.config.twin)) for r in specs)
+        if specs:
+            fleets.check_fleet(specs)
+        return cls(folder, cfg, FLEET, meta=meta, ray=ray, notes=notes, rigs=specs)
+
+    @classmethod
+    def resume(
+        cls, folder: Path, port: str | None = None, workers: int | None = None, ray: str | None = None, rigs: tuple[str, ...] | None = None,
+    ) -> SessionSpec:
         """Any session, from its journal (opened once, kept open for ``launch``): its settings, rig config, calibration,
-        faults, reality and clock."""
+        faults, reality and clock; a fleet's with all its rigs or the subset ``rigs``."""
         journal = Journal.open(folder)
+        if journal.meta(fleets.FLEET) is not None:
+            try:
+                specs = tuple(fleets.stored_fleet(journal, rigs))
+                if not specs and ray is None:
+                    raise UserError(f"{folder} is a session over served rigs", "resume it with --ray ADDRESS, the cluster they are served on")
+                cfg = parse_config(journal.meta("config"), f"{folder} (stored config)", base=journal.settings)
+            except BaseException:
+                journal.close()
+                raise
+            names = ", ".join(r.name for r in specs) or f"the rigs served at {ray}"
+            return cls(folder, cfg, FLEET, journal=journal, ray=ray, rigs=specs, notes=(f"resuming the session in {folder} on {names}",))
+        if rigs is not None:
+            journal.close()
+            raise UserError(f"--rigs: {folder} is a session on one rig", "resume it without --rigs")
         try:
             stored = journal.meta("config")
             if stored is None:  # a session on the twin's evaluators
@@ -152,7 +200,12 @@ def _on_rig(spec: SessionSpec, live: bool) -> list[str]:
     return onrobot.run(spec.folder, spec.config, spec.rig_choice, live, spec.journal, spec.meta)
 
 
-RUNNERS: dict[str, Runner] = {TWIN: _on_twin, RIG: _on_rig}  # who walks the trials -> how its session runs
+def _on_fleet(spec: SessionSpec, live: bool) -> list[str]:
+    """A session over several rigs: the fleet opened (a local Ray, or the cluster at ``--ray``), then the journal."""
+    return fleets.run_fleet(spec.folder, spec.config, spec.rigs, spec.ray, spec.journal, spec.meta)
+
+
+RUNNERS: dict[str, Runner] = {TWIN: _on_twin, RIG: _on_rig, FLEET: _on_fleet}  # who walks the trials -> how its session runs
 
 
 def launch(spec: SessionSpec, live: bool = True) -> int:

@@ -61,13 +61,16 @@ CHECKS = ("elite", "reference")  # the walks outside the population that the vie
 
 
 class RigEvaluator:
-    """Trials one at a time through the asyncio ``TrialRunner``; implements the session's ``Evaluator``."""
+    """Trials one at a time through the asyncio ``TrialRunner``; implements the session's ``Evaluator``.
+
+    Without a ``journal`` it walks single trials only (``trial``): a fleet's rig, whose head journals and decides the checks.
+    """
 
     def __init__(
         self,
         robot: RigRobot,
         odometer: Odometer,
-        journal: Journal,
+        journal: Journal | None,
         config: TrialConfig = TrialConfig(),
         policy: SafetyPolicy = SafetyPolicy(),
         move_s: float = 1.5,
@@ -99,7 +102,7 @@ class RigEvaluator:
     # -- Evaluator --------------------------------------------------------------
     def evaluate(self, genomes: Sequence[np.ndarray]) -> Iterator[Outcome]:
         for k, genome in enumerate(genomes):
-            if self.reference_every and self.journal.trials_since("reference") >= self.reference_every:
+            if self.reference_every and self._journal().trials_since("reference") >= self.reference_every:
                 self.check("reference", self.reference)
             self.view.slot = self._label(k, len(genomes))
             yield self.trial(genome)
@@ -108,8 +111,8 @@ class RigEvaluator:
         """What the view calls the next walk: 'k/n' of a generation, or 're-walk j/J' once the optimizer has stopped."""
         if not (self.view.generations and self.generation >= self.view.generations):
             return f"{k + 1}/{n}"
-        s = self.journal.settings
-        total, done = s.rewalk * s.rewalk_top, sum(1 for c in self.journal.checks("rewalk") if c["valid"])
+        s = self._journal().settings
+        total, done = s.rewalk * s.rewalk_top, sum(1 for c in self._journal().checks("rewalk") if c["valid"])
         self.view.remaining_trials = max(0, total - done)
         return f"re-walk {done + 1}/{max(total, done + 1)}"
 
@@ -141,9 +144,9 @@ class RigEvaluator:
         self.generation = generation + 1
         if not self.reevaluate_elite or optimizer_name == "ga":  # the paper's GA re-walks its elite every generation
             return
-        if any(c["generation"] == generation for c in self.journal.checks("elite")):
+        if any(c["generation"] == generation for c in self._journal().checks("elite")):
             return  # already done before an interruption
-        best = self.journal.best()
+        best = self._journal().best()
         if best is not None:
             self.check("elite", np.array(best["genome"]), generation)
 
@@ -154,8 +157,13 @@ class RigEvaluator:
         self.view.slot = kind
         outcome = self.trial(genome)
         self.view.slot = slot
-        self.journal.add_check(self.generation if generation is None else generation, kind, genome, outcome)
+        self._journal().add_check(self.generation if generation is None else generation, kind, genome, outcome)
         return outcome
+
+    def _journal(self) -> Journal:
+        if self.journal is None:
+            raise RuntimeError("this RigEvaluator walks single trials (a fleet's rig): its head journals the session")
+        return self.journal
 
     def trial(self, genome: np.ndarray) -> Outcome:
         """One trial, after the operator's commands and a thermal rest; torque stays on unless the robot stopped it."""

@@ -19,7 +19,8 @@ JSON), the statistic is the fitness.
 
 Both parallel backends are pull-based: a worker takes the next genome when it is
 free (the pool's ``imap`` with ``chunksize=1``; Ray keeps one task in flight per
-actor), so one slow worker does not hold the batch. A ``--ray ADDRESS`` is
+actor, through ``dispatch.pull``, the scheduler a fleet of rigs uses too), so one
+slow worker does not hold the batch. A ``--ray ADDRESS`` is
 probed before ``ray.init`` (which retries an unreachable head for minutes) and
 refused in seconds, naming the address and how to start a cluster.
 """
@@ -44,6 +45,7 @@ from hilgait.sim_twin.physics import TwinPhysics
 from hilgait.trial.outcome import Evaluator, Outcome
 from hilgait.trial.plan import TrialConfig
 from hilgait.trial.result import TrialResult
+from hilgait.trials.evaluation.dispatch import pull
 
 _WORKER_EVALUATORS: dict[tuple[str, TrialConfig, str], TwinEvaluator] = {}  # per worker process: (morphology, config, physics) -> TwinEvaluator
 
@@ -219,7 +221,7 @@ class RayEvaluator:
 
         self._started = not ray.is_initialized()
         if self._started:
-            _init_ray(workers, address)
+            init_ray(workers, address)
         self.workers = workers or max(int(ray.cluster_resources().get("CPU", 1)), 1)
         actor: Any = ray.remote(num_cpus=1)(self.worker)  # an actor class (ray's stubs do not type the decorator's result)
         self._actors: list[Any] = [actor.remote(morphology_name, config, physics) for _ in range(self.workers)]
@@ -231,24 +233,16 @@ class RayEvaluator:
         import ray
 
         first, self.next_trial = self.next_trial, self.next_trial + len(genomes)
-        todo = iter(enumerate(genomes))
-        running: dict[Any, tuple[int, Any]] = {}  # object ref -> (slot, actor)
-        done: dict[int, tuple[TrialResult, dict[str, Any]]] = {}
+        actors = self._actors
 
-        def give(actor: Any) -> None:
-            nxt = next(todo, None)
-            if nxt is not None:
-                running[actor.evaluate.remote(np.asarray(nxt[1], dtype=float), first + nxt[0])] = (nxt[0], actor)
+        def submit(worker: int, slot: int) -> Any:
+            return actors[worker].evaluate.remote(np.asarray(genomes[slot], dtype=float), first + slot)
 
-        for a in self._actors:
-            give(a)
-        for k in range(len(genomes)):
-            while k not in done:
-                ready, _ = ray.wait(list(running), num_returns=1)
-                slot, a = running.pop(ready[0])
-                done[slot] = ray.get(ready[0])
-                give(a)
-            yield _outcome(done.pop(k))
+        def collect(worker: int, slot: int, ref: Any) -> tuple[tuple[TrialResult, dict[str, Any]], bool]:
+            return ray.get(ref), True
+
+        for _, walked in pull(len(genomes), list(range(len(actors))), submit, collect):
+            yield _outcome(walked)
 
     def close(self) -> None:
         import ray
@@ -260,17 +254,20 @@ class RayEvaluator:
             ray.shutdown()
 
 
-def _init_ray(workers: int | None, address: str | None) -> None:
-    """``ray.init`` for a local Ray of ``workers`` CPUs (``address`` None) or a cluster, with the caller's SIGTERM handler
-    kept: Ray's (``sys.exit``) acts only during the call, and a SIGTERM it caught there goes on to the caller's handler."""
+def init_ray(workers: int | None, address: str | None, namespace: str | None = None, resources: dict[str, float] | None = None) -> None:
+    """``ray.init`` for a local Ray of ``workers`` CPUs (``address`` None; with custom ``resources``: a fleet's rigs) or a
+    cluster, in ``namespace``, with the caller's SIGTERM handler kept: Ray's (``sys.exit``) acts only during the call, and a
+    SIGTERM it caught there goes on to the caller's handler."""
     import ray
 
     main = threading.current_thread() is threading.main_thread()
     term = signal.getsignal(signal.SIGTERM) if main else None
     try:
-        quiet: dict[str, Any] = {"include_dashboard": False, "log_to_driver": False, "configure_logging": False}
+        quiet: dict[str, Any] = {"include_dashboard": False, "log_to_driver": False, "configure_logging": False, "namespace": namespace}
         if address is None:
-            ray.init(address="local", num_cpus=workers or os.cpu_count() or 1, _node_ip_address="127.0.0.1", **quiet)  # new, not a `ray start` one
+            ray.init(
+                address="local", num_cpus=workers or os.cpu_count() or 1, _node_ip_address="127.0.0.1", resources=resources, **quiet,
+            )  # new, not a `ray start` one
         else:
             try:
                 ray.init(address=address, **quiet)

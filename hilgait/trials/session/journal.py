@@ -27,9 +27,13 @@ stays small, its queries as fast (benchmarks/journal_queries.py).
 
 Schema versions (SQLite's ``user_version``): 1 = the first (no ``invalid``
 column; the settings lacked the rig-only session settings, kept in the
-stored config); 2 = no ``batches``; 3 = this one. Older journals are upgraded in
-place when opened, in one transaction (their generations have no batch: see
-the resume rule); a journal newer than this hilgait is refused.
+stored config); 2 = no ``batches``; 3 = no ``rig`` and ``calibration`` columns;
+4 = this one: every trial and check names the rig that walked it and that rig's
+calibration digest (sha256 of its calibration file's text), NULL for a session
+on one rig, whose rig is the session's own (``meta["calibration"]``). Older
+journals are upgraded in place when opened, in one transaction (their
+generations have no batch: see the resume rule); a journal newer than this
+hilgait is refused.
 
 A generation's statistics and the state after its ``tell`` are written in one
 transaction, so "generation g finished" and "state g + 1 stored" are the same
@@ -49,6 +53,7 @@ import json
 import os
 import sqlite3
 import time
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
@@ -61,7 +66,8 @@ from hilgait.trial.result import TrialResult
 from hilgait.trials.session.settings import SessionSettings, SettingsError, setting_names
 
 JOURNAL = "journal.sqlite"
-SCHEMA_VERSION = 3
+SCHEMA_VERSION = 4
+RIG, RIG_CALIBRATION = "rig", "rig_calibration"  # an outcome's extra keys naming who walked it (a fleet's rig), stored in columns
 RESULT_FIELDS = ("fitness", "distance", "speed", "joint_travel", "clamped", "period_distance")
 
 _SCHEMA = """
@@ -70,7 +76,7 @@ CREATE TABLE IF NOT EXISTS trials (
     id INTEGER PRIMARY KEY AUTOINCREMENT, generation INTEGER NOT NULL, slot INTEGER NOT NULL,
     genome TEXT NOT NULL, fitness REAL, distance REAL, speed REAL, joint_travel REAL, clamped INTEGER,
     period_distance TEXT, valid INTEGER NOT NULL, reason TEXT, wall_time REAL NOT NULL, extra TEXT, invalid TEXT,
-    failed INTEGER NOT NULL DEFAULT 0);
+    failed INTEGER NOT NULL DEFAULT 0, rig TEXT, calibration TEXT);
 CREATE UNIQUE INDEX IF NOT EXISTS one_valid_trial ON trials (generation, slot) WHERE valid = 1;
 CREATE TABLE IF NOT EXISTS generations (
     generation INTEGER PRIMARY KEY, n INTEGER NOT NULL, best REAL NOT NULL, mean REAL NOT NULL, std REAL NOT NULL,
@@ -81,7 +87,7 @@ CREATE TABLE IF NOT EXISTS meta (key TEXT PRIMARY KEY, json TEXT NOT NULL);
 CREATE TABLE IF NOT EXISTS checks (
     id INTEGER PRIMARY KEY AUTOINCREMENT, generation INTEGER NOT NULL, kind TEXT NOT NULL, after_trial INTEGER NOT NULL,
     genome TEXT NOT NULL, fitness REAL, distance REAL, speed REAL, valid INTEGER NOT NULL, reason TEXT,
-    wall_time REAL NOT NULL, extra TEXT, invalid TEXT);
+    wall_time REAL NOT NULL, extra TEXT, invalid TEXT, rig TEXT, calibration TEXT);
 """
 
 
@@ -215,6 +221,7 @@ class Journal:
         scored as a standing robot (``standing_result``); it counts as the slot's valid trial.
         """
         result = outcome.result if outcome.valid else None
+        outcome, rig, digest = _attributed(outcome)
         values: list[Any] = [None] * len(RESULT_FIELDS)
         if result is not None:
             values = [getattr(result, k) for k in RESULT_FIELDS]
@@ -222,13 +229,13 @@ class Journal:
         with self._db:
             cur = self._db.execute(
                 "INSERT INTO trials (generation, slot, genome, fitness, distance, speed, joint_travel, clamped, period_distance, valid, reason, wall_time,"
-                " extra, invalid, failed) VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
+                " extra, invalid, failed, rig, calibration) VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
                 (
                     generation, slot, _genome_json(genome), *values, int(outcome.valid), outcome.reason, time.time(), _json_or_none(outcome.extra),
-                    _kind(outcome), int(failed),
+                    _kind(outcome), int(failed), rig, digest,
                 ),
             )
-            self._save_log("trials", cur.lastrowid, outcome, genome, {"generation": generation, "slot": slot})
+            self._save_log("trials", cur.lastrowid, outcome, genome, {"generation": generation, "slot": slot, **({RIG: rig} if rig else {})})
 
     def put_meta(self, key: str, value: Any) -> None:
         with self._db:
@@ -241,18 +248,19 @@ class Journal:
     def add_check(self, generation: int, kind: str, genome: np.ndarray, outcome: Outcome) -> None:
         """Record an elite, reference or re-walk trial (not part of the population; bo observes elite and reference walks)."""
         last = self._db.execute("SELECT coalesce(max(id), 0) FROM trials").fetchone()[0]
+        outcome, rig, digest = _attributed(outcome)
         r = outcome.result if outcome.valid else None
         fit, dist, speed = (None, None, None) if r is None else (r.fitness, r.distance, r.speed)
         with self._db:
             cur = self._db.execute(
-                "INSERT INTO checks (generation, kind, after_trial, genome, fitness, distance, speed, valid, reason, wall_time, extra, invalid)"
-                " VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
+                "INSERT INTO checks (generation, kind, after_trial, genome, fitness, distance, speed, valid, reason, wall_time, extra, invalid,"
+                " rig, calibration) VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
                 (
                     generation, kind, last, _genome_json(genome), fit, dist, speed, int(outcome.valid), outcome.reason, time.time(),
-                    _json_or_none(outcome.extra), _kind(outcome),
+                    _json_or_none(outcome.extra), _kind(outcome), rig, digest,
                 ),
             )
-            self._save_log("checks", cur.lastrowid, outcome, genome, {"generation": generation, "kind": kind})
+            self._save_log("checks", cur.lastrowid, outcome, genome, {"generation": generation, "kind": kind, **({RIG: rig} if rig else {})})
 
     def _save_log(self, table: str, row_id: int | None, outcome: Outcome, genome: np.ndarray, where: dict[str, Any]) -> None:
         """Write the attempt's per-tick log beside the journal and name it in the row's ``extra`` (same transaction).
@@ -295,7 +303,10 @@ class Journal:
         return out
 
     def checks(self, kind: str | None = None) -> list[dict[str, Any]]:
-        cols = ("id", "generation", "kind", "after_trial", "genome", "fitness", "distance", "speed", "valid", "reason", "wall_time", "extra", "invalid")
+        cols = (
+            "id", "generation", "kind", "after_trial", "genome", "fitness", "distance", "speed", "valid", "reason", "wall_time", "extra", "invalid", "rig",
+            "calibration",
+        )
         where, args = ("WHERE kind = ?", (kind,)) if kind else ("", ())
         rows = self._db.execute(f"SELECT {', '.join(cols)} FROM checks {where} ORDER BY id", args).fetchall()
         out = []
@@ -306,10 +317,19 @@ class Journal:
             out.append(d)
         return out
 
-    def trials_since(self, kind: str) -> int:
-        """Trial attempts journaled since the last check of ``kind`` (all of them if there was none)."""
-        last = self._db.execute("SELECT coalesce(max(after_trial), 0) FROM checks WHERE kind = ?", (kind,)).fetchone()[0]
-        return int(self._db.execute("SELECT count(*) FROM trials WHERE id > ?", (last,)).fetchone()[0])
+    def trials_since(self, kind: str, rig: str | None = None) -> int:
+        """Trial attempts journaled since the last check of ``kind`` (all of them if there was none); with ``rig``, that
+        rig's attempts since its own last check of ``kind``."""
+        if rig is None:
+            last = self._db.execute("SELECT coalesce(max(after_trial), 0) FROM checks WHERE kind = ?", (kind,)).fetchone()[0]
+            return int(self._db.execute("SELECT count(*) FROM trials WHERE id > ?", (last,)).fetchone()[0])
+        last = self._db.execute("SELECT coalesce(max(after_trial), 0) FROM checks WHERE kind = ? AND rig = ?", (kind, rig)).fetchone()[0]
+        return int(self._db.execute("SELECT count(*) FROM trials WHERE id > ? AND rig = ?", (last, rig)).fetchone()[0])
+
+    def rigs(self) -> list[str]:
+        """The rigs named in the journal's trials and checks (a fleet session's), sorted; empty for a one-rig session."""
+        rows = self._db.execute("SELECT rig FROM trials WHERE rig IS NOT NULL UNION SELECT rig FROM checks WHERE rig IS NOT NULL").fetchall()
+        return sorted(r[0] for r in rows)
 
     def genomes(self, trial_ids: list[int]) -> list[list[float]]:
         """The genomes of the given trial ids, in that order."""
@@ -319,7 +339,7 @@ class Journal:
 
     def trial_rows(self) -> list[dict[str, Any]]:
         """Every attempt in order, with its extra measurements and its ``Invalid`` kind (None when valid), for reports."""
-        cols = ("id", "generation", "slot", "valid", "failed", "reason", "fitness", "distance", "speed", "wall_time", "invalid", "extra")
+        cols = ("id", "generation", "slot", "valid", "failed", "reason", "fitness", "distance", "speed", "wall_time", "rig", "calibration", "invalid", "extra")
         rows = self._db.execute(f"SELECT {', '.join(cols)} FROM trials ORDER BY id").fetchall()
         return [
             {**dict(zip(cols, r)), "failed": bool(r[4]), "invalid": Invalid(r[-2]) if r[-2] else None, "extra": json.loads(r[-1]) if r[-1] else {}}
@@ -446,19 +466,22 @@ def _schema_version(db: sqlite3.Connection) -> int:
     return version
 
 
-_COLUMNS = (("trials", "invalid", "TEXT"), ("checks", "invalid", "TEXT"), ("trials", "failed", "INTEGER NOT NULL DEFAULT 0"))
+_COLUMNS = (
+    ("trials", "invalid", "TEXT"), ("checks", "invalid", "TEXT"), ("trials", "failed", "INTEGER NOT NULL DEFAULT 0"),  # schema 2
+    ("trials", "rig", "TEXT"), ("trials", "calibration", "TEXT"), ("checks", "rig", "TEXT"), ("checks", "calibration", "TEXT"),  # schema 4
+)
 
 
 def _add_missing_columns(db: sqlite3.Connection) -> None:
-    """The columns schema 2 added to schema 1's tables, where a journal lacks them."""
+    """The columns schemas 2 and 4 added to older tables, where a journal lacks them."""
     for table, column, kind in _COLUMNS:
         if column not in {r[1] for r in db.execute(f"PRAGMA table_info({table})")}:
             db.execute(f"ALTER TABLE {table} ADD COLUMN {column} {kind}")
 
 
 def _upgrade_from_1(db: sqlite3.Connection) -> None:
-    """Schema 1 -> 3 in one transaction: the ``invalid`` kind column, and the rig-only settings moved into the settings
-    (``batches``, new in 3, starts empty)."""
+    """Schema 1 -> 4 in one transaction: the ``invalid`` kind column, and the rig-only settings moved into the settings
+    (``batches``, new in 3, starts empty; ``rig`` and ``calibration``, new in 4, are NULL: one rig)."""
     db.executescript(_SCHEMA)  # tables an early journal lacks (created with the new columns)
     db.execute("BEGIN IMMEDIATE")  # explicit: sqlite3 would run the ALTERs outside a transaction
     try:
@@ -480,6 +503,15 @@ def _upgrade_from_1(db: sqlite3.Connection) -> None:
         db.rollback()
         raise
     db.commit()
+
+
+def _attributed(outcome: Outcome) -> tuple[Outcome, str | None, str | None]:
+    """The outcome without its rig attribution (``extra``'s ``rig`` and ``rig_calibration``), the rig and its digest."""
+    extra = outcome.extra or {}
+    if RIG not in extra:
+        return outcome, None, None
+    rest = {k: v for k, v in extra.items() if k not in (RIG, RIG_CALIBRATION)}
+    return replace(outcome, extra=rest or None), str(extra[RIG]), extra.get(RIG_CALIBRATION)
 
 
 def _genome_json(genome: np.ndarray) -> str:

@@ -150,6 +150,9 @@ def rewalk_phase(
     if chosen is None:  # fixed once, before the first re-walk: a resumed phase walks the same genomes
         chosen = [list(g) for g in candidates(journal, s.rewalk_top, opt)]
         journal.put_meta(CANDIDATES, chosen)
+    if getattr(evaluator, "walks_in_parallel", False):  # several rigs: every walk in one batch, spread over the rigs
+        _rewalk_batched(journal, evaluator, chosen, on_walk)
+        return rewalk_summary(journal)
     for k, genome in enumerate(chosen):
         failures = 0
         while len(_rewalks(journal, genome)) < s.rewalk and failures < s.max_attempts:
@@ -159,6 +162,23 @@ def rewalk_phase(
             if on_walk is not None:
                 on_walk(k, outcome)
     return rewalk_summary(journal)
+
+
+def _rewalk_batched(journal: Journal, evaluator: Evaluator, chosen: list[list[float]], on_walk: Callable[[int, Outcome], None] | None) -> None:
+    """The re-walks still missing, candidate-interleaved, handed to the evaluator at once (a fleet spreads each candidate's
+    walks over its rigs); invalid walks re-run in the next round, each candidate at most ``max_attempts`` failures."""
+    s = journal.settings
+    failures = [0] * len(chosen)
+    while True:
+        need = [max(0, s.rewalk - len(_rewalks(journal, g))) if failures[k] < s.max_attempts else 0 for k, g in enumerate(chosen)]
+        order = [k for j in range(max(need, default=0)) for k in range(len(chosen)) if need[k] > j]
+        if not order:
+            return
+        for k, outcome in zip(order, evaluator.evaluate([np.array(chosen[k], dtype=float) for k in order])):
+            journal.add_check(s.gens, REWALK, np.array(chosen[k], dtype=float), outcome)
+            failures[k] += 0 if outcome.valid else int(outcome.invalid is not None and outcome.invalid.counts_as_attempt)
+            if on_walk is not None:
+                on_walk(k, outcome)
 
 
 def rewalk_summary(journal: Journal) -> list[dict[str, Any]]:

@@ -1,0 +1,284 @@
+"""Several rigs, one session: the fleet's rigs as data, opened as Ray actors, and the session run over them.
+
+A fleet is a list of ``RigSpec`` (a name, the rig's config, which rig to
+open): robots from their own config files (``evolve --rigs rigA.toml,rigB.toml``,
+named by the files' stems), virtual rigs on simulated time (``dry-run --rigs N``:
+``v1..vN``, or ``--realities a.toml,b.toml``: named by the files' stems, each
+rig on its own reality), or the rigs served on a Ray cluster (``hilgait rig
+serve``; ``evolve --ray ADDRESS``). ``open_fleet`` starts a local Ray (localhost,
+no dashboard) with one custom resource per rig (``rig:<name>``) and one actor per
+spec, or joins the cluster at ``--ray ADDRESS``; on the way out every rig it
+opened is closed (torque off) and a served rig is made limp (it stays served).
+
+The journal stores the fleet (``FLEET`` meta: each rig's name, config and
+calibration, or its virtual rig's faults and reality), so ``evolve --resume DIR
+[--rigs NAMES]`` reopens all of them or the named subset: a rig that is gone
+walks nothing, its slots go to the others.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import time
+from collections.abc import Iterator, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from hilgait.errors import UserError
+from hilgait.optimizer import Optimizer
+from hilgait.sim_twin.faults import Faults
+from hilgait.sim_twin.reality import Reality, reality_from_setting, reality_setting
+from hilgait.trials.app.export import export_session
+from hilgait.trials.app.hardware import DRY_RUN_FAULTS
+from hilgait.trials.app.onrobot import DRY_RUN_DEFAULTS, RigChoice, calibration_text, start_session
+from hilgait.trials.app.physics_files import read_reality
+from hilgait.trials.app.rigworker import ACTOR_PREFIX, NAMESPACE, ray_actor
+from hilgait.trials.app.summary import summary_lines
+from hilgait.trials.evaluation.fleet import FleetEvaluator
+from hilgait.trials.evaluation.robot import SessionStopped
+from hilgait.trials.evaluation.twin import check_ray_address, init_ray
+from hilgait.trials.session.config import Config, merged_config, parse_config
+from hilgait.trials.session.journal import Journal
+from hilgait.trials.session.loop import TrialError, open_optimizer, run_session
+
+FLEET = "fleet"  # journal meta: the fleet's rigs (RigSpec.to_meta each)
+CLOSE_S = 30.0  # seconds a rig has to turn its torque off and close when the session ends
+
+
+@dataclass(frozen=True)
+class RigSpec:
+    """One rig of a fleet as data: its name, its config (its [rig], [safety]; the session's settings) and what to open."""
+
+    name: str
+    config: Config
+    choice: RigChoice
+
+    def to_meta(self) -> dict[str, Any]:
+        c = self.choice
+        return {
+            "name": self.name, "config": self.config.rig_dict(), "calibration": c.calibration_text or "",
+            "faults": None if c.faults is None else c.faults.to_dict(), "reality": None if c.reality is None else reality_setting(c.reality),
+        }
+
+    @classmethod
+    def from_meta(cls, d: dict[str, Any], journal: Journal) -> RigSpec:
+        cfg = parse_config(d["config"], f"{journal.folder} (rig {d['name']}'s stored config)", base=journal.settings)
+        reality = None if d.get("reality") is None else reality_from_setting(d["reality"], f"{journal.folder}: rig {d['name']}'s reality")
+        faults = None if d.get("faults") is None else Faults.from_dict(d["faults"])
+        return cls(d["name"], cfg, RigChoice(None, faults, reality, False, d.get("calibration") or None))
+
+
+def hardware_rigs(paths: Sequence[Path], given: dict[str, Any]) -> list[RigSpec]:
+    """Robots from their config files (flags over each file), named by the files' stems; a file twice, two rigs on one
+    port or two morphologies refused."""
+    seen: dict[str, Path] = {}
+    specs = []
+    for path in paths:
+        name = path.stem
+        if name in seen:
+            why = "is given twice" if seen[name].resolve() == path.resolve() else f"and {seen[name]} name the same rig"
+            raise UserError(f"--rigs: {path} {why}", "give each rig's config once; rigs are named by their files' names")
+        seen[name] = path
+        cfg = merged_config(path, None, {**given, "robot": "dynamixel"}, None)
+        if not cfg.rig.port:
+            raise UserError(f"--rigs: {path} has no [rig].port", "set the servo bus's port in each rig's config")
+        specs.append(RigSpec(name, cfg, RigChoice(None, calibration_text=calibration_text(cfg))))
+    check_fleet(specs)
+    ports = [s.config.rig.port for s in specs]
+    twice = sorted({p for p in ports if ports.count(p) > 1})
+    if twice:
+        raise UserError(f"--rigs: two rigs on one servo bus ({twice[0]})", "one rig per USB adapter: give each rig its own [rig].port (docs/operator.md)")
+    return specs
+
+
+def virtual_rigs(cfg: Config, faults: Faults, realities: Sequence[tuple[str, Reality | None]]) -> list[RigSpec]:
+    """Virtual rigs on simulated time, one per (name, reality); the same session config and faults."""
+    return [RigSpec(name, cfg, RigChoice(None, faults, reality, False)) for name, reality in realities]
+
+
+def check_fleet(specs: Sequence[RigSpec]) -> None:
+    if not specs:
+        raise UserError("--rigs: no rig given", "give two or more rig configs, comma-separated")
+    morphs = {s.name: s.config.session.morphology for s in specs}
+    if len(set(morphs.values())) > 1:
+        listed = ", ".join(f"{n}: {m}" for n, m in morphs.items())
+        raise UserError(f"--rigs: the rigs are different robots ({listed})", "one session evolves one morphology: run each robot in its own session")
+
+
+def stored_fleet(journal: Journal, names: Sequence[str] | None) -> list[RigSpec]:
+    """The journal's fleet, or the subset ``names`` of it (a config path means its stem); an unknown name refused."""
+    stored = [RigSpec.from_meta(d, journal) for d in journal.meta(FLEET) or []]
+    if names is None:
+        return stored
+    known = {s.name: s for s in stored}
+    wanted = [Path(n).stem if n.endswith(".toml") else n for n in names]
+    unknown = [n for n in wanted if n not in known]
+    if unknown:
+        raise UserError(f"--rigs: {unknown[0]} was not a rig of the session in {journal.folder}", f"its rigs: {', '.join(sorted(known))}")
+    return [known[n] for n in dict.fromkeys(wanted)]
+
+
+@contextlib.contextmanager
+def open_fleet(specs: Sequence[RigSpec], address: str | None) -> Iterator[list[tuple[str, Any]]]:
+    """The fleet's rig actors: one per spec (on a local Ray with one ``rig:<name>`` resource each, or on the cluster at
+    ``address``), or, with no specs and an ``address``, every rig served there. Closed (torque off) on the way out."""
+    if address is not None:
+        check_ray_address(address)
+    import ray
+
+    started = not ray.is_initialized()
+    if started:
+        init_ray(max(len(specs), 1), address, NAMESPACE, None if address is not None else {ACTOR_PREFIX + s.name: 1.0 for s in specs})
+    owned: list[Any] = []
+    served: list[Any] = []
+    try:
+        rigs: list[tuple[str, Any]] = []
+        for s in specs:
+            options: dict[str, Any] = {"resources": {ACTOR_PREFIX + s.name: 1.0}} if address is None else {}
+            actor = ray_actor(**options).remote(s.name, s.config, s.choice)
+            owned.append(actor)
+            rigs.append((s.name, actor))
+        if not specs:
+            names = sorted(n for n in ray.util.list_named_actors() if n.startswith(ACTOR_PREFIX))
+            if not names:
+                raise UserError(
+                    f"--ray {address}: no rig is served on that cluster", "on each rig's computer: hilgait rig serve --config RIG.toml --ray ADDRESS",
+                )
+            for n in names:
+                actor = ray.get_actor(n, namespace=NAMESPACE)
+                served.append(actor)
+                rigs.append((n[len(ACTOR_PREFIX):], actor))
+        yield rigs
+    finally:
+        closing = [a.close.remote() for a in owned] + [a.release.remote() for a in served]
+        with contextlib.suppress(Exception):
+            ray.wait(closing, num_returns=len(closing), timeout=CLOSE_S)
+        for a in owned:
+            with contextlib.suppress(Exception):
+                ray.kill(a)
+        if started:
+            ray.shutdown()
+
+
+def served_spec(config: Path | None, name: str | None, port: str | None, dry_run: bool, morphology: str | None, reality: Path | None) -> RigSpec:
+    """The rig ``rig serve`` opens: the robot of ``config`` (its port, calibration, joint map, [safety]), or a virtual rig on
+    simulated time (``dry_run``, on ``reality``); named ``name``, else the config file's stem."""
+    if not dry_run and config is None:
+        raise UserError("rig serve needs the rig's config", "give --config RIG.toml (or --dry-run for a virtual rig)")
+    if reality is not None and not dry_run:
+        raise UserError("--reality is a virtual rig's physics", "add --dry-run, or drop --reality")
+    given = {"robot": "dynamixel", **({"morphology": morphology} if morphology else {})}
+    rig_name = name or (config.stem if config is not None else "virtual")
+    if dry_run:
+        cfg = merged_config(config, DRY_RUN_DEFAULTS, given, "virtual")
+        return RigSpec(rig_name, cfg, RigChoice(None, DRY_RUN_FAULTS, read_reality(reality) if reality is not None else None))
+    cfg = merged_config(config, None, given, port)
+    if not cfg.rig.port:
+        raise UserError(f"{config}: no [rig].port", "set the servo bus's port, or give --port")
+    return RigSpec(rig_name, cfg, RigChoice(None, calibration_text=calibration_text(cfg)))
+
+
+def serve(spec: RigSpec, address: str | None) -> int:
+    """``hilgait rig serve``: open the rig behind a Ray actor named ``rig:<name>`` on this computer's node of the cluster at
+    ``address`` (None: the cluster ``ray start`` started here), until Ctrl-C or SIGTERM; torque off and closed on the way out.
+
+    The actor is pinned to this node (it holds this computer's USB adapter), and takes the node's ``rig:<name>`` resource
+    when ``ray start --resources`` gave it one. This process owns it: a head that comes and goes does not close it.
+    """
+    import ray
+    from ray.util.scheduling_strategies import NodeAffinitySchedulingStrategy
+
+    if address is not None:
+        check_ray_address(address)
+    init_ray(None, address or "auto", NAMESPACE)
+    name = ACTOR_PREFIX + spec.name
+    node = ray.get_runtime_context().get_node_id()
+    options: dict[str, Any] = {"name": name, "namespace": NAMESPACE, "scheduling_strategy": NodeAffinitySchedulingStrategy(node, soft=False)}
+    here: dict[str, Any] = next((n for n in ray.nodes() if n.get("NodeID") == node), {})
+    if name in here.get("Resources", {}):
+        options["resources"] = {name: 1.0}
+    if served_actor(spec.name) is not None:
+        raise UserError(f"rig {spec.name} is already served on this cluster", "stop the other  hilgait rig serve, or give this rig another --name")
+    actor = ray_actor(**options).remote(spec.name, spec.config, spec.choice, echo=True)
+    try:
+        try:
+            info = ray.get(actor.info.remote())
+        except ray.exceptions.RayError as exc:
+            raise UserError(f"rig {spec.name} did not open: {str(exc).strip().splitlines()[-1]}", "fix its config and port (hilgait doctor)") from None
+        print(f"rig {info.name} served ({info.morphology}{', simulated time' if info.simulated else ''}) as {name}; Ctrl-C to stop, torque off", flush=True)
+        while True:
+            time.sleep(2.0)
+            try:
+                ray.get(actor.torque.remote(), timeout=30)
+            except ray.exceptions.RayError as exc:
+                raise UserError(f"rig {spec.name}'s actor is gone ({str(exc).strip().splitlines()[0]})", "start  hilgait rig serve  again") from None
+    except KeyboardInterrupt:
+        print(f"rig {spec.name}: stopping, torque off", flush=True)
+        return 0
+    finally:
+        with contextlib.suppress(Exception):
+            ray.get(actor.close.remote(), timeout=CLOSE_S)
+        with contextlib.suppress(Exception):
+            ray.kill(actor)
+        ray.shutdown()
+
+
+def served_actor(name: str) -> Any | None:
+    """The actor of rig ``name`` served on the cluster this process joined, or None."""
+    import ray
+
+    try:
+        return ray.get_actor(ACTOR_PREFIX + name, namespace=NAMESPACE)
+    except ValueError:
+        return None
+
+
+def run_fleet(
+    folder: Path, cfg: Config, specs: Sequence[RigSpec], address: str | None, journal: Journal | None = None, meta: dict[str, Any] | None = None,
+) -> list[str]:
+    """Open the fleet, then write the new session folder (with the fleet in its meta) or take the resumed ``journal``, run
+    the session to its end over the fleet's rigs, export; the summary comes back, with each rig's clock."""
+    started = time.monotonic()
+    try:
+        try:
+            with open_fleet(specs, address) as rigs:
+                if journal is None:
+                    journal = start_session(folder, cfg, "", **{**(meta or {}), FLEET: [s.to_meta() for s in specs]})
+                evaluator = FleetEvaluator(rigs, journal, reconnect=served_actor if not specs else None)
+                n = len(evaluator.rigs)
+                if journal.settings.pop % n:
+                    print(f"note: a batch of {journal.settings.pop} on {n} rigs leaves rigs idle in its last round (a multiple of {n} would not)")
+                opt = _run(journal, evaluator)
+                export_session(journal)
+                clocks = evaluator.clocks()
+                wall = time.monotonic() - started
+                kind = "simulated rig time" if evaluator.simulated else "rig clocks"
+                each = ", ".join(f"{k} {v:.0f} s" for k, v in clocks.items())
+                more = [
+                    f"{kind}: {each}; makespan {max(clocks.values()):.0f} s in {wall:.0f} s of wall time",
+                    f"report: hilgait report {folder}",
+                ]
+                return summary_lines(journal, opt, more)
+        finally:
+            if journal is not None:
+                journal.close()
+    except (SessionStopped, TrialError) as exc:
+        raise UserError(str(exc), f"session kept in {folder}: continue with  hilgait evolve --resume {folder}") from None
+
+
+def _run(journal: Journal, evaluator: FleetEvaluator) -> Optimizer:
+    s = journal.settings
+    open_optimizer(journal)
+    try:
+        return run_session(journal, evaluator, on_generation=lambda g, stats: evaluator.on_generation(g, s.optimizer))
+    finally:
+        evaluator.close()
+
+
+def default_realities(n: int, reality: Reality | None) -> list[tuple[str, Reality | None]]:
+    """``dry-run --rigs N``: rigs v1..vN, all on ``reality`` (None: the twin's physics)."""
+    if n < 1:
+        raise UserError(f"--rigs {n}: need one or more virtual rigs")
+    return [(f"v{k + 1}", reality) for k in range(n)]
+

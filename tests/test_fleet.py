@@ -1,0 +1,179 @@
+"""Several rigs, one session (issue 23), through the CLI, on one local Ray cluster shared by the module.
+
+Virtual rigs on simulated time (``dry-run --rigs N``, each its own Ray actor) walk
+one session; one rig killed mid-trial loses nothing (its walk is journaled
+invalid, the slot walked by another rig); a session resumes with one rig fewer;
+the same seed twice gives the same journal (all but the wall-clock fields); a
+served rig (``rig serve``) whose session head is killed ends torque off.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import sqlite3
+import subprocess
+import sys
+import time
+from collections.abc import Iterator
+from pathlib import Path
+from typing import Any
+
+import pytest
+
+ray = pytest.importorskip("ray")
+
+SHORT = ["--pop", "4", "--periods", "2", "--warmup", "0", "--rewalk", "0", "--optimizer", "random"]
+
+
+@pytest.fixture(scope="module")
+def cluster() -> Iterator[str]:
+    """One local Ray for the module (a start costs 5-10 s): the CLI's sessions join it with --ray ADDRESS."""
+    ray.init(address="local", num_cpus=2, include_dashboard=False, log_to_driver=False, configure_logging=False, namespace="hilgait",
+             _node_ip_address="127.0.0.1")
+    try:
+        yield ray.get_runtime_context().gcs_address
+    finally:
+        ray.shutdown()
+
+
+def hilgait(*argv: str) -> subprocess.Popen[str]:
+    return subprocess.Popen([sys.executable, "-m", "hilgait.cli", *argv], stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+
+
+def finish(p: subprocess.Popen[str]) -> str:
+    out, _ = p.communicate(timeout=600)
+    assert p.returncode == 0, out
+    return out
+
+
+def rows(folder: Path) -> list[tuple[Any, ...]]:
+    """Every trial and check as journaled, without the wall-clock fields (wall_time, the ticks' lateness)."""
+    db = sqlite3.connect(folder / "journal.sqlite")
+    out = []
+    for table, cols in (("trials", "generation, slot, genome, fitness, speed, valid, reason, rig"), ("checks", "generation, kind, genome, fitness, valid, rig")):
+        for r in db.execute(f"SELECT {cols}, extra FROM {table} ORDER BY id"):
+            extra = json.loads(r[-1]) if r[-1] else {}
+            out.append((table, *r[:-1], {k: v for k, v in extra.items() if "late" not in k and "log" not in k and "wall" not in k and "duration" not in k}))
+    return out
+
+
+def valid_slots(folder: Path) -> dict[tuple[int, int], int]:
+    db = sqlite3.connect(folder / "journal.sqlite")
+    return {(g, s): n for g, s, n in db.execute("SELECT generation, slot, count(*) FROM trials WHERE valid = 1 GROUP BY generation, slot")}
+
+
+def test_the_same_seed_on_two_virtual_rigs_gives_the_same_journal(cluster: str, tmp_path: Path) -> None:
+    argv = ["dry-run", "--rigs", "2", "--gens", "2", "--seed", "3", *SHORT, "--ray", cluster]
+    a, b = hilgait(*argv, "--out", str(tmp_path / "a")), hilgait(*argv, "--out", str(tmp_path / "b"))
+    out = finish(a)
+    finish(b)
+    got = rows(tmp_path / "a")
+    assert got == rows(tmp_path / "b")
+    assert {r[-2] for r in got if r[0] == "trials"} == {"v1", "v2"}, got  # both rigs walked, every walk attributed
+    assert valid_slots(tmp_path / "a") == {(g, s): 1 for g in range(2) for s in range(4)}
+    assert "makespan" in out and "simulated rig time: v1" in out, out
+    with sqlite3.connect(tmp_path / "a" / "journal.sqlite") as db:
+        assert db.execute("PRAGMA user_version").fetchone()[0] == 4
+
+
+def _rig_processes() -> list[int]:
+    """The pids of this user's Ray workers that hold a virtual rig and are walking (their title names the call)."""
+    found = []
+    for pid in filter(str.isdigit, os.listdir("/proc")):
+        try:
+            if os.stat(f"/proc/{pid}").st_uid != os.getuid():
+                continue
+            cmd = Path(f"/proc/{pid}/cmdline").read_bytes().replace(b"\0", b" ").decode(errors="replace")
+        except OSError:
+            continue
+        if cmd.startswith("ray::RigWorker.walk"):
+            found.append(int(pid))
+    return found
+
+
+def test_a_rig_killed_mid_trial_loses_nothing_and_its_slot_is_walked_by_another(cluster: str, tmp_path: Path) -> None:
+    folder = tmp_path / "k"
+    p = hilgait("dry-run", "--rigs", "3", "--gens", "2", *SHORT, "--periods", "4", "--ray", cluster, "--out", str(folder))
+    victim = None
+    while victim is None and p.poll() is None:
+        walking = _rig_processes()
+        if walking and (folder / "journal.sqlite").exists() and sqlite3.connect(folder / "journal.sqlite").execute("SELECT count(*) FROM trials").fetchone()[0]:
+            victim = walking[0]
+            os.kill(victim, signal.SIGKILL)
+        time.sleep(0.05)
+    out = finish(p)
+    assert victim is not None, "no rig was walking to be killed"
+    db = sqlite3.connect(folder / "journal.sqlite")
+    lost = db.execute("SELECT generation, slot, rig, reason FROM trials WHERE valid = 0").fetchall()
+    assert len(lost) == 1 and "stopped answering" in lost[0][3], (lost, out)
+    g, slot, gone, _ = lost[0]
+    again = db.execute("SELECT rig FROM trials WHERE generation = ? AND slot = ? AND valid = 1", (g, slot)).fetchall()
+    assert len(again) == 1 and again[0][0] != gone  # walked by another rig
+    assert valid_slots(folder) == {(g, s): 1 for g in range(2) for s in range(4)}  # nothing lost, nothing twice
+    later = db.execute("SELECT rig FROM trials WHERE id > (SELECT id FROM trials WHERE valid = 0)").fetchall()
+    assert gone not in {r[0] for r in later}
+
+
+def test_a_session_resumes_with_one_rig_fewer(cluster: str, tmp_path: Path) -> None:
+    folder = tmp_path / "r"
+    p = hilgait("dry-run", "--rigs", "2", "--gens", "3", *SHORT, "--ray", cluster, "--out", str(folder))
+    while p.poll() is None:
+        if (folder / "journal.sqlite").exists() and sqlite3.connect(folder / "journal.sqlite").execute("SELECT count(*) FROM generations").fetchone()[0]:
+            p.send_signal(signal.SIGINT)
+            break
+        time.sleep(0.05)
+    p.communicate(timeout=120)
+    before = valid_slots(folder)
+    assert before and len(before) < 12  # cut before its end
+    out = finish(hilgait("evolve", "--resume", str(folder), "--rigs", "v2", "--ray", cluster, "--no-live"))
+    db = sqlite3.connect(folder / "journal.sqlite")
+    assert valid_slots(folder) == {(g, s): 1 for g in range(3) for s in range(4)}, out
+    n_before = sum(before.values())
+    after = [r[0] for r in db.execute("SELECT rig FROM trials ORDER BY id").fetchall()][n_before:]
+    assert after and set(after) == {"v2"}, after  # v1 is gone: its share went to v2
+
+
+def test_bad_fleet_input_is_one_line(tmp_path: Path) -> None:
+    a = tmp_path / "a.toml"
+    a.write_text('[rig]\nport = "/dev/null"\nmorphology = "active"\n')
+    b = tmp_path / "b.toml"
+    b.write_text('[rig]\nport = "/dev/zero"\nmorphology = "static"\n')
+    for argv, want in (
+        (["evolve", "--rigs", f"{a},{a}"], "is given twice"),
+        (["evolve", "--rigs", f"{a},{b}"], "different robots"),
+        (["dry-run", "--rigs", "2", "--ray", "127.0.0.1:1"], "no Ray cluster answers"),
+    ):
+        out = subprocess.run([sys.executable, "-m", "hilgait.cli", *argv, "--out", str(tmp_path / "x")], capture_output=True, text=True, timeout=120)
+        assert out.returncode == 2 and want in out.stderr and "Traceback" not in out.stderr, out.stderr
+        assert not (tmp_path / "x").exists()
+
+
+def test_a_served_rig_ends_torque_off_when_its_session_head_is_killed(cluster: str, tmp_path: Path) -> None:
+    server = hilgait("rig", "serve", "--dry-run", "--name", "w1", "--ray", cluster)
+    try:
+        actor = None
+        while actor is None:
+            assert server.poll() is None, server.communicate()[0]
+            try:
+                actor = ray.get_actor("rig:w1", namespace="hilgait")
+            except ValueError:
+                time.sleep(0.2)
+        folder = tmp_path / "h"
+        head = hilgait("evolve", "--robot", "dynamixel", "--ray", cluster, "--pop", "2", "--gens", "50", "--periods", "2", "--warmup", "0",
+                       "--optimizer", "random", "--out", str(folder), "--no-live")
+        while not ((folder / "journal.sqlite").exists() and sqlite3.connect(folder / "journal.sqlite").execute("SELECT count(*) FROM trials").fetchone()[0]):
+            assert head.poll() is None, head.communicate()[0]
+            time.sleep(0.1)
+        head.kill()  # the head gone without a word: no close, no release
+        head.communicate()
+        killed = time.monotonic()
+        while any(ray.get(actor.torque.remote())):
+            time.sleep(0.1)
+        print(f"torque off {time.monotonic() - killed:.1f} s after the head was killed")
+        assert not any(ray.get(actor.torque.remote()))
+    finally:
+        server.send_signal(signal.SIGINT)
+        out, _ = server.communicate(timeout=60)
+    assert "watchdog: no word from the session's head" in out and "Traceback" not in out, out
