@@ -48,6 +48,8 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import os
+import resource
 import time
 from collections.abc import Callable
 from pathlib import Path
@@ -61,10 +63,14 @@ from hilgait.optimizer import make_optimizer
 from hilgait.optimizer.design import latin_hypercube
 from hilgait.sim_twin.evaluate import RealityEvaluator, TwinEvaluator
 from hilgait.sim_twin.fit import FitSpec, LoggedReality, fit, physics_value
+from hilgait.sim_twin.fit.spec import BODY_PARAMS
 from hilgait.sim_twin.outside.spec import OutsidePhysics, load_outside
 from hilgait.sim_twin.physics import TwinPhysics, parse_physics
+from hilgait.trial.bench import bench_design
 from hilgait.trial.log import TrialRecord
 from hilgait.trial.plan import TrialConfig
+from hilgait.trials.app.identify import BENCH_PARAMS
+from hilgait.trials.app.servo_bench import simulated_bench
 from hilgait.trials.evaluation.twin import make_evaluator
 
 REALITY_FILES = Path(__file__).resolve().parents[1] / "examples" / "reality"
@@ -154,10 +160,13 @@ def member_speeds(physics: TwinPhysics, morph: str, genomes: np.ndarray) -> np.n
     return np.array([speeds(TwinEvaluator(morph, TrialConfig(), physics=m), genomes) for m in physics.members()])
 
 
-def evolve_on(physics: TwinPhysics, morph: str, seed: int, workers: int, pop: int = 16, gens: int = 10) -> tuple[np.ndarray, float, float]:
-    """The paper's GA on ``physics`` (an ensemble: its statistic): the best trial's genome, its fitness and speed on the twin."""
+def evolve_on(
+    physics: TwinPhysics, morph: str, seed: int, workers: int, pop: int = 16, gens: int = 10, kind: str = "ga",
+) -> tuple[np.ndarray, float, float]:
+    """The paper's GA (or ``kind``: bo, batches of ``pop``, ``pop * gens`` trials) on ``physics`` (an ensemble: its statistic):
+    the best trial's genome, its fitness and speed on the twin."""
     dim = genome_length(morphology(morph))
-    opt = make_optimizer("ga", dim, seed, pop, gens)
+    opt = make_optimizer(kind, dim, seed, pop, gens)
     ev = make_evaluator(morph, TrialConfig(), workers, None, physics)
     best: tuple[np.ndarray, float, float] = (np.zeros(dim), -math.inf, math.nan)
     try:
@@ -219,12 +228,129 @@ def ensemble_case(rig_name: str, morph: str, args: argparse.Namespace, save: Cal
     finally:
         rig_walker.close()
     transfer_s = time.monotonic() - t
-    design = {}
+    design: dict[tuple, list[float]] = {}
     for r in logs:
         design.setdefault(tuple(np.round(r.genome, 9)), []).append(r.measured_speed)  # type: ignore[arg-type]
     rewalked = [float(np.mean(v)) for v in design.values() if len(v) > 1]
     known = max([float(np.mean(c["rig_speeds"])) for rows in transfer.values() for c in rows] + [float(measured.max())] + rewalked)
     return {**partial, "transfer_s": transfer_s, "rig_best_known_m_s": known}
+
+
+STAGED_FIRST_TRIAL = 300_001  # the second pass's claims' rig walks (the first pass's were 200_001 on)
+DESIGN_REWALK_FIRST_TRIAL = 400_001  # the design's fastest gaits re-walked for the denominator
+
+
+def cpu_s() -> float:
+    """CPU seconds of this process and its ended children (pool workers: counted once their pool closed)."""
+    kids = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return time.process_time() + kids.ru_utime + kids.ru_stime
+
+
+def staged_case(rig_name: str, morph: str, args: argparse.Namespace, first: dict, save: Callable[[dict], None] = lambda r: None) -> dict:
+    """The second pass (issue 19): the bench + walking ensemble (``twin fit BENCH WALK``'s stages: the servo on the bench with
+    ``BENCH_PARAMS``, then the body's three on the 50 walks with that servo fixed, K members) beside the first pass's twins
+    (``first``: its results, whose ensemble members and rig walks are reused: the same record and trial numbers); transfer by
+    ``--optimizers`` on ``--twins``; the denominator: the best 3-walk mean of every claim walked and the design's fastest
+    ``--design-rewalk`` gaits re-walked 3 times each. ``save`` after every stage."""
+    rig, m = outside(rig_name), morphology(morph)
+    out: dict = {"rig": rig_name, "morphology": morph, "members": args.members, "evaluations": args.evaluations,
+                 "bench_evaluations": args.bench_evaluations, "cpu_s": {}, "transfer": {}, "load_average": []}
+
+    def stage(name: str, t0: float) -> None:
+        out["cpu_s"][name] = round(cpu_s() - t0, 1)
+        out["load_average"].append([name, *os.getloadavg()])
+        save(out)
+
+    c = cpu_s()
+    logs = record(rig, morph, args.gaits, args.rewalk, args.seed)
+    bench = simulated_bench(m, rig, bench_design(m))
+    out["recording"] = {"walking_trials": len(logs), "bench_trials": len(bench), "bench_logged_s": float(sum(r.t[-1] for r in bench)),
+                        "walk_logged_s": float(sum(r.t[-1] for r in logs))}
+    stage("record", c)
+    c = cpu_s()
+    servo = bench_servo(bench, args)
+    out["servo_fit"] = {k: physics_value(servo, k) for k in BENCH_PARAMS}
+    staged = fit(logs, [f"{rig_name}/{morph}/{i}" for i in range(len(logs))],
+                 FitSpec(servo="ax18", params=BODY_PARAMS, evaluations=args.evaluations, workers=args.workers, seed=args.seed, ensemble=args.members),
+                 servo)
+    out["staged_fit"] = {k: physics_value(staged.physics, k) for k in BODY_PARAMS}
+    out["staged_heldout"] = {k: staged.best().validation.get(k) for k in ("spearman", "median_abs_speed_error_m_s", "joint_rms_deg", "loss")}
+    out["fit_ensemble"] = staged.ensemble
+    out["ensemble_members"] = [mb.to_dict() for mb in staged.physics.ensemble]
+    stage("fit", c)
+    members = first["ensemble_members"]
+    twins = {
+        "default": TwinPhysics(), "fitted": parse_physics(members[0], "the first pass's fit"),
+        "ensemble": parse_physics({**members[0], "ensemble": members}, "the first pass's ensemble"), "staged": staged.physics,
+    }
+    c = cpu_s()
+    genomes = np.random.default_rng(args.seed + 1000).uniform(size=(args.unseen, genome_length(m)))  # walk_unseen's gaits
+    walks = np.array(first["rig_walks"])  # their rig walks, as the first pass walked them (the same trial numbers)
+    assert walks.shape[1] == args.unseen, f"the first pass walked {walks.shape[1]} unseen gaits: give --unseen {walks.shape[1]}"
+    measured = walks.mean(axis=0)
+    per = member_speeds(staged.physics, morph, genomes)
+    u = compare(per.mean(axis=0), measured)
+    u.update(inside_range=float(np.mean((measured >= per.min(axis=0)) & (measured <= per.max(axis=0)))),
+             median_range_m_s=float(np.median(np.ptp(per, axis=0))), member_spearman=[float(spearmanr(p, measured).statistic) for p in per])
+    out["unseen_staged"] = u
+    out["unseen_staged_fit"] = compare(per[0], measured)  # member 1: the staged fit itself
+    stage("unseen", c)
+    print(f"  staged ensemble on the unseen gaits: {u}", flush=True)
+    c = cpu_s()
+    design: dict[tuple, list[float]] = {}
+    for r in logs:
+        design.setdefault(tuple(np.round(r.genome, 9)), []).append(r.measured_speed)  # type: ignore[arg-type]
+    fastest = sorted(design, key=lambda k: -float(np.mean(design[k])))[: args.design_rewalk]
+    walker = RealityEvaluator(morph, TrialConfig(), rig, DESIGN_REWALK_FIRST_TRIAL)
+    try:
+        out["design_rewalks"] = [{"logged": design[k], "rig_speeds": [walker(np.array(k)).speed for _ in range(3)]} for k in fastest]
+    finally:
+        walker.close()
+    trial_s = out["recording"]["walk_logged_s"] / len(logs)
+    out["trial_equivalents"] = {"walking": len(logs), "bench_logged": out["recording"]["bench_logged_s"] / trial_s,
+                                "bench_with_moves": (out["recording"]["bench_logged_s"] + BENCH_MOVE_S * len(bench)) / trial_s}
+
+    def best_known() -> None:
+        claims = [np.mean(c["rig_speeds"]) for rows in (*first["transfer"].values(), *out["transfer"].values()) for c in rows]
+        out["rig_best_3walk_mean_m_s"] = float(max([*claims, *(np.mean(d["rig_speeds"]) for d in out["design_rewalks"])]))
+
+    best_known()
+    stage("design rewalks", c)
+    rig_walker = RealityEvaluator(morph, TrialConfig(), rig, STAGED_FIRST_TRIAL)
+    try:  # seed-major: a run stopped early has every twin at the first seeds
+        for kind in args.optimizers.split(","):
+            for seed in range(1, args.transfer_seeds + 1):
+                for name in args.twins.split(","):
+                    if kind == "ga" and name != "staged" and name in first["transfer"]:
+                        continue  # walked in the first pass (its GA on the same twins and seeds): reused
+                    c = cpu_s()
+                    g, f, v = evolve_on(twins[name], morph, seed, args.workers, args.ga_pop, args.ga_gens, kind)
+                    rewalks = [rig_walker(g).speed for _ in range(3)]
+                    out["transfer"].setdefault(f"{kind} {name}", []).append(
+                        {"seed": seed, "twin_fitness": f, "twin_speed": v, "rig_speeds": rewalks, "genome": g.tolist()})
+                    print(f"  {kind} on {name} seed {seed}: claims {v:.3f} m/s on its twin, walks {np.mean(rewalks):.3f} on the rig", flush=True)
+                    best_known()
+                    stage(f"{kind} {name} seed {seed}", c)
+    finally:
+        rig_walker.close()
+    return out
+
+
+BENCH_MOVE_S = 1.5  # the bench's move into each trial's start pose (docs/twin.md), servo time the log does not hold
+
+
+def bench_servo(bench: list[TrialRecord], args: argparse.Namespace) -> TwinPhysics:
+    """The bench's servo fit (``BENCH_PARAMS``, ``--bench-evaluations``, seed 1): bench_identification.py's own, when its results
+    hold that fit of the same bench (deterministic: the same logs, spec and seed), else fitted here."""
+    saved = Path(__file__).parent / "results" / "bench-identification.json"
+    done = json.loads(saved.read_text()) if saved.exists() else {}
+    servo = done.get("servo fit with loads", {}).get("params", {})
+    if done.get("evaluations") == args.bench_evaluations and args.seed == 1 and set(servo) == set(BENCH_PARAMS) and done["bench"]["trials"] == len(bench):
+        print(f"  the bench's servo: reused from {saved.name}", flush=True)
+        return TwinPhysics(servo="ax18").with_values(**servo)
+    rep = fit(bench, [f"bench-{i}" for i in range(len(bench))],
+              FitSpec(params=BENCH_PARAMS, evaluations=args.bench_evaluations, workers=args.workers, seed=args.seed, ensemble=0), TwinPhysics(servo="ax18"))
+    return rep.physics
 
 
 def ensemble_rows(r: dict) -> list[str]:
@@ -289,9 +415,29 @@ def main() -> None:
     ap.add_argument("--transfer-seeds", type=int, default=3)
     ap.add_argument("--ga-pop", type=int, default=16)
     ap.add_argument("--ga-gens", type=int, default=10)
+    ap.add_argument("--staged", action="store_true", help="the second pass: the bench + walking ensemble beside --ensemble's results (reused)")
+    ap.add_argument("--bench-evaluations", type=int, default=36)
+    ap.add_argument("--optimizers", default="ga,bo")
+    ap.add_argument("--twins", default="default,fitted,ensemble,staged")
+    ap.add_argument("--design-rewalk", type=int, default=5)
     args = ap.parse_args()
-    args.out = args.out or Path(__file__).parent / "results" / ("transfer-ensemble.json" if args.ensemble else "transfer.json")
     started = time.monotonic()
+    if args.staged:
+        first_path = Path(__file__).parent / "results" / "transfer-ensemble.json"
+        out = args.out or Path(__file__).parent / "results" / "transfer-staged.json"
+        for rig in args.rigs.split(","):
+            for morph in args.morphologies.split(","):
+                first = next(x for x in json.loads(first_path.read_text()) if (x["rig"], x["morphology"]) == (rig, morph))
+
+                def save_staged(r: dict, out: Path = out) -> None:
+                    kept = [x for x in (json.loads(out.read_text()) if out.exists() else []) if (x["rig"], x["morphology"]) != (r["rig"], r["morphology"])]
+                    out.parent.mkdir(parents=True, exist_ok=True)
+                    out.write_text(json.dumps([*kept, r], indent=1, default=float) + "\n")
+
+                staged_case(rig, morph, args, first, save_staged)
+        print(f"total {(time.monotonic() - started) / 60:.1f} min; {out}")
+        return
+    args.out = args.out or Path(__file__).parent / "results" / ("transfer-ensemble.json" if args.ensemble else "transfer.json")
     if args.ensemble:
         results = json.loads(args.out.read_text()) if args.out.exists() else []
         for rig in args.rigs.split(","):
