@@ -1,5 +1,6 @@
 """The dry run's fast paths give what the plain ones give: the tracker's window search, the 1x1 inverse of the filter,
-the virtual rig's present registers in scalar arithmetic, and a SimRig that hands OpenCV's threads back."""
+the virtual rig's present registers in scalar arithmetic, a SimRig that hands OpenCV's threads back, and a capped twin's
+array motor calls."""
 
 from __future__ import annotations
 
@@ -11,6 +12,9 @@ import pytest
 
 from hilgait.calibration.file import CameraCal, MarkerCal
 from hilgait.calibration.hub import fit_circle, marker_observations
+from hilgait.gait.controller import joint_trajectory
+from hilgait.gait.genome import default_genome
+from hilgait.morphology import morphology
 from hilgait.robot import ax18
 from hilgait.robot.aruco import aruco_detector, detect_marker
 from hilgait.robot.camera import Frame, MarkerTracker
@@ -18,6 +22,7 @@ from hilgait.robot.fusion import CAMERA, ENCODER, HubFilter, Measurement
 from hilgait.robot.interface import JointState
 from hilgait.sim_twin.inprocess_rig import SimRig
 from hilgait.sim_twin.synthetic_camera import Pinhole, SyntheticCamera, lap_track, track_truth
+from hilgait.sim_twin.twin import TwinRobot
 
 PIN = Pinhole()
 CAM = CameraCal(640, 480, tuple(tuple(r) for r in PIN.K.tolist()), (0.0,) * 5, 0.0)
@@ -105,3 +110,51 @@ def test_an_inprocess_rig_runs_opencv_in_its_thread_and_gives_the_threads_back()
     with SimRig("active"):
         assert cv2.getNumThreads() == 1  # setNumThreads(0): no pool, the caller's thread
     assert cv2.getNumThreads() == before
+
+
+def _capped_walk(per_joint_every_tick: bool) -> np.ndarray:
+    """A capped twin walked through ``write`` (the array call once PyBullet holds the caps) or with a call per joint at
+    every tick (the old path); caps change mid-walk and a servo goes limp and comes back."""
+    m = morphology("active")
+    traj = joint_trajectory(default_genome(m), m, np.arange(300) / 100.0).q
+    twin = TwinRobot(m)
+    try:
+        twin.reset(traj[0])
+        twin.command(traj[0], enabled=True, torque_limit=1.5, speed_limit=5.0)
+        out = []
+        for k, q in enumerate(traj):
+            if k == 100:
+                twin.command(q, speed_limit=np.array([3.0, 6.0, 4.0, 3.0, 6.0, 4.0]))
+            elif k == 200:
+                twin.command(q, enabled=np.array([True, False, True, True, True, True]))
+            elif k == 230:
+                twin.command(q, enabled=True, speed_limit=math.inf)
+            elif per_joint_every_tick:
+                twin._goal = twin._checked_goal(q)
+                twin._apply_per_joint()
+            else:
+                twin.write(q)
+                assert twin._plan, "a goal-only write with the caps held goes out as the array call"
+            twin.step_until((k + 1) / 100.0)
+            s = twin.joint_state()
+            out.append(np.concatenate([s.position, s.velocity, twin.hub_angles()]))
+        return np.array(out)
+    finally:
+        twin.close()
+
+
+def test_a_capped_twins_array_calls_keep_the_caps_a_call_per_joint_sent() -> None:
+    fast, per_joint = _capped_walk(False), _capped_walk(True)
+    assert np.array_equal(fast, per_joint)  # the same process, the same machine: bit for bit
+    m = morphology("active")
+    uncapped = TwinRobot(m)
+    try:
+        traj = joint_trajectory(default_genome(m), m, np.arange(100) / 100.0).q
+        uncapped.reset(traj[0])
+        uncapped.command(traj[0], enabled=True, torque_limit=1.5)
+        for k, q in enumerate(traj):
+            uncapped.write(q)
+            uncapped.step_until((k + 1) / 100.0)
+        assert np.abs(uncapped.joint_state().position - fast[99, :6]).max() > 0.01  # the caps matter in this walk
+    finally:
+        uncapped.close()

@@ -434,8 +434,9 @@ class TwinRobot:
         return quantize_within(targets, *self._ticks)
 
     def _apply_motors(self) -> None:
-        """The command to PyBullet: an array call per control mode, or while any speed cap is (or was) set,
-        a call per joint: the array call takes no cap, and a joint keeps the last cap it was sent.
+        """The command to PyBullet: an array call per control mode, or a call per joint while a servo's speed cap is
+        not the one PyBullet holds: the array call takes no cap, and a joint keeps the last cap it was sent (so once
+        sent, the array calls keep it: the same physics bit for bit, ``tests/test_dry_run_speed_paths.py``).
         Under the ``ax18`` law the goal goes to the law (its torques are set every physics step)."""
         if self._law is not None:
             self._law.commanded(self.sim_time, self._goal)
@@ -460,8 +461,8 @@ class TwinRobot:
 
     def _motor_plan(self) -> tuple:
         """The array calls' arguments that change only with enables and limits (``write`` is the hot path);
-        empty when a speed cap needs a call per joint."""
-        if not (np.isinf(self._speed_limit).all() and np.isinf(self._clamp).all()):
+        empty when a speed cap needs a call per joint (a servo with torque on whose cap PyBullet does not hold yet)."""
+        if not np.array_equal(self._clamp[self._enabled], self._speed_limit[self._enabled]):
             return ()
         on = np.flatnonzero(self._enabled)
         joints = np.asarray(self._joints)
@@ -487,5 +488,4 @@ class TwinRobot:
             else:
                 pybullet.setJointMotorControl2(self._body, j, pybullet.VELOCITY_CONTROL, targetVelocity=0.0, force=0.0, physicsClientId=self._cid)
         self._clamp[self._enabled] = self._speed_limit[self._enabled]
-        if np.isinf(self._speed_limit).all() and np.isinf(self._clamp).all():
-            self._plan = None  # every cap is gone: back to the array calls
+        self._plan = None  # PyBullet holds every cap now: back to the array calls
