@@ -1,6 +1,6 @@
 """The dry run's fast paths give what the plain ones give: the tracker's window search, the 1x1 inverse of the filter,
 the virtual rig's present registers in scalar arithmetic, a SimRig that hands OpenCV's threads back, and a capped twin's
-array motor calls."""
+array motor calls, and the dry run's speed prediction reused for a genome walked again."""
 
 from __future__ import annotations
 
@@ -13,7 +13,7 @@ import pytest
 from hilgait.calibration.file import CameraCal, MarkerCal
 from hilgait.calibration.hub import fit_circle, marker_observations
 from hilgait.gait.controller import joint_trajectory
-from hilgait.gait.genome import default_genome
+from hilgait.gait.genome import default_genome, genes
 from hilgait.morphology import morphology
 from hilgait.robot import ax18
 from hilgait.robot.aruco import aruco_detector, detect_marker
@@ -21,8 +21,11 @@ from hilgait.robot.camera import Frame, MarkerTracker
 from hilgait.robot.fusion import CAMERA, ENCODER, HubFilter, Measurement
 from hilgait.robot.interface import JointState
 from hilgait.sim_twin.inprocess_rig import SimRig
+from hilgait.sim_twin.physics import TwinPhysics, Variation
 from hilgait.sim_twin.synthetic_camera import Pinhole, SyntheticCamera, lap_track, track_truth
 from hilgait.sim_twin.twin import TwinRobot
+from hilgait.trial.plan import TrialConfig
+from hilgait.trials.evaluation.predict import SpeedPredictor, repeatable, walk_speed
 
 PIN = Pinhole()
 CAM = CameraCal(640, 480, tuple(tuple(r) for r in PIN.K.tolist()), (0.0,) * 5, 0.0)
@@ -158,3 +161,30 @@ def test_a_capped_twins_array_calls_keep_the_caps_a_call_per_joint_sent() -> Non
         assert np.abs(uncapped.joint_state().position - fast[99, :6]).max() > 0.01  # the caps matter in this walk
     finally:
         uncapped.close()
+
+
+def test_a_genome_walked_again_gets_the_prediction_a_new_walk_gives_and_a_varying_twin_walks_it_again() -> None:
+    cfg = TrialConfig(periods=1, warmup_periods=1)
+    m = morphology("active")
+    rng = np.random.default_rng(5)
+    a, b = rng.uniform(0.0, 1.0, (2, len(genes(m))))
+    predictor = SpeedPredictor("active", cfg, inline=True)
+    try:
+        first, _, again = (predictor.extra(predictor.submit(g))["predicted_speed"] for g in (a, b, a))
+        assert again == first
+        fresh = TwinRobot(m)
+        try:  # a new twin that walked b first, then a: what a walk of a gives whatever was walked before it
+            walk_speed(fresh, cfg, b)
+            assert walk_speed(fresh, cfg, a) == first  # one process, one machine: bit for bit
+        finally:
+            fresh.close()
+    finally:
+        predictor.close()
+    varying = TwinPhysics(variation=Variation(ground_friction=0.3, seed=2))
+    assert not repeatable(varying) and repeatable(TwinPhysics())
+    predictor = SpeedPredictor("active", cfg, varying, inline=True)
+    try:
+        speeds = [predictor.extra(predictor.submit(a))["predicted_speed"] for _ in range(2)]
+        assert speeds[0] != speeds[1]  # each trial draws its own friction: walked again, not reused
+    finally:
+        predictor.close()

@@ -11,7 +11,10 @@ trial, or one that failed, is left out of the row (``predicted_speed`` absent,
 On simulated time (a dry run in process) ``inline=True`` walks each
 prediction in this process when it is submitted (no worker to spawn or wait
 for: a twin trial costs a fraction of the simulated trial), so every row has
-it whatever the host's load. With an ensemble twin (``[[ensemble]]``) each
+it whatever the host's load; a genome walked again (an elite, a re-walk) gets
+the prediction its first walk got, which is what walking it again gives when
+the twin's trials do not vary (``repeatable``: every trial is rebuilt from
+scratch, bit for bit). With an ensemble twin (``[[ensemble]]``) each
 member predicts: ``predicted_speed`` is the members' mean, ``predicted_speed_std``
 their spread and ``predicted_speeds`` the members' own.
 """
@@ -65,6 +68,15 @@ def walk_speed(twin: TwinRobot, config: TrialConfig, genome: np.ndarray) -> floa
         return float(run_trial(twin, twin.odometer, genome, config).speed)
 
 
+def repeatable(physics: TwinPhysics) -> bool:
+    """True when every member walks a genome the same in every trial: no per-trial draws (``variation``), no reading noise."""
+    def fixed(m: TwinPhysics) -> bool:
+        v = m.variation
+        return not (v.ground_friction or v.hub_friction or v.servo_warmth or m.noise.position_ticks)
+
+    return all(fixed(m) for m in physics.members())
+
+
 def _lower_priority() -> None:
     # Ctrl-C reaches the whole foreground process group: the session ends this worker itself.
     signal.signal(signal.SIGINT, signal.SIG_IGN)
@@ -82,6 +94,7 @@ class SpeedPredictor:
     ) -> None:
         self.morphology_name, self.config, self.physics, self.wait_s = morphology_name, config, physics, wait_s
         self._twins = [TwinRobot(morphology(morphology_name), m) for m in physics.members()] if inline else []
+        self._walked: dict[bytes, list[float]] | None = {} if inline and repeatable(physics) else None  # genome -> speeds
         self._pool = None if inline else concurrent.futures.ProcessPoolExecutor(
             1, mp_context=multiprocessing.get_context("spawn"), initializer=_lower_priority,
         )
@@ -91,8 +104,14 @@ class SpeedPredictor:
         if self._pool is not None:
             return self._pool.submit(twin_speeds, self.morphology_name, self.config, self.physics, genome)
         future: Future = Future()
+        key = genome.tobytes()
         try:
-            future.set_result([walk_speed(t, self.config, genome) for t in self._twins])
+            speeds = self._walked.get(key) if self._walked is not None else None
+            if speeds is None:
+                speeds = [walk_speed(t, self.config, genome) for t in self._twins]
+                if self._walked is not None:
+                    self._walked[key] = speeds
+            future.set_result(list(speeds))
         except Exception as exc:  # as a broken worker's: it must not stop the rig session
             future.set_exception(exc)
         return future
