@@ -1,6 +1,6 @@
 """The dry run's fast paths give what the plain ones give: the tracker's window search, the 1x1 inverse of the filter,
 the virtual rig's present registers in scalar arithmetic, a SimRig that hands OpenCV's threads back, and a capped twin's
-array motor calls, and the dry run's speed prediction reused for a genome walked again."""
+array motor calls, the dry run's speed prediction reused for a genome walked again, and the thermal model in scalar arithmetic."""
 
 from __future__ import annotations
 
@@ -14,7 +14,7 @@ from hilgait.calibration.file import CameraCal, MarkerCal
 from hilgait.calibration.hub import fit_circle, marker_observations
 from hilgait.gait.controller import joint_trajectory
 from hilgait.gait.genome import default_genome, genes
-from hilgait.morphology import morphology
+from hilgait.morphology import AX18_STALL_TORQUE_NM, morphology
 from hilgait.robot import ax18
 from hilgait.robot.aruco import aruco_detector, detect_marker
 from hilgait.robot.camera import Frame, MarkerTracker
@@ -24,6 +24,7 @@ from hilgait.sim_twin.inprocess_rig import SimRig
 from hilgait.sim_twin.physics import TwinPhysics, Variation
 from hilgait.sim_twin.synthetic_camera import Pinhole, SyntheticCamera, lap_track, track_truth
 from hilgait.sim_twin.twin import TwinRobot
+from hilgait.sim_twin.virtual_bus import AMBIENT_C, THERMAL_RISE_AT_STALL_K, THERMAL_TIME_CONSTANT_S, thermal_step
 from hilgait.trial.plan import TrialConfig
 from hilgait.trials.evaluation.predict import SpeedPredictor, repeatable, walk_speed
 
@@ -188,3 +189,17 @@ def test_a_genome_walked_again_gets_the_prediction_a_new_walk_gives_and_a_varyin
         assert speeds[0] != speeds[1]  # each trial draws its own friction: walked again, not reused
     finally:
         predictor.close()
+
+
+def test_the_thermal_step_in_scalar_arithmetic_is_the_array_equation() -> None:
+    def array_form(temp_c: np.ndarray, torque_nm: np.ndarray, dt: float, enabled: np.ndarray | None) -> np.ndarray:
+        tau = torque_nm if enabled is None else np.where(enabled, torque_nm, 0.0)
+        target = AMBIENT_C + THERMAL_RISE_AT_STALL_K * (tau / AX18_STALL_TORQUE_NM) ** 2
+        return temp_c + (target - temp_c) * (1.0 - np.exp(-dt / THERMAL_TIME_CONSTANT_S))
+
+    rng = np.random.default_rng(8)
+    for k in range(3000):
+        temp, tau = rng.uniform(20.0, 80.0, 6), rng.normal(0.0, 1.5, 6)
+        dt = (1.0 / 240.0, 1001 / 240 - 1000 / 240, float(rng.uniform(0.0, 5.0)))[k % 3]
+        enabled = rng.integers(0, 2, 6).astype(bool) if k % 2 else None
+        assert np.array_equal(thermal_step(temp, tau, dt, enabled), array_form(temp, tau, dt, enabled))

@@ -60,10 +60,17 @@ def thermal_step(temp_c: np.ndarray, torque_nm: np.ndarray, dt: float, enabled: 
 
     ``enabled`` (per servo, default all): a servo with torque off draws no
     current, so tau = 0 there and it only cools, whatever torque is reported.
+    It runs every physics step on six numbers: scalar arithmetic, the array form's operations in its order (the same
+    numbers to the bit, ``tests/test_dry_run_speed_paths.py``), a quarter of the array calls' time.
     """
-    tau = np.asarray(torque_nm, dtype=float) if enabled is None else np.where(np.asarray(enabled, dtype=bool), torque_nm, 0.0)
-    target = AMBIENT_C + THERMAL_RISE_AT_STALL_K * (tau / AX18_STALL_TORQUE_NM) ** 2
-    return temp_c + (target - temp_c) * (1.0 - np.exp(-dt / THERMAL_TIME_CONSTANT_S))
+    decay = float(1.0 - np.exp(-dt / THERMAL_TIME_CONSTANT_S))
+    temps, torques = np.asarray(temp_c, dtype=float).tolist(), np.asarray(torque_nm, dtype=float).tolist()
+    on = [True] * len(temps) if enabled is None else np.asarray(enabled, dtype=bool).tolist()
+    out = []
+    for t, tau, e in zip(temps, torques, on):
+        u = (tau if e else 0.0) / AX18_STALL_TORQUE_NM
+        out.append(t + (AMBIENT_C + THERMAL_RISE_AT_STALL_K * (u * u) - t) * decay)  # (tau / tau_stall) ** 2 is u * u in numpy too
+    return np.array(out)
 
 
 _DEFAULTS = bytearray(TABLE_SIZE)
