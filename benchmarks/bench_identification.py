@@ -1,8 +1,9 @@
 """Staged identification on the outside rig (docs/benchmarks.md, "Staged identification: the servo bench"; issue 19 item 2).
 
 1. The servo bench (``twin record --bench``'s design, left leg, 30 trials) on the outside rig lifted, hub locked
-   (in process: ``simulated_bench``); ``twin fit`` of the servo constants alone on it, with the load register in
-   the loss and without (the loads left out, as a rig that logs none).
+   (in process: ``simulated_bench``); ``twin fit`` of the servo constants alone on it (``BENCH_PARAMS``: the ax18 law's
+   five, the gear's friction, the back-EMF), with the load register in the loss and without (the loads left out, as a
+   rig that logs none; ``--skip-no-loads`` leaves that fit out).
 2. ``--gaits`` walking trials (a Latin hypercube, short trials) on the outside rig; ``twin fit`` walking-only
    (its defaults: the servo's five constants and the body's three) and staged (the bench's servo, fitted with loads, fixed; the
    body's three constants fitted), with the same budget.
