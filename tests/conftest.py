@@ -6,12 +6,39 @@ test left near the end would run alone while the other worker idles, so the ``re
 and those walking in real time) are moved to the front, keeping their order; the rest follow in file order.
 The first worker's share then holds them one after another, which also keeps two real-time rigs from running at
 once until the other worker, done with its share, takes some over.
+
+``HILGAIT_TEST_CPU=FILE`` appends one line per test to FILE (node id, CPU seconds of the test process, CPU seconds
+of the subprocesses it waited for, wall seconds; setup and teardown included), to find the suite's CPU costs:
+``docs/benchmarks.md`` "Test suite". Unset, nothing is recorded.
 """
 
 from __future__ import annotations
+
+import os
+import resource
+import time
+from collections.abc import Generator
 
 import pytest
 
 
 def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
     items.sort(key=lambda item: item.get_closest_marker("realtime") is None)  # stable: order kept within each part
+
+
+def _children_cpu() -> float:
+    usage = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return usage.ru_utime + usage.ru_stime
+
+
+@pytest.hookimpl(hookwrapper=True)
+def pytest_runtest_protocol(item: pytest.Item, nextitem: pytest.Item | None) -> Generator[None, None, None]:
+    path = os.environ.get("HILGAIT_TEST_CPU")
+    if not path:
+        yield
+        return
+    own, children, wall = time.process_time(), _children_cpu(), time.perf_counter()
+    yield
+    own, children, wall = time.process_time() - own, _children_cpu() - children, time.perf_counter() - wall
+    with open(path, "a", encoding="utf-8") as out:  # one short line per append: workers share the file
+        out.write(f"{item.nodeid}\t{own:.2f}\t{children:.2f}\t{wall:.2f}\n")
