@@ -49,8 +49,8 @@ def test_resume_from_json_at_every_generation_is_bit_for_bit(kind):
 def test_same_seed_same_run_and_genes_in_unit_cube(kind):
     a = run(make_optimizer(kind, 6, seed=3, pop=10, generations=5), 5)
     b = run(make_optimizer(kind, 6, seed=3, pop=10, generations=5), 5)
-    c = run(make_optimizer(kind, 6, seed=4, pop=10, generations=5), 5)
-    assert all(np.array_equal(x, y) for x, y in zip(a, b))
+    c = run(make_optimizer(kind, 6, seed=4, pop=10, generations=5), 1)  # another seed: its first batch differs
+    assert len(a) == len(b) == 5 and all(np.array_equal(x, y) for x, y in zip(a, b))
     assert not np.array_equal(a[0], c[0])
     assert all(x.min() >= 0.0 and x.max() <= 1.0 for x in a)
 
