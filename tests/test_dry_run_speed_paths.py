@@ -1,6 +1,6 @@
 """The dry run's fast paths give what the plain ones give: the tracker's window search, the 1x1 inverse of the filter,
 the virtual rig's present registers in scalar arithmetic, a SimRig that hands OpenCV's threads back, and a capped twin's
-array motor calls, the dry run's speed prediction reused for a genome walked again, and the thermal model in scalar arithmetic."""
+array motor calls, the dry run's speed prediction reused for a genome walked again, the thermal model and the stall watch in scalar arithmetic."""
 
 from __future__ import annotations
 
@@ -20,6 +20,7 @@ from hilgait.robot.aruco import aruco_detector, detect_marker
 from hilgait.robot.camera import Frame, MarkerTracker
 from hilgait.robot.fusion import CAMERA, ENCODER, HubFilter, Measurement
 from hilgait.robot.interface import JointState
+from hilgait.robot.safety import SafetyPolicy, StallWatch, Telemetry, blocked_joints
 from hilgait.sim_twin.inprocess_rig import SimRig
 from hilgait.sim_twin.physics import TwinPhysics, Variation
 from hilgait.sim_twin.synthetic_camera import Pinhole, SyntheticCamera, lap_track, track_truth
@@ -203,3 +204,45 @@ def test_the_thermal_step_in_scalar_arithmetic_is_the_array_equation() -> None:
         dt = (1.0 / 240.0, 1001 / 240 - 1000 / 240, float(rng.uniform(0.0, 5.0)))[k % 3]
         enabled = rng.integers(0, 2, 6).astype(bool) if k % 2 else None
         assert np.array_equal(thermal_step(temp, tau, dt, enabled), array_form(temp, tau, dt, enabled))
+
+
+def _blocked_joints_array_form(watch: StallWatch, tel: Telemetry, policy: SafetyPolicy, torque_limit_nm: float) -> tuple[StallWatch, np.ndarray]:
+    """The stall watch's rule in numpy arrays, as it was written before the scalar form."""
+    t = np.asarray(tel.sampled_t, dtype=float)
+    fresh = np.isfinite(t) & ~(t <= watch.seen)
+    p, error = np.asarray(tel.position_rad, dtype=float), np.abs(np.asarray(tel.goal_rad, dtype=float) - tel.position_rad)
+    straining = (np.abs(tel.load_nm) >= policy.stall_fraction * torque_limit_nm) & (error >= policy.stall_error_rad)
+    going = ~np.isnan(watch.since) & (t - watch.seen <= policy.stall_gap_s)
+    progress = (np.abs(p - watch.position) > policy.stall_move_rad) | (error < watch.error - policy.stall_move_rad)
+    carry = fresh & straining & going & ~progress
+    begin = fresh & straining & ~carry
+    end = fresh & ~straining
+
+    def pick(old: np.ndarray, new: np.ndarray) -> np.ndarray:
+        return np.where(begin, new, np.where(end, np.nan, old))
+
+    watch = StallWatch(seen=np.where(fresh, t, watch.seen), since=pick(watch.since, t), position=pick(watch.position, p), error=pick(watch.error, error))
+    return watch, fresh & straining & (t - watch.since >= policy.stall_s)
+
+
+def test_the_stall_watch_in_scalar_arithmetic_is_the_array_rule() -> None:
+    policy, n, rng = SafetyPolicy(), 6, np.random.default_rng(9)
+    scalar = array = StallWatch.idle(n)
+    blocked = 0
+    stuck_now = np.zeros(n, dtype=bool)
+    for k in range(4000):  # servos read now and then (stale or NaN readings too), each stuck or free for stretches of ~2 s
+        if k % 200 == 0:
+            stuck_now = rng.random(n) < 0.5
+        sampled = np.where(rng.random(n) < 0.4, k * 0.01 - rng.integers(0, 2, n) * 0.02, np.nan)
+        free = np.round(rng.normal(0.0, 0.05, n), 2)
+        position = np.where(rng.random(n) < 0.02, np.nan, np.where(stuck_now, 0.1 + rng.choice([0.0, 0.01], n), free))
+        load = np.where(stuck_now, rng.choice([1.75, -1.8], n), rng.choice([0.0, 1.0, 1.8], n))
+        tel = Telemetry(k * 0.01, tuple(range(1, n + 1)), np.full(n, 40.0), np.full(n, 12.0), load,
+                        sampled, position, position + np.where(stuck_now, 0.2, rng.choice([0.0, 0.03, 0.2], n)))
+        scalar, stuck = blocked_joints(scalar, tel, policy, 1.8)
+        array, stuck_array = _blocked_joints_array_form(array, tel, policy, 1.8)
+        for a, b in ((scalar.seen, array.seen), (scalar.since, array.since), (scalar.position, array.position), (scalar.error, array.error)):
+            assert np.array_equal(a, b, equal_nan=True)
+        assert np.array_equal(stuck, stuck_array)
+        blocked += int(stuck.sum())
+    assert blocked > 0  # the stream blocks joints now and then: the rule's every branch is taken

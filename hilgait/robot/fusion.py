@@ -114,6 +114,18 @@ class HubFilter:
         self.anchors: dict[int, float] = {}  # encoder epoch -> e_k
         self.misses = {ENCODER: 0, CAMERA: 0}
         self.stats = FilterStats()
+        self._transitions: dict[float, tuple[np.ndarray, np.ndarray]] = {}  # dt -> (F, Q), read-only: a few dozen dt's recur
+
+    def _transition(self, dt: float) -> tuple[np.ndarray, np.ndarray]:
+        """``transition(dt)`` for this filter's q and q_b, kept for the dt's that recur (the encoder's grid, the camera's)."""
+        FQ = self._transitions.get(dt)
+        if FQ is None:
+            if len(self._transitions) >= 256:
+                self._transitions.clear()
+            F, Q = FQ = transition(dt, self.q, self.q_b)
+            F.flags.writeable = Q.flags.writeable = False  # shared between measurements: nothing may change them
+            self._transitions[dt] = FQ
+        return FQ
 
     # -- state snapshots (for the fixed-lag replay) ---------------------------
     # The state's arrays are never changed in place (filterpy's predict and update make new ones, the re-anchoring
@@ -161,7 +173,7 @@ class HubFilter:
         if m.t < self.t:
             self.stats.late += record
             return False
-        F, Q = transition(m.t - self.t, self.q, self.q_b)
+        F, Q = self._transition(m.t - self.t)
         self.kf.predict(F=F, Q=Q)
         self.t = m.t
         H = _H[m.sensor]
@@ -196,7 +208,7 @@ class HubFilter:
         if self.t is None:
             raise StaleOdometry("no hub measurement yet: is the encoder or camera connected?")
         t = self.t if t is None else max(t, self.t)
-        F, Q = transition(t - self.t, self.q, self.q_b)
+        F, Q = self._transition(t - self.t)
         x = F @ self.kf.x
         P = F @ self.kf.P @ F.T + Q
         r = self.path_radius

@@ -20,6 +20,7 @@ Numbers (AX-18A; DyRET invalidated trials above 70 C and cooled to 50 C):
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -130,23 +131,31 @@ def blocked_joints(watch: StallWatch, tel: Telemetry, policy: SafetyPolicy, torq
     n = len(tel.ids)
     if tel.sampled_t is None or tel.position_rad is None or tel.goal_rad is None:
         return watch, np.zeros(n, dtype=bool)
-    t = np.asarray(tel.sampled_t, dtype=float)
-    fresh = np.isfinite(t) & ~(t <= watch.seen)  # NaN seen: any reading is new
-    p, error = np.asarray(tel.position_rad, dtype=float), np.abs(np.asarray(tel.goal_rad, dtype=float) - tel.position_rad)
-    straining = (np.abs(tel.load_nm) >= policy.stall_fraction * torque_limit_nm) & (error >= policy.stall_error_rad)
-    going = ~np.isnan(watch.since) & (t - watch.seen <= policy.stall_gap_s)
-    progress = (np.abs(p - watch.position) > policy.stall_move_rad) | (error < watch.error - policy.stall_move_rad)
-    carry = fresh & straining & going & ~progress  # the same stall goes on
-    begin = fresh & straining & ~carry  # a new stall starts here
-    end = fresh & ~straining
-
-    def pick(old: np.ndarray, new: np.ndarray) -> np.ndarray:
-        return np.where(begin, new, np.where(end, np.nan, old))
-
-    watch = StallWatch(
-        seen=np.where(fresh, t, watch.seen), since=pick(watch.since, t), position=pick(watch.position, p), error=pick(watch.error, error),
-    )
-    return watch, fresh & straining & (t - watch.since >= policy.stall_s)
+    # Per servo in scalar arithmetic (it runs every control tick on six servos; the array form's comparisons and
+    # differences are the same IEEE operations: the same watch to the bit, tests/test_dry_run_speed_paths.py).
+    strain, gap, move = policy.stall_fraction * torque_limit_nm, policy.stall_gap_s, policy.stall_move_rad
+    columns = (tel.sampled_t, watch.seen, watch.since, watch.position, watch.error, tel.load_nm, tel.position_rad, tel.goal_rad)
+    seen, since, position, error, stuck = [], [], [], [], []
+    for t, t_seen, t_since, p_since, e_since, load, p, goal in zip(*(np.asarray(c, dtype=float).tolist() for c in columns)):
+        fresh = math.isfinite(t) and not t <= t_seen  # NaN seen: any reading is new
+        e = abs(goal - p)
+        straining = abs(load) >= strain and e >= policy.stall_error_rad
+        going = not math.isnan(t_since) and t - t_seen <= gap
+        progress = abs(p - p_since) > move or e < e_since - move
+        carry = fresh and straining and going and not progress  # the same stall goes on
+        begin = fresh and straining and not carry  # a new stall starts here
+        end = fresh and not straining
+        if begin:
+            t_since, p_since, e_since = t, p, e
+        elif end:
+            t_since = p_since = e_since = math.nan
+        seen.append(t if fresh else t_seen)
+        since.append(t_since)
+        position.append(p_since)
+        error.append(e_since)
+        stuck.append(fresh and straining and t - t_since >= policy.stall_s)
+    watch = StallWatch(seen=np.array(seen), since=np.array(since), position=np.array(position), error=np.array(error))
+    return watch, np.array(stuck, dtype=bool)
 
 
 def check_running(tel: Telemetry, policy: SafetyPolicy, watch: StallWatch, torque_limit_nm: float) -> StallWatch:
