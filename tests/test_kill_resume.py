@@ -15,6 +15,7 @@ import numpy as np
 import pytest
 from journal_probe import sigkill_after
 
+from hilgait.cli import main
 from hilgait.trials.session.journal import Journal
 
 TWIN_FLAGS = ["--robot", "twin", "--morphology", "active", "--optimizer", "ga", "--pop", "8", "--gens", "4", "--periods", "3", "--warmup", "0", "--seed", "3"]
@@ -130,11 +131,12 @@ def test_a_bo_session_sigkilled_after_a_tell_resumes_to_the_uninterrupted_state(
         ('[session\npop = 4\n', "not valid TOML"),
     ],
 )
-def test_a_broken_config_names_the_field_and_writes_nothing(tmp_path: Path, text: str, field: str) -> None:
+def test_a_broken_config_names_the_field_and_writes_nothing(tmp_path: Path, text: str, field: str, capsys: pytest.CaptureFixture[str]) -> None:
+    """Through the CLI's main in this process (a subprocess would add ~2 s of start-up a case): an uncaught exception fails the test."""
     config = tmp_path / "rig.toml"
     config.write_text(text)
     out = tmp_path / "session"
-    proc = subprocess.run(_hilgait("evolve", "--config", str(config), "--port", "/dev/null", "--out", str(out)), capture_output=True, text=True, timeout=120)
-    assert proc.returncode == 2
-    assert field in proc.stderr and "Traceback" not in proc.stderr
+    assert main(["evolve", "--config", str(config), "--port", "/dev/null", "--out", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert field in err and "Traceback" not in err and err.count("\n") == 1, err  # one line
     assert not out.exists()
