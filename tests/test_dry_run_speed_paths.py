@@ -1,6 +1,6 @@
 """The dry run's fast paths give what the plain ones give: the tracker's window search, the 1x1 inverse of the filter,
 the virtual rig's present registers in scalar arithmetic, a SimRig that hands OpenCV's threads back, and a capped twin's
-array motor calls, the dry run's speed prediction reused for a genome walked again, the thermal model and the stall watch in scalar arithmetic."""
+array motor calls, the dry run's speed prediction reused for a genome walked again, the thermal model and the stall watch in scalar arithmetic, and a virtual servo's goal-only write."""
 
 from __future__ import annotations
 
@@ -25,7 +25,7 @@ from hilgait.sim_twin.inprocess_rig import SimRig
 from hilgait.sim_twin.physics import TwinPhysics, Variation
 from hilgait.sim_twin.synthetic_camera import Pinhole, SyntheticCamera, lap_track, track_truth
 from hilgait.sim_twin.twin import TwinRobot
-from hilgait.sim_twin.virtual_bus import AMBIENT_C, THERMAL_RISE_AT_STALL_K, THERMAL_TIME_CONSTANT_S, thermal_step
+from hilgait.sim_twin.virtual_bus import AMBIENT_C, THERMAL_RISE_AT_STALL_K, THERMAL_TIME_CONSTANT_S, VirtualServo, thermal_step
 from hilgait.trial.plan import TrialConfig
 from hilgait.trials.evaluation.predict import SpeedPredictor, repeatable, walk_speed
 
@@ -246,3 +246,18 @@ def test_the_stall_watch_in_scalar_arithmetic_is_the_array_rule() -> None:
         assert np.array_equal(stuck, stuck_array)
         blocked += int(stuck.sum())
     assert blocked > 0  # the stream blocks joints now and then: the rule's every branch is taken
+
+
+def test_a_goal_only_write_does_what_the_general_write_does() -> None:
+    rng = np.random.default_rng(10)
+    for _ in range(3000):
+        fast, general = VirtualServo(1), VirtualServo(1)
+        cw, ccw = sorted(int(v) for v in rng.integers(0, 1024, 2)) if rng.random() < 0.7 else (0, 0)  # (0, 0): wheel mode, no limit
+        for s in (fast, general):
+            s.set("cw_angle_limit", cw)
+            s.set("ccw_angle_limit", ccw)
+        goal = int(rng.integers(0, 1100))
+        data = goal.to_bytes(2, "little")
+        # the general path: the same goal written with the register before it (its own value again)
+        assert fast.write(30, data) == general.write(29, bytes([general.table[29]]) + data)
+        assert fast.table == general.table

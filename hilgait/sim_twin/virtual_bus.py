@@ -90,6 +90,8 @@ _ID, _BAUD, _RETURN_DELAY, _STATUS_LEVEL, _TORQUE_ENABLE, _LOCK = (
     REG[n].address for n in ("id", "baud_rate", "return_delay_time", "status_return_level", "torque_enable", "lock")
 )
 _GOAL_REG, _TORQUE_REG = REG["goal_position"], REG["torque_enable"]
+_GOAL = _GOAL_REG.address
+assert _GOAL_REG.size == 2 and _GOAL_REG.writable and not _GOAL_REG.eeprom  # what VirtualServo._write_goal takes for granted
 _PRESENT = struct.Struct("<HHH")  # present position, speed, load: three 2-byte registers from address 36
 
 
@@ -136,6 +138,8 @@ class VirtualServo:
 
     def write(self, address: int, data: bytes) -> int:
         """Apply a WRITE; returns error bits (range: nothing written; angle limit: goal clamped)."""
+        if address == _GOAL and len(data) == 2:
+            return self._write_goal(data[0] | data[1] << 8)
         end = address + len(data)
         if not data or end > TABLE_SIZE:
             return ErrorBits.RANGE
@@ -158,6 +162,19 @@ class VirtualServo:
         if _TORQUE_REG in touched and new[24] and self.shutdown_active():
             new[24] = 0  # a shut-down servo refuses torque until the cause is gone
         self.table[:] = new
+        return bits
+
+    def _write_goal(self, value: int) -> int:
+        """A write of the goal position alone (every control tick): the checks ``write`` makes for this one RAM register."""
+        if value > _GOAL_REG.high:
+            return ErrorBits.RANGE
+        t = self.table
+        cw, ccw = t[6] | t[7] << 8, t[8] | t[9] << 8
+        bits = 0
+        if (cw or ccw) and not cw <= value <= ccw:
+            bits = ErrorBits.ANGLE_LIMIT
+            value = min(max(value, cw), ccw)
+        t[_GOAL], t[_GOAL + 1] = value & 0xFF, value >> 8
         return bits
 
 
@@ -297,8 +314,8 @@ class VirtualBus:
         return replies[0] if p.id != BROADCAST_ID else None
 
     def _log(self, s: VirtualServo, address: int, size: int) -> None:
-        if address <= 30 < address + size:
-            self.log.append((self.servos.index(s), s.get("goal_position")))
+        if address <= _GOAL < address + size:
+            self.log.append((self.servos.index(s), s.table[_GOAL] | s.table[_GOAL + 1] << 8))
 
     def _execute(self, s: VirtualServo, p: Packet) -> tuple[VirtualServo, bytes] | None:
         code, params = p.code, p.params
