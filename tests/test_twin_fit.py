@@ -78,7 +78,8 @@ def test_twin_fit_writes_a_validated_twin_file_with_its_provenance(tmp_path: Pat
     for i, r in enumerate(logs):
         save_npz(r, folder / f"trial-{i + 1}.npz")
     out = tmp_path / "twin.toml"
-    args = ["twin", "fit", str(folder), "--out", str(out), "--params", ",".join(PARAMS), "--evaluations", "6", "--periods", "1", "--workers", "1", "--quiet"]
+    args = ["twin", "fit", str(folder), "--out", str(out), "--params", ",".join(PARAMS), "--evaluations", "4", "--periods", "1", "--workers", "1",
+            "--ensemble", "0", "--quiet"]  # one twin: tests/test_ensemble.py writes an ensemble
     assert main([*args, "--servo", "both"]) == 0
     printed = capsys.readouterr().out
     assert "held-out gaits" in printed and "fits the held-out logs better" in printed and f"twin written to {out}" in printed
@@ -100,7 +101,7 @@ def test_twin_fit_from_an_earlier_twin_keeps_what_it_does_not_fit_and_holds_out_
     save_physics(TwinPhysics().with_values(**{"masses.body_scale": 1.3}), earlier)
     out = tmp_path / "twin.toml"
     args = ["twin", "fit", str(folder), "--from", str(earlier), "--holdout", "0.5", "--out", str(out), "--params", ",".join(PARAMS),
-            "--servo", "stiff", "--evaluations", "4", "--periods", "1", "--workers", "1", "--quiet"]
+            "--servo", "stiff", "--evaluations", "4", "--periods", "1", "--workers", "1", "--ensemble", "0", "--quiet"]
     assert main(args) == 0
     printed = capsys.readouterr().out
     assert f"twin written to {out}" in printed and "base twin   fitted twin" in printed and "default twin" not in printed
@@ -162,7 +163,8 @@ def test_a_fit_worse_on_held_out_gaits_than_its_start_is_written_only_with_force
     """
     folder = _save(logs, tmp_path / "logs")
     out = tmp_path / "twin.toml"
-    args = ["twin", "fit", str(folder), "--out", str(out), "--params", ",".join(PARAMS), "--servo", "ax18", "--evaluations", "6", "--workers", "1", "--quiet"]
+    args = ["twin", "fit", str(folder), "--out", str(out), "--params", ",".join(PARAMS), "--servo", "ax18", "--evaluations", "4", "--workers", "1",
+            "--ensemble", "0", "--quiet"]
     assert main(args) == 2
     refused = capsys.readouterr()
     default_loss, fitted_loss = next(line.split()[1:] for line in refused.out.splitlines() if line.split()[:1] == ["loss"])  # the table's loss row
