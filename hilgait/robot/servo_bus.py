@@ -62,6 +62,7 @@ _MALFORMED_REPLY = (IndexError,)
 # The port itself failed (an unplugged adapter, a pty whose rig ended; termios.error from the input flush): BusError.
 _PORT_FAILED = (OSError, termios.error, serial.SerialException)
 HEALTH_BITS = int(ErrorBits.OVERHEATING | ErrorBits.INPUT_VOLTAGE | ErrorBits.OVERLOAD)
+_CHECKSUM_BIT = int(ErrorBits.CHECKSUM)  # as a plain int: an int & an IntFlag builds a flag (~3 us), at every reply
 
 
 class Bus:
@@ -120,12 +121,12 @@ class Bus:
         result, error, data = COMM_RX_TIMEOUT, 0, b""
         for _ in range(self.retries + 1):
             data, result, error = self._once(what, servo_id, instruction, params, reply_size)
-            if result in _RETRY or result == COMM_PORT_BUSY or (result == COMM_SUCCESS and error & ErrorBits.CHECKSUM):
+            if result in _RETRY or result == COMM_PORT_BUSY or (result == COMM_SUCCESS and error & _CHECKSUM_BIT):
                 continue
             break
         if result != COMM_SUCCESS:
             raise BusError(f"{self.name}: {what} servo {servo_id}: {self.packet.getTxRxResult(result)} after {self.retries + 1} tries; check power and cabling")
-        if error & ErrorBits.CHECKSUM:
+        if error & _CHECKSUM_BIT:
             raise BusError(f"{self.name}: {what} servo {servo_id}: checksum errors after {self.retries + 1} tries; check cabling")
         if error & 0x7F & ~tolerate:
             raise ServoFault(servo_id, error)

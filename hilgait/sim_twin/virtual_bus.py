@@ -201,6 +201,7 @@ class VirtualBus:
         self._parser = PacketParser()
         self._rng = random.Random(self.faults.seed)
         self._free_at = 0.0  # wire time: when the bus is next idle
+        self._baud = (-1, 0.0)  # (baud register, s per byte) last computed
         self.silence = Silence()
         self.spoiler = Spoiler()
         self.stats = {"packets": 0, "replies": 0, "dropped": 0, "corrupted": 0, "checksum_errors": 0}
@@ -244,7 +245,11 @@ class VirtualBus:
 
     # -- wire side ---------------------------------------------------------------
     def byte_time(self) -> float:
-        return 10.0 / baud_from_register(self.servos[0].table[_BAUD])
+        """s per byte at the baud register's rate (kept for the register's value: this runs for every packet and reply)."""
+        register = self.servos[0].table[_BAUD]
+        if register != self._baud[0]:
+            self._baud = (register, 10.0 / baud_from_register(register))
+        return self._baud[1]
 
     def receive(self, data: bytes, now: float) -> list[tuple[float, bytes]]:
         if self.silence.start <= now < self.silence.until:
