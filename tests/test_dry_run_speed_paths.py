@@ -1,6 +1,7 @@
 """The dry run's fast paths give what the plain ones give: the tracker's window search, the 1x1 inverse of the filter,
 the virtual rig's present registers in scalar arithmetic, a SimRig that hands OpenCV's threads back, and a capped twin's
-array motor calls, the dry run's speed prediction reused for a genome walked again, the thermal model and the stall watch in scalar arithmetic, and a virtual servo's goal-only write."""
+array motor calls, the dry run's speed prediction reused for a genome walked again, the thermal model and the stall watch in scalar arithmetic, a virtual servo's goal-only write and a
+whole packet's parse."""
 
 from __future__ import annotations
 
@@ -20,6 +21,7 @@ from hilgait.robot.aruco import aruco_detector, detect_marker
 from hilgait.robot.camera import Frame, MarkerTracker
 from hilgait.robot.fusion import CAMERA, ENCODER, HubFilter, Measurement
 from hilgait.robot.interface import JointState
+from hilgait.robot.protocol1 import PacketParser, encode
 from hilgait.robot.safety import SafetyPolicy, StallWatch, Telemetry, blocked_joints
 from hilgait.sim_twin.inprocess_rig import SimRig
 from hilgait.sim_twin.physics import TwinPhysics, Variation
@@ -261,3 +263,16 @@ def test_a_goal_only_write_does_what_the_general_write_does() -> None:
         # the general path: the same goal written with the register before it (its own value again)
         assert fast.write(30, data) == general.write(29, bytes([general.table[29]]) + data)
         assert fast.table == general.table
+
+
+def test_a_packet_fed_whole_parses_as_it_does_byte_by_byte() -> None:
+    rng = np.random.default_rng(11)
+    for _ in range(3000):
+        params = bytes(rng.integers(0, 256, int(rng.integers(0, 8)), dtype=np.uint8))
+        raw = bytearray(encode(int(rng.integers(0, 254)), int(rng.integers(0, 256)), params))
+        if rng.random() < 0.3:
+            raw[int(rng.integers(2, len(raw)))] ^= 0x5A  # a corrupted byte: a bad checksum, a wrong length or ID, FF FF FF
+        whole, split = PacketParser(), PacketParser()
+        a = whole.feed(bytes(raw))
+        b = [p for chunk in (raw[:1], raw[1:]) for p in split.feed(bytes(chunk))]  # the general loop (a byte waits in the buffer)
+        assert a == b and whole.pending() == split.pending()

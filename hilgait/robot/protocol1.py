@@ -45,6 +45,9 @@ class PacketParser:
         self._buf = bytearray()
 
     def feed(self, data: bytes) -> list[Packet]:
+        if not self._buf and len(data) >= 6 and data[0] == data[1] == 0xFF != data[2] and data[3] >= 2 and len(data) == 4 + data[3]:
+            raw = bytes(data)  # one whole packet and nothing else (every request the driver sends): what the loop below makes of it
+            return [Packet(raw[2], raw[4], raw[5:-1], checksum(raw[2:-1]) == raw[-1])]
         self._buf += data
         out: list[Packet] = []
         while True:
