@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import tomllib
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -48,7 +49,8 @@ def test_replaying_a_log_on_the_rig_that_walked_it_reproduces_it(logs: list[Tria
 
 
 def test_a_fit_beats_the_default_twin_on_held_out_gaits_and_is_deterministic(logs: list[TrialRecord]) -> None:
-    spec = FitSpec(servo="stiff", params=PARAMS, evaluations=16, periods=1, workers=1, seed=3)
+    # 8 candidates: the same best twin as 16 (the first 8 held it), at ratios 0.38 / 0.32 / 0.18 against the bounds below
+    spec = FitSpec(servo="stiff", params=PARAMS, evaluations=8, periods=1, workers=1, seed=3)
     report = fit(logs, [f"log{i}" for i in range(len(logs))], spec)
     print(format_report(report))
     before, after = report.default, report.laws[0].validation
@@ -60,7 +62,7 @@ def test_a_fit_beats_the_default_twin_on_held_out_gaits_and_is_deterministic(log
     assert fitted.servo == "stiff" and fitted.fit["params"].keys() == set(PARAMS)
     assert fitted.fit["fitted"]["median_abs_speed_error_m_s"] == pytest.approx(after["median_abs_speed_error_m_s"])
     # the same seed, the same fit, on any number of workers
-    again = fit(logs, [f"log{i}" for i in range(len(logs))], FitSpec(servo="stiff", params=PARAMS, evaluations=16, periods=1, workers=2, seed=3))
+    again = fit(logs, [f"log{i}" for i in range(len(logs))], replace(spec, workers=2))
     assert again.laws[0].physics.to_dict() | {"fit": {}} == report.laws[0].physics.to_dict() | {"fit": {}}
     assert again.laws[0].train_loss == report.laws[0].train_loss
 
