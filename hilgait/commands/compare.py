@@ -6,6 +6,7 @@ import argparse
 from pathlib import Path
 
 GROUP_KEYS = ("morphology", "optimizer", "seed", "twin")  # as hilgait.trials.app.compare.GROUP_KEYS (not imported: --help stays fast)
+BY_RIG = "rig"  # as hilgait.trials.app.compare.run.BY_RIG
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -14,9 +15,10 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--out", type=Path, default=None, help="output folder (default ./compare-<time>)")
     p.add_argument(
         "--by",
-        choices=GROUP_KEYS,
+        choices=(*GROUP_KEYS, BY_RIG),
         default="morphology",
-        help="group sessions by morphology (default), optimizer, seed, or twin (what walked the trials: twin, dry run, rig)",
+        help="group sessions by morphology (default), optimizer, seed, or twin (what walked the trials: twin, dry run, rig); "
+        "rig: each session's rigs side by side (sessions over several rigs)",
     )
     p.add_argument(
         "--allow-mixed", action="store_true",

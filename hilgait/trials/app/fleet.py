@@ -43,6 +43,7 @@ from hilgait.trials.session.journal import Journal
 from hilgait.trials.session.loop import TrialError, open_optimizer, run_session
 
 FLEET = "fleet"  # journal meta: the fleet's rigs (RigSpec.to_meta each)
+CLOCKS = "fleet_clocks"  # journal meta: each rig's clock (s) when the session's last run ended (simulated rig time for virtual rigs)
 CLOSE_S = 30.0  # seconds a rig has to turn its torque off and close when the session ends
 
 
@@ -208,9 +209,10 @@ def serve(spec: RigSpec, address: str | None) -> int:
             raise UserError(f"rig {spec.name} did not open: {str(exc).strip().splitlines()[-1]}", "fix its config and port (hilgait doctor)") from None
         print(f"rig {info.name} served ({info.morphology}{', simulated time' if info.simulated else ''}) as {name}; Ctrl-C to stop, torque off", flush=True)
         while True:
-            time.sleep(2.0)
+            time.sleep(1.0)
             try:
-                ray.get(actor.torque.remote(), timeout=30)
+                for line in ray.get(actor.news.remote(), timeout=30):  # the rig's own lines: trials, rests, faults, its watchdog
+                    print(line, flush=True)
             except ray.exceptions.RayError as exc:
                 raise UserError(f"rig {spec.name}'s actor is gone ({str(exc).strip().splitlines()[0]})", "start  hilgait rig serve  again") from None
     except KeyboardInterrupt:
@@ -219,6 +221,8 @@ def serve(spec: RigSpec, address: str | None) -> int:
     finally:
         with contextlib.suppress(Exception):
             ray.get(actor.close.remote(), timeout=CLOSE_S)
+            for line in ray.get(actor.news.remote(), timeout=CLOSE_S):
+                print(line, flush=True)
         with contextlib.suppress(Exception):
             ray.kill(actor)
         ray.shutdown()
@@ -250,8 +254,9 @@ def run_fleet(
                 if journal.settings.pop % n:
                     print(f"note: a batch of {journal.settings.pop} on {n} rigs leaves rigs idle in its last round (a multiple of {n} would not)")
                 opt = _run(journal, evaluator)
-                export_session(journal)
                 clocks = evaluator.clocks()
+                journal.put_meta(CLOCKS, clocks)
+                export_session(journal)
                 wall = time.monotonic() - started
                 kind = "simulated rig time" if evaluator.simulated else "rig clocks"
                 each = ", ".join(f"{k} {v:.0f} s" for k, v in clocks.items())

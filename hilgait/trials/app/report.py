@@ -9,6 +9,9 @@ rig session's predictor), two more panels show measured against predicted
 speed per trial and the running Spearman rank correlation of the two (how far
 the twin's ranking of gaits can be trusted for this robot), ``predictions.csv``
 lists them per trial, and the summary states the correlation as it grew.
+A session over several rigs adds the rig effect (``compare/rigs.py``): each
+rig's reference-gait speed and its offset on the shared candidates, with
+bootstrap intervals.
 """
 
 from __future__ import annotations
@@ -24,6 +27,7 @@ from scipy.stats import spearmanr
 
 from hilgait.gait.genome import genes
 from hilgait.morphology import morphology
+from hilgait.trials.app.compare.rigs import rig_effects, rig_lines
 from hilgait.trials.app.export import export_session
 from hilgait.trials.app.summary import best_lines, plural, prior_line, walk_counts
 from hilgait.trials.session.journal import Journal
@@ -160,6 +164,7 @@ def _summary(journal: Journal, rows: list[dict[str, Any]], checks: list[dict[str
     if len(refs) >= 2:
         first, last = refs[0]["speed"], refs[-1]["speed"]
         lines.append(f"reference gait: {first:.3f} m/s first, {last:.3f} m/s last ({len(refs)} walks): drift {last - first:+.3f} m/s")
+    lines += rig_lines(rig_effects(journal))  # a fleet's: how differently its rigs walk
     return lines
 
 

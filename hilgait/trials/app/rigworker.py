@@ -57,6 +57,7 @@ class RigWorker:
         self._stack = contextlib.ExitStack()
         self.rig = self._stack.enter_context(open_rig(cfg, choice))
         self._echo = echo
+        self._news: list[str] = []  # lines not yet fetched by ``news`` (a served rig's terminal prints them)
         self.commands: queue.Queue[str] = queue.Queue()
         self.evaluator = self._evaluator(cfg.session)
         self.digest = calibration_digest(choice.calibration_text)
@@ -68,21 +69,31 @@ class RigWorker:
 
     def _evaluator(self, s: SessionSettings) -> RigEvaluator:
         view = SessionView(
-            joint_names=self.rig.robot.morphology.joint_names, echo=(lambda line: print(f"[{self.name}] {line}", flush=True)) if self._echo else None,
+            joint_names=self.rig.robot.morphology.joint_names, echo=self._say if self._echo else None,
         )
         return RigEvaluator(
             self.rig.robot, self.rig.odometer, None, s.trial_config(), self.cfg.safety, move_s=s.move_s, reference_every=0, reevaluate_elite=False,
             view=view, commands=self.commands, prepare=self.rig.prepare,
         )
 
+    def _say(self, line: str) -> None:
+        self._news.append(f"[{self.name}] {line}")
+
+    def news(self) -> list[str]:
+        """The rig's log lines since the last call: its trials, rests, faults and its watchdog's acts."""
+        lines, self._news = self._news, []
+        return lines
+
     def use(self, session: SessionSettings) -> None:
         """Walk the trials of ``session`` (its periods, warm-up, tick and move): a served rig joining a head's session."""
+        self.ping()
         with self._lock:
             torque = self.evaluator._torque
             self.evaluator = self._evaluator(session)
             self.evaluator._torque = torque  # the same robot: its torque as it is
 
     def info(self) -> RigInfo:
+        self.ping()  # every call from a head is a heartbeat
         return RigInfo(self.name, self.rig.robot.morphology.name, self.digest, self.rig.simulated, self.rig.robot.clock.now())
 
     def ping(self) -> float:
@@ -100,6 +111,7 @@ class RigWorker:
         the walk invalid with the cause and ``stopped`` set, its torque off.
         """
         clock = self.rig.robot.clock
+        self.ping()
         with self._lock:
             self._walking = True
             self.evaluator.runner.aborted = False  # a head that came back after a watchdog abort
@@ -150,16 +162,16 @@ class RigWorker:
                 aborted = False
                 continue
             if self._walking and not aborted:
-                print(f"[{self.name}] watchdog: no word from the session's head for {self.watchdog_s:g} s: the trial stops, torque off", flush=True)
+                self._say(f"watchdog: no word from the session's head for {self.watchdog_s:g} s: the trial stops, torque off")
                 self.commands.put("abort")  # the runner ends the trial limp within a tick
                 aborted = True
             elif not self._walking and self._lock.acquire(blocking=False):
                 try:
                     if self.evaluator._torque:
-                        print(f"[{self.name}] watchdog: no word from the session's head for {self.watchdog_s:g} s: torque off", flush=True)
+                        self._say(f"watchdog: no word from the session's head for {self.watchdog_s:g} s: torque off")
                         self.evaluator.torque_off()
                 except Exception as exc:  # the bus too: say so, keep watching
-                    print(f"[{self.name}] watchdog: torque off failed ({exc})", flush=True)
+                    self._say(f"watchdog: torque off failed ({exc})")
                 finally:
                     self._lock.release()
 
