@@ -21,10 +21,11 @@ demo: $(BIN)/.installed
 test: $(BIN)/.installed
 	time $(PYTEST) --durations=20
 
-# Everything that does not walk in real time (no virtual rig process, real-time dry run, SIGKILL, Ray or pty terminal; dry runs on
-# simulated time are in) and takes no more than a few seconds of CPU (the goal: under 2 minutes on 2 cores; docs/benchmarks.md).
+# The inner loop: everything that does not walk in real time (`realtime`: no virtual rig process, real-time dry run, SIGKILL, Ray
+# or pty terminal; dry runs on simulated time are in) and takes no more than ~4 s of CPU (`slow`: twin fits, bo's statistical runs,
+# doc rehearsals); `make test` runs both. The goal: under 2 minutes on 2 cores (docs/benchmarks.md, "Test suite").
 test-fast: $(BIN)/.installed
-	time $(PYTEST) -m "not realtime"
+	time $(PYTEST) -m "not realtime and not slow"
 
 # The whole suite with two CPU-bound processes beside it, as on a busy CI runner: it must pass at any host load.
 test-loaded: $(BIN)/.installed

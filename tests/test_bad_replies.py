@@ -324,7 +324,7 @@ def test_any_bytes_as_replies_give_a_value_or_a_typed_robot_error(request: tuple
 
 
 # -- a session that meets them --------------------------------------------------------------------------------------------
-@pytest.mark.realtime  # a whole session (simulated time, ~10 s of CPU)
+@pytest.mark.slow  # a whole session (simulated time, ~4-10 s of CPU)
 def test_a_dry_run_session_whose_first_torque_on_meets_bad_replies_records_one_bus_lost_trial_and_goes_on(tmp_path: Path) -> None:
     """On simulated time: the first four model-number reads of servo 1 meet a late PING status (the SDK's ping raised
     IndexError on it, issue 21): verify gives up on servo 1, that trial is "bus lost", re-run, and the session ends."""

@@ -58,6 +58,7 @@ def test_every_bench_goal_is_inside_the_joint_limits() -> None:
         assert sum(t.duration_s for t in bench_design(m)) < 90.0  # the default bench: about a minute of logged servo time
 
 
+@pytest.mark.slow  # a fit: ~8 s of CPU
 def test_a_bench_fit_recovers_the_servos_latency_with_the_body_out_of_the_way() -> None:
     late = TwinPhysics(servo="ax18").with_values(**{"ax18.latency_s": 0.02})
     records = simulated_bench(NOFOOT, late, bench_design(NOFOOT, **QUICK))
@@ -72,6 +73,7 @@ def test_a_bench_fit_recovers_the_servos_latency_with_the_body_out_of_the_way() 
     assert r.q_rms < math.radians(1.5) and r.load_n == np.isfinite(records[0].load).sum()
 
 
+@pytest.mark.slow  # a fit: ~5 s of CPU
 def test_twin_fit_with_one_parameter_runs_a_one_dimensional_cma_es(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     folder = _save(simulated_bench(NOFOOT, LATE, bench_design(NOFOOT, **QUICK)), tmp_path / "bench")
     out = tmp_path / "servo.toml"
@@ -84,6 +86,7 @@ def test_twin_fit_with_one_parameter_runs_a_one_dimensional_cma_es(tmp_path: Pat
     assert "speed" not in printed and "repeatability" not in printed  # a bench log has no hub speed: no rows of zeros
 
 
+@pytest.mark.slow  # a bench through the real driver, then a fit: ~9 s of CPU
 def test_twin_record_bench_on_the_virtual_rig_then_a_servo_fit_from_its_logs(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     reality = tmp_path / "late.toml"
     from hilgait.sim_twin.physics import save_physics
@@ -159,6 +162,7 @@ def _walks(n: int) -> list[TrialRecord]:
         rig.close()
 
 
+@pytest.mark.slow  # two fits: ~6 s of CPU
 def test_twin_fit_bench_and_walk_stages_itself(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     bench = _save(simulated_bench(NOFOOT, LATE, bench_design(NOFOOT, **QUICK)), tmp_path / "bench")
     walk = tmp_path / "walk"

@@ -64,6 +64,7 @@ def test_ask_is_repeatable_and_genes_stay_in_the_cube():
     assert opt.stop()
 
 
+@pytest.mark.slow  # 3 seeds x 40 evaluations, a GP fit a batch: ~10 s of CPU
 def test_beats_random_search_on_a_noisy_6d_peak_in_40_evaluations():
     """The true value of BO's claimed best vs random search's best observation, 3 seeds, noise sd 0.05."""
     bo_true, rs_true = [], []
@@ -88,6 +89,7 @@ def test_beats_random_search_on_a_noisy_6d_peak_in_40_evaluations():
     assert min(bo_true) > 0.7
 
 
+@pytest.mark.slow  # 3 seeds, with and without a 2,000-point prior: ~5 s of CPU
 def test_a_prior_equal_to_the_truth_minus_a_constant_finds_the_optimum_in_12_evaluations():
     for seed in range(3):
         genomes = np.random.default_rng(50 + seed).random((2000, 6))
@@ -105,6 +107,7 @@ def test_a_prior_equal_to_the_truth_minus_a_constant_finds_the_optimum_in_12_eva
         assert peak(bo.best()[0])[0] > peak(plain.best()[0])[0]
 
 
+@pytest.mark.slow  # 2 seeds x 32 evaluations: ~6 s of CPU
 def test_with_a_prior_bo_refines_past_the_best_candidate():
     """The prior's set alone would cap BO at its best candidate: local samples around the best posterior means go past it."""
     for seed in range(2):
@@ -296,6 +299,7 @@ def run_peak(prior: Prior | None, seed: int, budget: int = 40, **kw) -> BayesOpt
     return bo
 
 
+@pytest.mark.slow  # 3 seeds x 2 runs of 40 evaluations: ~20 s of CPU
 def test_a_prior_that_is_noise_fades_to_weight_zero_and_bo_matches_no_prior():
     """The prior: the peak's values shuffled over the candidates (the right range, no rank agreement; 3 seeds, 40 trials).
     Both runs get the same 12-trial initial design size (the default without a prior), so the model is what differs."""
@@ -313,6 +317,7 @@ def test_a_prior_that_is_noise_fades_to_weight_zero_and_bo_matches_no_prior():
     assert abs(np.mean(with_prior) - np.mean(without)) < 0.1, (with_prior, without)  # the seeds' spread is ~0.05
 
 
+@pytest.mark.slow  # 3 seeds x 40 evaluations: ~11 s of CPU
 def test_a_perfect_prior_keeps_its_weight_and_an_old_one_keeps_a_equal_1():
     """The prior: the truth minus 3 (2,000 candidates, noise sd 0.05, 3 seeds, 40 trials): a stays near 1."""
     weights, found = [], []

@@ -103,7 +103,7 @@ def test_demo_prints_its_progress_and_a_replay_command_for_the_best_gait(tmp_pat
     assert walked == pytest.approx(best["fitness"], rel=0.05)  # the printed genome (4 decimals) walks the best gait again
 
 
-@pytest.mark.realtime  # measures: several seconds of evaluations per morphology
+@pytest.mark.slow  # measures: several seconds of evaluations per morphology
 def test_bench_twin_prints_a_row_per_morphology(capsys) -> None:
     assert main(["bench", "twin", "--repeats", "1"]) == 0
     rows = capsys.readouterr().out.splitlines()[2:]

@@ -79,7 +79,7 @@ def run_lines(lines: list[str], capsys: pytest.CaptureFixture[str]) -> None:
         assert "Traceback" not in out.err
 
 
-@pytest.mark.realtime  # not wall time (the dry run is on simulated time), but ~30 s of CPU: not for make test-fast
+@pytest.mark.slow  # not wall time (the dry run is on simulated time), but ~9 s of CPU
 def test_the_readmes_dry_run_runs_as_written(scratch: Path, capsys: pytest.CaptureFixture[str]) -> None:
     (block,) = marked_blocks(ROOT / "README.md")
     run_lines(block, capsys)
@@ -112,7 +112,7 @@ def test_the_operators_rehearsal_runs_as_written(scratch: Path, capsys: pytest.C
     assert (scratch / SESSION / "report.png").is_file()  # the evening's last line: the report
 
 
-@pytest.mark.realtime  # simulated time, but ~a minute of CPU (8 gaits walked, then a fit)
+@pytest.mark.slow  # simulated time, but ~20 s of CPU (9 trials walked, then a fit)
 def test_the_twin_fit_rehearsal_runs_as_written_and_ends_with_a_twin(scratch: Path, capsys: pytest.CaptureFixture[str]) -> None:
     (block,) = marked_blocks(ROOT / "docs" / "twin.md")
     assert [line.split()[1:3] for line in block] == [["twin", "record"], ["twin", "fit"]]

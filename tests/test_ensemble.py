@@ -202,6 +202,7 @@ def test_bo_with_an_ensemble_prior_through_the_cli(tmp_path: Path) -> None:
         assert len(stored["std"]) == len(stored["mean"]) == 12 and max(stored["std"]) > 0
 
 
+@pytest.mark.slow  # a fit: ~6 s of CPU
 def test_twin_fit_writes_an_ensemble_and_says_how_much_its_members_disagree(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     genomes = latin_hypercube(10, genome_length(morphology("nofoot")), np.random.default_rng(2))
     rig = LoggedReality("nofoot", TrialConfig(periods=2, warmup_periods=1), SLIPPERY)

@@ -10,9 +10,9 @@ import pytest
 from hilgait.errors import UserError
 from hilgait.optimizer import CMAES, OPTIMIZERS, make_optimizer, restore
 
-# Bayesian optimization fits a Gaussian process per generation: minutes for these runs, so `make test-fast` skips it;
+# Bayesian optimization fits a Gaussian process per generation: ~8 s of CPU for these runs, so they are `slow`;
 # optuna-tpe's resume at every generation replays ~500 TPE samples (~6 s; tests/test_optuna.py resumes it fast).
-KINDS = [pytest.param(k, marks=[pytest.mark.realtime] if k in ("bo", "optuna-tpe") else []) for k in OPTIMIZERS]
+KINDS = [pytest.param(k, marks=[pytest.mark.slow] if k in ("bo", "optuna-tpe") else []) for k in OPTIMIZERS]
 
 
 def sphere(x: np.ndarray) -> np.ndarray:

@@ -143,7 +143,7 @@ def test_torque_off_is_limp(rig1: OutsidePhysics) -> None:
     assert not np.abs(robot.read().effort).any()
 
 
-@pytest.mark.realtime  # a whole dry run: ~20 s of CPU
+@pytest.mark.slow  # a whole dry run on simulated time: ~6 s of CPU
 def test_a_dry_run_through_the_real_driver_walks_on_the_outside_rig(tmp_path: Path, rig1: OutsidePhysics) -> None:
     out = tmp_path / "s"
     given = {"optimizer": "random", "pop": 2, "gens": 1, "periods": 2, "warmup_periods": 1, "rewalk": 0, "reference_every": 0}

@@ -215,6 +215,7 @@ def test_journal_queries_are_not_slowed_by_logs(tmp_path: Path) -> None:
     assert row["extra"]["log"] == "logs/trial-1.npz" and row["extra"]["x"] == 1.0 and size < 100
 
 
+@pytest.mark.slow  # 4 trials through the real driver: ~7 s of CPU
 def test_twin_record_walks_its_design_on_the_virtual_rig_with_logs_and_predictions(tmp_path: Path) -> None:
     """`twin record --dry-run`: the design through the real driver and the virtual rig, on simulated time; every row logged and predicted."""
     out = tmp_path / "rec"

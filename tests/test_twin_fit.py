@@ -48,6 +48,7 @@ def test_replaying_a_log_on_the_rig_that_walked_it_reproduces_it(logs: list[Tria
     assert np.degrees(r.q_rms) < 0.5 and r.d_rms < 0.005  # the same physics: only the start pose's read-back (a tick) differs
 
 
+@pytest.mark.slow  # two fits, one on a process pool: ~12 s of CPU
 def test_a_fit_beats_the_default_twin_on_held_out_gaits_and_is_deterministic(logs: list[TrialRecord]) -> None:
     # 8 candidates: the same best twin as 16 (the first 8 held it), at ratios 0.38 / 0.32 / 0.18 against the bounds below
     spec = FitSpec(servo="stiff", params=PARAMS, evaluations=8, periods=1, workers=1, seed=3)
@@ -156,6 +157,7 @@ def _save(logs: list[TrialRecord], folder: Path) -> Path:
     return folder
 
 
+@pytest.mark.slow  # two fits replaying 2 periods: ~7 s of CPU
 def test_a_fit_worse_on_held_out_gaits_than_its_start_is_written_only_with_force(
     tmp_path: Path, logs: list[TrialRecord], capsys: pytest.CaptureFixture[str]
 ) -> None:

@@ -238,7 +238,7 @@ def test_reading_noise_is_seeded_and_stays_on_the_tick_grid() -> None:
     assert np.allclose(reads[0] / AX18_TICK_RAD, np.rint(reads[0] / AX18_TICK_RAD)) and np.abs(reads[0] - truth).max() > AX18_TICK_RAD
 
 
-@pytest.mark.realtime  # a process pool: spawns take seconds on 2 cores
+@pytest.mark.slow  # a process pool: spawns take seconds of CPU
 def test_a_reality_rig_draws_by_trial_number_on_any_backend() -> None:
     soft = load_physics(REALITY / "soft.toml")
     genomes = [default_genome(morphology("nofoot"))] * 4
@@ -328,6 +328,7 @@ def test_evolve_on_a_twin_file_stores_its_physics_and_resumes_exactly_without_th
     assert [r[3] for r in rows("default")] != [r[3] for r in rows("full")]  # the file's physics is what walked
 
 
+@pytest.mark.slow  # three small studies: ~6 s of CPU
 def test_a_study_folder_run_on_another_twin_is_refused(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     twin = tmp_path / "twin.toml"
     save_physics(TwinPhysics(servo="ax18"), twin)
