@@ -5,7 +5,8 @@ indented deeper). Each ``hilgait ...``
 line runs through the real CLI in a scratch folder holding a copy of
 ``examples/``; what a reader types as a placeholder (``logs/<session>``) is
 filled in, and a session line gets the small budget and ``--no-live`` a test
-can afford (``SMALL``), as a reader may add flags; nothing else is changed.
+can afford (``SMALL``), as a reader may add flags, and ``twin fit`` runs in
+this process (``--workers 1``); nothing else is changed.
 ``hilgait virtual-bus`` starts in the background (a terminal of its own in the
 docs) and is stopped at the end. The config block of docs/config.md must parse
 as a config, key for key.
@@ -60,6 +61,8 @@ def argv_of(line: str) -> list[str]:
     argv = line.replace("logs/<session>", SESSION).split()[1:]
     if argv[:2] == ["twin", "record"]:  # its design is its budget: the docs' is small already
         return [*argv, "--no-live", "--out", SESSION]
+    if argv[:2] == ["twin", "fit"]:  # in this process: a pool's start-up costs more than its 8 evaluations (tests/test_twin_fit.py runs one)
+        return [*argv, "--workers", "1"]
     starts = (argv[0] == "evolve" and "--resume" not in argv) or argv[0] == "dry-run"
     return [*argv, *SMALL, "--out", SESSION] if starts else argv
 
