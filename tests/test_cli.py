@@ -59,6 +59,7 @@ def test_play_walks_the_default_gait_and_a_given_genome_on_the_twin(session: Pat
     assert f"fitness {best['fitness']:8.2f}" in capsys.readouterr().out  # the session's best, walked again: the same score
 
 
+@pytest.mark.slow  # a study and its resume: ~4 s of CPU
 def test_study_writes_table_3_and_fig_5_and_a_second_run_resumes(tmp_path: Path, capsys) -> None:
     out = tmp_path / "study"
     argv = ["study", "--pop", "4", "--gens", "1", "--seeds", "1", "--morphologies", "nofoot", "--workers", "1", "--out", str(out)]

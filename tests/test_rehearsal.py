@@ -58,6 +58,7 @@ def test_the_example_config_runs_the_real_evolve_path_on_the_virtual_rig(
     assert not (tmp_path / "virtual-rig" / "servos").exists()  # the links go with the rig
 
 
+@pytest.mark.realtime  # a signal to a subprocess once it walks (the dry run itself is on simulated time)
 def test_ctrl_c_in_a_dry_run_ends_torque_off_with_the_resume_hint_and_no_traceback(tmp_path: Path) -> None:
     """Ctrl-C reaches the whole foreground process group (the twin's predictor too): the dry run, in process on simulated
     time, switches every servo off and says how to resume. It waits for the journal and a few seconds: a busy host only slows it."""
