@@ -198,7 +198,8 @@ def priors_for(names: set[str], rig: str, morph: str, args: argparse.Namespace) 
             ens = None
         else:
             ens = ensemble_twin(rig, morph, out, workers, args.members, args.evaluations)
-        per = [] if ens is None else [twin_prior_for(m, f"{rig}-member{k}", morph, args.candidates, out, workers) for k, m in enumerate(ens.members(), 1)]
+        walked = ens.members() if "ensemble" in names else () if ens is None else ens.members()[:1]  # bo+fitted alone: member 1's
+        per = [twin_prior_for(m, f"{rig}-member{k}", morph, args.candidates, out, workers) for k, m in enumerate(walked, 1)]
         if "fitted" in names and args.fitted is not None:
             priors["fitted"] = twin_prior_for(load_physics(args.fitted), args.fitted.stem, morph, args.candidates, out, workers)
         elif "fitted" in names:
@@ -332,15 +333,14 @@ def trials_to(curve: list[dict[str, Any]], target: float) -> float:
     return next((float(c["trials"]) for c in curve if c["speed"] >= target), math.inf)
 
 
-def best_known(results: dict[str, dict[str, Any]], known: dict[str, dict[str, list[float]]], walks: int) -> tuple[float, str]:
-    """The best known gait's speed and how it was measured: the best mean of the top claims' confirmed walks, else the
-    best re-walked claim."""
+def best_known(results: dict[str, dict[str, Any]], known: dict[str, dict[str, list[float]]], walks: int, budget: int) -> tuple[float, str]:
+    """The best known gait's speed and how it was measured: the best mean of the top claims' confirmed walks, else (runs
+    made before the confirmation) the best re-walked claim any run had at the end."""
     top = [k for k in top_claims(results, known, walks) if len(known[k]["speeds"]) >= walks + CONFIRM_WALKS] if known else []
     if top:
         best = max(float(np.mean(known[k]["speeds"][: walks + CONFIRM_WALKS])) for k in top)
         return best, f"the best of the {len(top)} best claims' means over {walks + CONFIRM_WALKS} walks"
-    best = max(c["speed"] for r in results.values() for c in r["curve"])
-    return best, f"the best claim's mean of {walks} re-walks (not confirmed)"
+    return max(at(r["curve"], budget) for r in results.values()), f"the best re-walked speed any run's claimed best had at {budget} trials"
 
 
 def bootstrap_diff(a: np.ndarray, b: np.ndarray, n: int = 10_000, seed: int = 0) -> tuple[float, float, float]:
@@ -358,7 +358,7 @@ def report(results: dict[str, dict[str, Any]], out: Path, img: Path, known: dict
     first = next(iter(results.values()))
     budget = int(first.get("budget", 400))
     marks = [c for c in (LEGACY_CHECKPOINTS if budget == 400 else CHECKPOINTS) if c <= budget]
-    best, how = best_known(results, known, walks)
+    best, how = best_known(results, known, walks, budget)
     target = TARGET_FRACTION * best
     lines = [
         f"Target: {TARGET_FRACTION:.0%} of the best known gait ({how}: {best:.3f} m/s): {target:.3f} m/s.",
@@ -378,14 +378,14 @@ def report(results: dict[str, dict[str, Any]], out: Path, img: Path, known: dict
         hits = [trials_to(r["curve"], target) for r in rs]
         each = ", ".join("-" if math.isinf(h) else f"{h:.0f}" for h in hits)
         median = float(np.median(hits))
-        extra = f" + {RECORD_GAITS + RECORD_REWALK} recording" if METHODS[method][2] in ("fitted", "ensemble") else ""
+        extra = f" (+{RECORD_GAITS + RECORD_REWALK} recording)" if METHODS[method][2] in ("fitted", "ensemble") else ""
         weights = ", ".join(f"{r['curve'][-1]['weight']:.2f}" for r in rs) if "weight" in rs[0]["curve"][-1] else "-"
         gaps = [abs(c["claimed_fitness"] - c["fitness"]) / abs(c["fitness"]) for c in (r["curve"][-1] for r in rs)]
         invalid = sum(r["invalid"] for r in rs) / sum(r["trials"] for r in rs)
         cost = np.mean([r.get("cpu_s", r["wall_s"]) for r in rs])
         lines.append(
             f"| {method} | {len(rs)} | " + " | ".join(cells)
-            + f" | {f'>{budget}' if math.isinf(median) else f'{median:.0f}'}{extra} ({each}) | {weights} | {np.median(gaps):.0%} (max {max(gaps):.0%}) "
+            + f" | {f'>{budget}' if math.isinf(median) else f'{median:.0f}'}{extra}; each: {each} | {weights} | {np.median(gaps):.0%} (max {max(gaps):.0%}) "
             + f"| {invalid:.1%} | {cost:.0f} |"
         )
         n = np.arange(max(r["curve"][0]["trials"] for r in rs), budget + 1)
