@@ -65,7 +65,8 @@ def valid_slots(folder: Path) -> dict[tuple[int, int], int]:
 
 
 def test_the_same_seed_on_two_virtual_rigs_gives_the_same_journal(cluster: str, tmp_path: Path) -> None:
-    argv = ["dry-run", "--rigs", "2", "--gens", "2", "--seed", "3", *SHORT, "--ray", cluster]
+    """bo over two rigs, twice: the same trials, checks (elite re-walks on the next free rig) and states, and bo told each rig."""
+    argv = ["dry-run", "--rigs", "2", "--gens", "2", "--seed", "3", *SHORT, "--optimizer", "bo", "--ray", cluster]
     a, b = hilgait(*argv, "--out", str(tmp_path / "a")), hilgait(*argv, "--out", str(tmp_path / "b"))
     out = finish(a)
     finish(b)
@@ -76,6 +77,10 @@ def test_the_same_seed_on_two_virtual_rigs_gives_the_same_journal(cluster: str, 
     assert "makespan" in out and "simulated rig time: v1" in out, out
     with sqlite3.connect(tmp_path / "a" / "journal.sqlite") as db:
         assert db.execute("PRAGMA user_version").fetchone()[0] == 4
+        states = [json.loads(j) for (j,) in db.execute("SELECT json FROM states ORDER BY generation")]
+    with sqlite3.connect(tmp_path / "b" / "journal.sqlite") as db:
+        assert states == [json.loads(j) for (j,) in db.execute("SELECT json FROM states ORDER BY generation")]
+    assert set(states[-1]["rigs"]) == {"v1", "v2"}  # bo's per-rig offset has its labels
 
 
 def _rig_processes() -> list[int]:

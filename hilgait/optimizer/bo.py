@@ -22,6 +22,15 @@ hyperparameters plus ``restarts`` random starts and uses the last ``FIT_MAX``
 feasible trials (the posterior uses all); there is no fit while the next batch
 is all initial design.
 
+**Several rigs (the rig as a factor).** Told which rig walked each trial and
+check (``label`` before a ``tell``, ``observe(..., rigs=)``), with walks of two
+or more rigs the offset is per rig: ``y = a prior(x) + b + c_rig + GP``, ``c``
+of the first rig by name 0, the others columns of ``H`` with a flat prior, the
+same GLS (without a prior: ``a = 1``, the same GLS on ``y``); a new genome is
+predicted at the rigs' mean offset, so the model looks for the gait that
+walks best on the fleet, and ``rig_offsets`` says how far each rig is from
+it. States without rig labels (one rig, or saved before) resume exactly.
+
 **Prior (Intelligent Trial and Error, Cully et al. 2015).** With a ``Prior``
 (m genomes and the twin's predicted fitness of each), the model is
 ``y(x) = a prior(x) + b + GP residual`` and the posterior mean is
@@ -209,6 +218,9 @@ class BayesOpt:
         self.y_seen = np.empty(0)
         self.seen_in_fit = np.empty(0, dtype=bool)  # False: in the posterior, not in the hyperparameter fit (the reference gait)
         self.seen_told = 0
+        self.rigs: list[str | None] = []  # per told feasible trial (y): the rig that walked it (None: one rig, or unlabelled)
+        self.rigs_seen: list[str | None] = []  # per observed walk (y_seen)
+        self._labels: list[str | None] | None = None  # the next tell's batch, labelled by ``label``
         self.injected = np.empty((0, dim))
         self.theta: list[float] | None = None
         self.ask_seed = int(rng.integers(2**63))
@@ -239,7 +251,12 @@ class BayesOpt:
         """Walks told by ``observe`` so far (None: a state from before observe, which observes nothing)."""
         return len(self.y_seen) if self.observes else None
 
-    def observe(self, genomes: np.ndarray, fitnesses: np.ndarray, *, noise: bool = True) -> None:
+    def label(self, rigs: Sequence[str | None]) -> None:
+        """The rig that walked each genome of the next ``tell``'s batch (a session over several rigs): with walks of two
+        or more rigs the model learns a per-rig offset (``rig_offsets``)."""
+        self._labels = list(rigs)
+
+    def observe(self, genomes: np.ndarray, fitnesses: np.ndarray, *, noise: bool = True, rigs: Sequence[str | None] | None = None) -> None:
         """Walks of known genomes outside ask/tell (a rig session's elite and reference re-walks): the next ``tell``
         adds them to the GP's data; they do not count against the budget and do not change the pending ask.
 
@@ -254,6 +271,7 @@ class BayesOpt:
         self.X_seen = np.vstack([self.X_seen, g])
         self.y_seen = np.concatenate([self.y_seen, f])
         self.seen_in_fit = np.concatenate([self.seen_in_fit, np.full(len(f), bool(noise))])
+        self.rigs_seen += list(rigs) if rigs is not None else [None] * len(f)
 
     def tell(self, genomes: np.ndarray, fitnesses: np.ndarray) -> None:
         """The asked genomes and one fitness each; NaN marks an infeasible genome (never shown to the GP).
@@ -263,6 +281,9 @@ class BayesOpt:
         g = self.ask()
         f = check_tell(g, genomes, fitnesses, infeasible_ok=True)
         ok = np.isfinite(f)
+        labels = self._labels if self._labels is not None and len(self._labels) == len(g) else [None] * len(g)
+        self.rigs += [r for r, good in zip(labels, ok) if good]
+        self._labels = None
         self.X = np.vstack([self.X, g[ok]])
         self.y = np.concatenate([self.y, f[ok]])
         self.X_infeasible = np.vstack([self.X_infeasible, g[~ok]])
@@ -328,13 +349,80 @@ class BayesOpt:
         X, y = np.vstack([self.X, self.X_seen[:k]]), np.concatenate([self.y, self.y_seen[:k]])
         return X, y, np.concatenate([np.ones(len(self.y), dtype=bool), self.seen_in_fit[:k]])
 
-    def _weights(self, X: np.ndarray, y: np.ndarray, theta: Sequence[float] | None) -> tuple[float, float, float]:
-        """(a, b, s) of y = a prior(x) + b + s r: learned (``prior_weight``) with a prior, else a = 1, b their mean, s their std."""
+    def _weights(self, X: np.ndarray, y: np.ndarray, theta: Sequence[float] | None) -> tuple[float, Any, float]:
+        """(a, b, s) of y = a prior(x) + b + s r: learned (``prior_weight``) with a prior, else a = 1, b their mean, s their std.
+
+        With walks of two or more rigs, b is per observation: b + c_rig (``_rig_weights``)."""
+        if len(self._rig_names()) >= 2:
+            a, offsets, s, _ = self._rig_weights(X, y, theta)
+            return a, offsets, s
         p = self._prior_at(X)
         if self.prior is None or not self.learn_weight:
             res = y - p
             return 1.0, float(res.mean()), _spread(res)
         return prior_weight(make_kernel(self.dim, theta)(X), p, y)
+
+    def _data_rigs(self) -> list[str | None]:
+        """The rig of each row of ``_data``: the told trials', then the observed walks' before the last tell."""
+        told = self.rigs + [None] * (len(self.y) - len(self.rigs))
+        seen = self.rigs_seen + [None] * (len(self.y_seen) - len(self.rigs_seen))
+        return told + seen[: self.seen_told]
+
+    def _rig_names(self) -> list[str]:
+        return sorted({r for r in self._data_rigs() if r is not None})
+
+    def _rig_weights(self, X: np.ndarray, y: np.ndarray, theta: Sequence[float] | None) -> tuple[float, np.ndarray, float, dict[str, float]]:
+        """(a, offsets, s, c): y = a prior(x) + b + c_rig + s r with c of the first rig (by name; unlabelled walks too) 0.
+
+        GLS under the kernel as ``prior_weight``, H = [prior(X) 1 D] (D: one column per other rig), a ~ N(``WEIGHT_PRIOR``)
+        with a prior whose weight is learned, else a = 1; b and c flat. ``offsets`` is b + c_rig per observation; the
+        returned c is each rig's offset from the rigs' mean (what ``rig_offsets`` reports), and a new genome is predicted
+        at the rigs' mean (the optimizer looks for the gait that walks best on the fleet, not on one rig)."""
+        from scipy.linalg import cho_factor, cho_solve
+
+        from hilgait.optimizer.gp import WEIGHT_PRIOR, WEIGHT_SWEEPS
+
+        names = self._rig_names()
+        rows = self._data_rigs()
+        D = np.array([[float(r == n) for n in names[1:]] for r in rows]).reshape(len(rows), len(names) - 1)
+        p = self._prior_at(X)
+        learn = self.prior is not None and self.learn_weight
+        H = np.column_stack([p, np.ones(len(y)), D]) if learn else np.column_stack([np.ones(len(y)), D])
+        K = make_kernel(self.dim, theta)(X)
+        KiH = cho_solve(cho_factor(K + JITTER * np.eye(len(K)), lower=True), H)
+        A = H.T @ KiH
+        a = 1.0
+        if learn:
+            centre, width = WEIGHT_PRIOR
+            c_y = KiH.T @ y
+            a = centre
+            for _ in range(WEIGHT_SWEEPS):
+                s2 = _spread(y - a * p) ** 2
+                ridge = np.zeros(H.shape[1])
+                ridge[0] = 1.0 / width**2
+                rhs = c_y / s2
+                rhs[0] += centre / width**2
+                beta = np.linalg.solve(A / s2 + np.diag(ridge), rhs)
+                a = float(beta[0])
+                if a < 0.0:
+                    a = 0.0
+                    beta = np.concatenate([[0.0], np.linalg.solve(A[1:, 1:], KiH[:, 1:].T @ y)])
+            b, c = float(beta[1]), beta[2:]
+        else:
+            beta = np.linalg.solve(A, KiH.T @ (y - p))
+            b, c = float(beta[0]), beta[1:]
+        per_rig = np.concatenate([[0.0], c])
+        offsets = b + D @ c
+        mean_c = float(per_rig.mean())
+        s = _spread(y - a * p - offsets)
+        return a, offsets, s, {n: float(v - mean_c) for n, v in zip(names, per_rig)}
+
+    def rig_offsets(self) -> dict[str, float]:
+        """Each rig's learned offset from the rigs' mean (fitness units); empty with walks of fewer than two rigs."""
+        if len(self._rig_names()) < 2:
+            return {}
+        X, y, _ = self._data()
+        return self._rig_weights(X, y, self.theta)[3]
 
     def _targets(self, theta: Sequence[float] | None) -> tuple[np.ndarray, np.ndarray, np.ndarray, Any]:
         """(X, r, fit, extra): the GP's data, standardized residuals r = (y - a prior(X) - b) / s at ``theta``'s weight,
@@ -360,8 +448,11 @@ class BayesOpt:
         a, b, s = self._weights(X, y, self.theta)
         extra = self._spread_kernel(a, s)
         gp = posterior(X, (y - a * self._prior_at(X) - b) / s, self.theta, extra)
+        if not np.isscalar(b):  # per-rig offsets: new genomes at the rigs' mean offset
+            rigs = self._data_rigs()
+            b = float(np.mean([np.asarray(b)[rigs.index(n) if n in rigs else 0] for n in self._rig_names()]))
         mu = a * self._prior_at(self.X) + b + s * gp.predict(self.X)
-        self._model = _Model(gp, a, b, s, mu, extra)
+        self._model = _Model(gp, a, float(b), s, mu, extra)
 
     def _mean_std(self, gp, Z: np.ndarray, prior_z: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         m = self._model
@@ -459,6 +550,7 @@ class BayesOpt:
             "X_infeasible": to_list(self.X_infeasible),
             **({"X_seen": to_list(self.X_seen), "y_seen": to_list(self.y_seen), "seen_in_fit": self.seen_in_fit.tolist(), "seen_told": self.seen_told}
                if self.observes else {}),
+            **({"rigs": list(self.rigs), "rigs_seen": list(self.rigs_seen)} if any(r is not None for r in self.rigs + self.rigs_seen) else {}),
             "design": to_list(self.design),
             "injected": to_list(self.injected),
             "theta": self.theta,
@@ -489,6 +581,9 @@ class BayesOpt:
         bo.y_seen = np.array(state.get("y_seen", []), dtype=float).reshape(-1)
         bo.seen_in_fit = np.array(state.get("seen_in_fit", []), dtype=bool).reshape(-1)
         bo.seen_told = int(state.get("seen_told", 0))
+        bo.rigs = list(state.get("rigs", [None] * len(bo.y)))  # absent: one rig (no per-rig offset; the state resumes exactly)
+        bo.rigs_seen = list(state.get("rigs_seen", [None] * len(bo.y_seen)))
+        bo._labels = None
         bo.theta = None if state["theta"] is None else [float(t) for t in state["theta"]]
         bo.ask_seed = int(state["ask_seed"])
         bo.rng = rng_from_state(state["rng"])

@@ -354,6 +354,11 @@ class Journal:
             out.setdefault(slot, []).append(Invalid(kind) if kind else Invalid.ERROR)
         return out
 
+    def slot_rigs(self, generation: int) -> dict[int, str]:
+        """slot -> the rig that walked its valid trial in ``generation`` (a fleet session's; none on one rig)."""
+        rows = self._db.execute("SELECT slot, rig FROM trials WHERE generation = ? AND valid = 1 AND rig IS NOT NULL", (generation,)).fetchall()
+        return dict(rows)
+
     def failed_slots(self, generation: int) -> set[int]:
         """The slots of ``generation`` recorded as failed (their genome kept failing)."""
         return {r[0] for r in self._db.execute("SELECT slot FROM trials WHERE generation = ? AND failed = 1", (generation,)).fetchall()}

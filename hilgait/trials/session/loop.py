@@ -12,7 +12,9 @@ bits (or flips an eigenvector's sign), resumes without walking anything twice
 or losing anything; the drift is logged, never refused. An optimizer that
 learns from walks it did not ask for (bo, ``Observer``) is told, just before
 each tell, the valid elite and reference checks journaled since its last
-state (``observe_checks``), so a resumed session tells it the same walks. Journals written
+state (``observe_checks``), so a resumed session tells it the same walks; in a session over
+several rigs bo is told which rig walked each trial and check (``BayesOpt.label``), and
+learns a per-rig offset. Journals written
 before batches existed (schema 1, 2) can only be checked against a re-ask:
 their journaled trials must match it within ``OLD_JOURNAL_TOLERANCE``.
 """
@@ -147,6 +149,9 @@ def run_session(
         if opt.accepts_infeasible:  # bo: a failed genome is an infeasible point, not a fitness value
             told[[k for k in failed_slots if k < len(told)]] = np.nan
         observe_checks(journal, opt)
+        rigs = journal.slot_rigs(g)
+        if rigs and isinstance(opt, BayesOpt):  # several rigs: bo learns a per-rig offset
+            opt.label([rigs.get(k) for k in range(len(genomes))])
         opt.tell(genomes, told)
         stats = journal.finish_generation(g, fitness, optimizer_state(opt, prior))
         if on_generation is not None:
@@ -164,7 +169,11 @@ def observe_checks(journal: Journal, opt: Optimizer) -> None:
         return
     walks = [c for c in journal.checks() if c["valid"] and c["kind"] in OBSERVED]
     for c in walks[opt.observed :]:
-        opt.observe(np.array([c["genome"]], dtype=float), np.array([c["fitness"]], dtype=float), noise=c["kind"] != "reference")
+        genome, fitness = np.array([c["genome"]], dtype=float), np.array([c["fitness"]], dtype=float)
+        if c.get("rig") and isinstance(opt, BayesOpt):  # a fleet's walk: its rig's offset
+            opt.observe(genome, fitness, noise=c["kind"] != "reference", rigs=[c["rig"]])
+        else:
+            opt.observe(genome, fitness, noise=c["kind"] != "reference")
 
 
 def prior_stats(opt: Optimizer | None) -> dict[str, float]:
