@@ -1,11 +1,13 @@
 """Several rigs, one session (issue 23 item 6): makespan on 1, 2 and 3 virtual rigs, the cost of a rig dropping out,
 and the rig effect's estimate against the truth the reality files set.
 
-Usage: nice -n 10 .venv/bin/python benchmarks/fleet.py [--pop 6] [--gens 3] [--periods 4]
+Usage: nice -n 10 .venv/bin/python benchmarks/fleet.py [--pop 6] [--gens 3] [--periods 4] [--no-rests] [--skip dropout,effect]
 
 1. Makespan: the same dry-run session (GA, seed 1, pop a multiple of 1, 2 and 3) on ``dry-run --rigs N`` for N = 1, 2, 3:
    its makespan in rig time (the largest of the rigs' simulated clocks at the end: deterministic) and its wall time and
-   CPU time (this process's children: the head and the local Ray's workers) on this box, with the load average.
+   CPU time (the children this process reaped: the head; Ray's workers are not all counted) on this box, with the load
+   average. A single rig walks every trial and so heats up: it rests (torque off until 50 C) when a servo passes 55 C,
+   which N rigs sharing the trials may never need; ``--no-rests`` raises ``warm_c`` to 68 C to measure the dispatch alone.
 2. A rig dropping out: the 3-rig session again, one rig's Ray worker killed (SIGKILL) once a third of the trials are
    journaled: the makespan of the two that remain, against the 3-rig and 2-rig sessions' (nothing lost: every slot valid).
 3. The rig effect: two virtual rigs, the twin's physics and --reality FILE (default examples/reality/soft.toml), walking
@@ -116,11 +118,15 @@ def main() -> None:
     ap.add_argument("--periods", type=int, default=4)
     ap.add_argument("--reality", type=Path, default=Path("examples/reality/soft.toml"))
     ap.add_argument("--skip", default="", help="comma-separated parts to skip: makespan, dropout, effect")
+    ap.add_argument("--no-rests", action="store_true", help="[safety] warm_c 68 C: no thermal rest in any session (the dispatch alone)")
     args = ap.parse_args()
     skip = set(args.skip.split(","))
     print(f"load average at the start: {os.getloadavg()}  ({os.cpu_count()} cores)")
     common = ["--pop", str(args.pop), "--gens", str(args.gens), "--periods", str(args.periods), "--warmup", "1", "--rewalk", "0", "--seed", "1"]
     tmp = Path(tempfile.mkdtemp(prefix="fleet-bench-"))
+    if args.no_rests:
+        (tmp / "no-rests.toml").write_text("[safety]\nwarm_c = 68.0\nstart_max_c = 69.0\n")
+        common += ["--config", str(tmp / "no-rests.toml")]
     runs = {}
     if "makespan" not in skip:
         for n in (1, 2, 3):
