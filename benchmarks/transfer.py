@@ -278,11 +278,7 @@ def staged_case(rig_name: str, morph: str, args: argparse.Namespace, first: dict
     out["fit_ensemble"] = staged.ensemble
     out["ensemble_members"] = [mb.to_dict() for mb in staged.physics.ensemble]
     stage("fit", c)
-    members = first["ensemble_members"]
-    twins = {
-        "default": TwinPhysics(), "fitted": parse_physics(members[0], "the first pass's fit"),
-        "ensemble": parse_physics({**members[0], "ensemble": members}, "the first pass's ensemble"), "staged": staged.physics,
-    }
+    twins = {**twins_of(first, out["ensemble_members"]), "staged": staged.physics}
     c = cpu_s()
     genomes = np.random.default_rng(args.seed + 1000).uniform(size=(args.unseen, genome_length(m)))  # walk_unseen's gaits
     walks = np.array(first["rig_walks"])  # their rig walks, as the first pass walked them (the same trial numbers)
@@ -310,14 +306,24 @@ def staged_case(rig_name: str, morph: str, args: argparse.Namespace, first: dict
     out["trial_equivalents"] = {"walking": len(logs), "bench_logged": out["recording"]["bench_logged_s"] / trial_s,
                                 "bench_with_moves": (out["recording"]["bench_logged_s"] + BENCH_MOVE_S * len(bench)) / trial_s}
 
-    def best_known() -> None:
-        claims = [np.mean(c["rig_speeds"]) for rows in (*first["transfer"].values(), *out["transfer"].values()) for c in rows]
-        out["rig_best_3walk_mean_m_s"] = float(max([*claims, *(np.mean(d["rig_speeds"]) for d in out["design_rewalks"])]))
-
-    best_known()
+    best_known(first, out)
     stage("design rewalks", c)
-    rig_walker = RealityEvaluator(morph, TrialConfig(), rig, STAGED_FIRST_TRIAL)
-    try:  # seed-major: a run stopped early has every twin at the first seeds
+    transfer_runs(twins, morph, args, first, out, STAGED_FIRST_TRIAL, stage)
+    return out
+
+
+def best_known(first: dict, out: dict) -> None:
+    """The denominator: the best 3-walk mean of every claim walked (both passes) and of the design's re-walked gaits."""
+    claims = [np.mean(c["rig_speeds"]) for rows in (*first["transfer"].values(), *out["transfer"].values()) for c in rows]
+    out["rig_best_3walk_mean_m_s"] = float(max([*claims, *(np.mean(d["rig_speeds"]) for d in out.get("design_rewalks", []))]))
+
+
+def transfer_runs(twins: dict[str, TwinPhysics], morph: str, args: argparse.Namespace, first: dict, out: dict, first_trial: int,
+                  stage: Callable[[str, float], None]) -> None:
+    """``--optimizers`` x ``--transfer-seeds`` x ``--twins`` (seed-major: a run stopped early has every twin at the first
+    seeds), each run's best walked 3 times on the rig (trials ``first_trial`` on, in order); the first pass's GA runs reused."""
+    rig_walker = RealityEvaluator(morph, TrialConfig(), outside(out["rig"]), first_trial)
+    try:
         for kind in args.optimizers.split(","):
             for seed in range(1, args.transfer_seeds + 1):
                 for name in args.twins.split(","):
@@ -329,10 +335,35 @@ def staged_case(rig_name: str, morph: str, args: argparse.Namespace, first: dict
                     out["transfer"].setdefault(f"{kind} {name}", []).append(
                         {"seed": seed, "twin_fitness": f, "twin_speed": v, "rig_speeds": rewalks, "genome": g.tolist()})
                     print(f"  {kind} on {name} seed {seed}: claims {v:.3f} m/s on its twin, walks {np.mean(rewalks):.3f} on the rig", flush=True)
-                    best_known()
+                    best_known(first, out)
                     stage(f"{kind} {name} seed {seed}", c)
     finally:
         rig_walker.close()
+
+
+def twins_of(first: dict, staged_members: list[dict]) -> dict[str, TwinPhysics]:
+    """The four twins: default, the first pass's fit and ensemble, the staged (bench + walking) ensemble."""
+    members = first["ensemble_members"]
+    return {
+        "default": TwinPhysics(), "fitted": parse_physics(members[0], "the first pass's fit"),
+        "ensemble": parse_physics({**members[0], "ensemble": members}, "the first pass's ensemble"),
+        "staged": parse_physics({**staged_members[0], "ensemble": staged_members}, "the staged ensemble"),
+    }
+
+
+def transfer_only(rig_name: str, morph: str, args: argparse.Namespace, first: dict, save: Callable[[dict], None]) -> dict:
+    """More transfer runs on the twins a ``--staged`` run saved (``--transfer-only FILE``: no record, no fit), its rig walks
+    numbered from ``--rig-first-trial``: the same functions, another process."""
+    done = next(x for x in json.loads(args.transfer_only.read_text()) if (x["rig"], x["morphology"]) == (rig_name, morph))
+    out: dict = {"rig": rig_name, "morphology": morph, "from": str(args.transfer_only.name), "cpu_s": {}, "transfer": {}, "load_average": [],
+                 "rig_first_trial": args.rig_first_trial}
+
+    def stage(name: str, t0: float) -> None:
+        out["cpu_s"][name] = round(cpu_s() - t0, 1)
+        out["load_average"].append([name, *os.getloadavg()])
+        save(out)
+
+    transfer_runs(twins_of(first, done["ensemble_members"]), morph, args, first, out, args.rig_first_trial, stage)
     return out
 
 
@@ -420,6 +451,8 @@ def main() -> None:
     ap.add_argument("--optimizers", default="ga,bo")
     ap.add_argument("--twins", default="default,fitted,ensemble,staged")
     ap.add_argument("--design-rewalk", type=int, default=5)
+    ap.add_argument("--transfer-only", type=Path, default=None, metavar="STAGED_JSON", help="--staged: transfer runs only, on the twins that file saved")
+    ap.add_argument("--rig-first-trial", type=int, default=500_001, help="--transfer-only: the claims' rig walks' first trial number")
     args = ap.parse_args()
     started = time.monotonic()
     if args.staged:
@@ -434,7 +467,7 @@ def main() -> None:
                     out.parent.mkdir(parents=True, exist_ok=True)
                     out.write_text(json.dumps([*kept, r], indent=1, default=float) + "\n")
 
-                staged_case(rig, morph, args, first, save_staged)
+                (transfer_only if args.transfer_only else staged_case)(rig, morph, args, first, save_staged)
         print(f"total {(time.monotonic() - started) / 60:.1f} min; {out}")
         return
     args.out = args.out or Path(__file__).parent / "results" / ("transfer-ensemble.json" if args.ensemble else "transfer.json")
