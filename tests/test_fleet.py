@@ -149,10 +149,19 @@ def test_bad_fleet_input_is_one_line(tmp_path: Path) -> None:
         (["evolve", "--rigs", f"{a},{a}"], "is given twice"),
         (["evolve", "--rigs", f"{a},{b}"], "different robots"),
         (["dry-run", "--rigs", "2", "--ray", "127.0.0.1:1"], "no Ray cluster answers"),
+        (["evolve", "--rigs", f"{a},{tmp_path / 'c.toml'}"], "c.toml"),  # a missing file
     ):
         out = subprocess.run([sys.executable, "-m", "hilgait.cli", *argv, "--out", str(tmp_path / "x")], capture_output=True, text=True, timeout=120)
         assert out.returncode == 2 and want in out.stderr and "Traceback" not in out.stderr, out.stderr
         assert not (tmp_path / "x").exists()
+    gone = tmp_path / "gone.toml"  # a rig that cannot open (its port is not there): refused before the folder is written
+    gone.write_text('[rig]\nport = "/dev/hilgait-no-such-port"\nencoder_port = "/dev/hilgait-no-such-encoder"\n')
+    other = tmp_path / "other.toml"
+    other.write_text('[rig]\nport = "/dev/hilgait-no-such-port-2"\nencoder_port = "/dev/hilgait-no-such-encoder-2"\n')
+    out = subprocess.run([sys.executable, "-m", "hilgait.cli", "evolve", "--rigs", f"{gone},{other}", "--out", str(tmp_path / "y")],
+                         capture_output=True, text=True, timeout=300)
+    assert out.returncode == 2 and "rig gone did not open" in out.stderr and "Traceback" not in out.stderr, out.stderr
+    assert not (tmp_path / "y").exists()
 
 
 def test_a_served_rig_ends_torque_off_when_its_session_head_is_killed(cluster: str, tmp_path: Path) -> None:

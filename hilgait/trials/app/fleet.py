@@ -140,6 +140,11 @@ def open_fleet(specs: Sequence[RigSpec], address: str | None) -> Iterator[list[t
             actor = ray_actor(**options).remote(s.name, s.config, s.choice)
             owned.append(actor)
             rigs.append((s.name, actor))
+        for name, actor in rigs:  # every rig open before the session's folder is written
+            try:
+                ray.get(actor.info.remote())
+            except ray.exceptions.RayError as exc:
+                raise UserError(f"rig {name} did not open: {_cause(exc)}", "fix its config (its port: hilgait scan; hilgait doctor) and start again") from None
         if not specs:
             names = sorted(n for n in ray.util.list_named_actors() if n.startswith(ACTOR_PREFIX))
             if not names:
@@ -206,7 +211,7 @@ def serve(spec: RigSpec, address: str | None) -> int:
         try:
             info = ray.get(actor.info.remote())
         except ray.exceptions.RayError as exc:
-            raise UserError(f"rig {spec.name} did not open: {str(exc).strip().splitlines()[-1]}", "fix its config and port (hilgait doctor)") from None
+            raise UserError(f"rig {spec.name} did not open: {_cause(exc)}", "fix its config and port (hilgait doctor)") from None
         print(f"rig {info.name} served ({info.morphology}{', simulated time' if info.simulated else ''}) as {name}; Ctrl-C to stop, torque off", flush=True)
         while True:
             time.sleep(1.0)
@@ -226,6 +231,13 @@ def serve(spec: RigSpec, address: str | None) -> int:
         with contextlib.suppress(Exception):
             ray.kill(actor)
         ray.shutdown()
+
+
+def _cause(exc: BaseException) -> str:
+    """The last line of a Ray error's text: the exception the actor raised (a missing port's ``UserError``)."""
+    lines = [line.strip() for line in str(exc).splitlines() if line.strip()]
+    last = lines[-1] if lines else type(exc).__name__
+    return last.split(": ", 1)[1] if last.startswith(("hilgait.", "UserError", "ConfigError")) and ": " in last else last
 
 
 def served_actor(name: str) -> Any | None:

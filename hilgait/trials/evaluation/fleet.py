@@ -26,7 +26,8 @@ that cannot go on (a flat battery, a watchdog abort), has that walk journaled
 invalid with the cause (``bus lost`` / ``voltage``: not the gait's fault, so not
 an attempt against the genome); the session loop re-runs the slot, which the
 next free rig takes. Before every batch the head looks for rigs that came
-back (``reconnect``) and lets them rejoin. Every rig gone: ``SessionStopped``.
+back (a served rig by name, ``reconnect``; a stopped rig whose actor still
+answers) and lets them rejoin. Every rig gone: ``SessionStopped``.
 
 Batches vs rigs: a batch of ``pop`` slots on ``R`` rigs ends with idle rigs
 unless ``pop`` is a multiple of ``R`` (bo's batch of 4 on 3 rigs leaves one
@@ -237,11 +238,12 @@ class FleetEvaluator:
         return replace(outcome, extra={**(outcome.extra or {}), RIG: rig.name, RIG_CALIBRATION: rig.info.calibration})
 
     def _rejoin(self, ray: Any) -> None:
-        """Rigs that were gone and answer again (served rigs found by name) rejoin, on the clock they report."""
+        """Rigs that were gone and answer again rejoin, on the clock they report: a served rig found by name (``reconnect``),
+        or a rig whose own actor still answers (one that stopped: a flat battery charged, a watchdog abort)."""
         for rig in self.rigs:
-            if rig.alive or self.reconnect is None:
+            if rig.alive:
                 continue
-            actor = self.reconnect(rig.name)
+            actor = self.reconnect(rig.name) if self.reconnect is not None else rig.actor
             if actor is None:
                 continue
             try:
