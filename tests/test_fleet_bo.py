@@ -5,8 +5,11 @@ from __future__ import annotations
 import json
 
 import numpy as np
+import pytest
 
 from hilgait.optimizer.bo import BayesOpt
+
+pytestmark = pytest.mark.slow  # bo sessions of 24-32 tells: ~10 s of CPU
 
 
 def walk(x: np.ndarray, rig: str, rng: np.random.Generator) -> float:
