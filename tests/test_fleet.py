@@ -21,8 +21,8 @@ from pathlib import Path
 from typing import Any
 
 import pytest
+import ray
 
-ray = pytest.importorskip("ray")
 pytestmark = pytest.mark.realtime  # Ray, SIGKILL and SIGINT to subprocesses, a watchdog on the wall clock
 
 SHORT = ["--pop", "4", "--periods", "2", "--warmup", "0", "--rewalk", "0", "--optimizer", "random"]
