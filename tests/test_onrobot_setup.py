@@ -53,6 +53,7 @@ def test_resume_from_elsewhere_uses_the_journaled_calibration(tmp_path: Path, mo
             f'[rig]\nrobot = "dynamixel"\nmorphology = "nofoot"\nport = "{rig.port}"\nencoder_port = "{rig.attachments[0]["port"]}"\n'
             'calibration = "calibration.toml"\nreply_margin_ms = 20.0\n'
             '[session]\noptimizer = "random"\npop = 2\ngens = 1\nperiods = 1\nwarmup_periods = 0\nmove_s = 0.3\nreference_every = 0\nreevaluate_elite = false\n'
+            'rewalk = 0\n'  # a rig's default re-walks the top gaits 3 times each: 6 more walks in real time that nothing here checks
         )
         out = tmp_path / "session"
         assert main(["evolve", "--config", "rig.toml", "--no-live", "--out", str(out)]) == 0
