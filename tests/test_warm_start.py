@@ -76,13 +76,14 @@ def test_seed_from_another_morphology_or_an_empty_folder_is_one_line_and_writes_
     assert not out.exists()
 
 
-def test_dry_run_seeded_from_a_twin_session_walks_its_best_genomes_first(earlier: Path, tmp_path: Path) -> None:
-    """The warm start the operator uses: the twin's best, walked first on the (virtual) rig."""
+def test_dry_run_seeded_from_a_twin_session_walks_its_best_genomes_first(earlier: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """The warm start the operator uses: the twin's best, walked first on the (virtual) rig (in process, on simulated time)."""
     out = tmp_path / "dry"
     tiny = ["--pop", "4", "--gens", "1", "--periods", "1", "--warmup", "0", "--rewalk", "0"]
-    proc = subprocess.run(_hilgait("dry-run", "--seed-from", str(earlier), *tiny, "--no-live", "--out", str(out)), capture_output=True, text=True, timeout=600)
-    assert proc.returncode == 0, proc.stderr
-    assert f"session folder: {out}" in proc.stdout and f"hilgait report {out}" in proc.stdout
+    code = main(["dry-run", "--seed-from", str(earlier), *tiny, "--no-live", "--out", str(out)])
+    printed = capsys.readouterr()
+    assert code == 0, printed.err
+    assert f"session folder: {out}" in printed.out and f"hilgait report {out}" in printed.out
     seeds = _best_distinct(earlier)[:4]
     with Journal.open(out) as journal:
         assert journal.settings.robot == "dynamixel" and journal.meta("dry_run") is not None
