@@ -64,18 +64,22 @@ def test_ask_is_repeatable_and_genes_stay_in_the_cube():
     assert opt.stop()
 
 
+@pytest.fixture(scope="module")
+def plain_runs() -> dict[int, BayesOpt]:
+    """bo without a prior on the 6-d peak (``run_peak``), seeds 0-2: ~9 s of CPU, shared by the two tests that only read them."""
+    return {seed: run_peak(None, seed) for seed in range(3)}
+
+
 @pytest.mark.slow  # 3 seeds x 40 evaluations, a GP fit a batch: ~10 s of CPU
-def test_beats_random_search_on_a_noisy_6d_peak_in_40_evaluations():
+def test_beats_random_search_on_a_noisy_6d_peak_in_40_evaluations(plain_runs: dict[int, BayesOpt]):
     """The true value of BO's claimed best vs random search's best observation, 3 seeds, noise sd 0.05."""
     bo_true, rs_true = [], []
     for seed in range(3):
-        noise = np.random.default_rng(100 + seed)
-        bo = BayesOpt(6, np.random.default_rng(seed), pop=4, generations=10)
-        while not bo.stop():
-            x = bo.ask()
-            bo.tell(x, peak(x) + 0.05 * noise.standard_normal(len(x)))
+        bo = plain_runs[seed]
         assert bo.trials == 40
         bo_true.append(peak(bo.best()[0])[0])
+        noise = np.random.default_rng(100 + seed)
+        noise.standard_normal(bo.trials)  # random search's noise follows bo's 40 draws, as when both ran in this loop
         rs = RandomSearch(6, np.random.default_rng(1000 + seed), pop=4, generations=10)
         seen, fit = [], []
         while not rs.stop():
@@ -300,7 +304,7 @@ def run_peak(prior: Prior | None, seed: int, budget: int = 40, **kw) -> BayesOpt
 
 
 @pytest.mark.slow  # 3 seeds x 2 runs of 40 evaluations: ~20 s of CPU
-def test_a_prior_that_is_noise_fades_to_weight_zero_and_bo_matches_no_prior():
+def test_a_prior_that_is_noise_fades_to_weight_zero_and_bo_matches_no_prior(plain_runs: dict[int, BayesOpt]):
     """The prior: the peak's values shuffled over the candidates (the right range, no rank agreement; 3 seeds, 40 trials).
     Both runs get the same 12-trial initial design size (the default without a prior), so the model is what differs."""
     with_prior, without, weights = [], [], []
@@ -308,7 +312,7 @@ def test_a_prior_that_is_noise_fades_to_weight_zero_and_bo_matches_no_prior():
         genomes = np.random.default_rng(50 + seed).random((2000, 6))
         shuffled = Prior(genomes, peak(genomes)[np.random.default_rng(70 + seed).permutation(len(genomes))])
         bo = run_peak(shuffled, seed, initial=12)
-        plain = run_peak(None, seed)
+        plain = plain_runs[seed]
         assert plain.initial == 12
         weights.append(bo.prior_weight)
         with_prior.append(peak(bo.best()[0])[0])
