@@ -131,6 +131,7 @@ from hilgait.optimizer.design import DESIGN_SPREAD, default_initial, latin_hyper
 from hilgait.optimizer.gp import (
     JITTER,
     WEIGHT_PRIOR,
+    WEIGHT_SWEEPS,
     SpreadKernel,
     _spread,
     expected_improvement,
@@ -379,8 +380,6 @@ class BayesOpt:
         returned c is each rig's offset from the rigs' mean (what ``rig_offsets`` reports), and a new genome is predicted
         at the rigs' mean (the optimizer looks for the gait that walks best on the fleet, not on one rig)."""
         from scipy.linalg import cho_factor, cho_solve
-
-        from hilgait.optimizer.gp import WEIGHT_PRIOR, WEIGHT_SWEEPS
 
         names = self._rig_names()
         rows = self._data_rigs()
