@@ -108,6 +108,7 @@ class DynamixelRobot:
         self._next = 0
         self._pos, self._goal_at, self._sampled = np.full(n, np.nan), np.full(n, np.nan), np.full(n, np.nan)  # per health read: ticks, rad, s
         self._goal = np.full(n, np.nan)  # rad, the goals last sent
+        self._snap: Telemetry | None = None  # the snapshot of the current readings (``_snapshot``); None after a health read
         self._watched = False  # a read ran the watch since the last write
         self._stalled = StallWatch.idle(n)
         self.tick_s = 1.0 / tick_hz
@@ -336,6 +337,7 @@ class DynamixelRobot:
     def _read_health(self, k: int, tolerate: int = 0) -> bytes:
         t = self._clock.now()
         raw = self.bus.read_bytes(self._ids[k], REG["present_position"].address, 8, tolerate)  # position, speed, load (2 each), voltage, temperature
+        self._snap = None  # the next snapshot copies the new readings
         self._pos[k] = int.from_bytes(raw[0:2], "little")  # ticks; rad in the snapshot
         self._goal_at[k], self._sampled[k] = self._goal[k], t
         self._load[k] = self._sign[k] * float(ax18.load_raw_to_nm(int.from_bytes(raw[4:6], "little")))
@@ -352,9 +354,17 @@ class DynamixelRobot:
         return raw
 
     def _snapshot(self, t: float) -> Telemetry:
-        return Telemetry(
-            t, self._ids, self._temp.copy(), self._volt.copy(), self._load.copy(), self._sampled.copy(), self.joint_map.to_rad(self._pos), self._goal_at.copy(),
-        )
+        """The health readings at ``t``: copies, made once per health read (a tick's safety check and the runner's load log
+        share them; a ``Telemetry`` is frozen and nothing changes its arrays)."""
+        snap = self._snap
+        if snap is None:
+            snap = self._snap = Telemetry(
+                t, self._ids, self._temp.copy(), self._volt.copy(), self._load.copy(), self._sampled.copy(), self.joint_map.to_rad(self._pos),
+                self._goal_at.copy(),
+            )
+        elif snap.t != t:
+            snap = Telemetry(t, snap.ids, snap.temperature_c, snap.voltage_v, snap.load_nm, snap.sampled_t, snap.position_rad, snap.goal_rad)
+        return snap
 
     def telemetry(self) -> Telemetry:
         """Read every servo's temperature (C), voltage (V) and load (N m) now.
