@@ -9,6 +9,7 @@ served rig (``rig serve``) whose session head is killed ends torque off.
 
 from __future__ import annotations
 
+import ipaddress
 import json
 import os
 import signal
@@ -23,6 +24,8 @@ from typing import Any
 import pytest
 import ray
 
+from hilgait.trials.evaluation.twin import init_ray
+
 pytestmark = pytest.mark.realtime  # Ray, SIGKILL and SIGINT to subprocesses, a watchdog on the wall clock
 
 SHORT = ["--pop", "4", "--periods", "2", "--warmup", "0", "--rewalk", "0", "--optimizer", "random"]
@@ -30,9 +33,9 @@ SHORT = ["--pop", "4", "--periods", "2", "--warmup", "0", "--rewalk", "0", "--op
 
 @pytest.fixture(scope="module")
 def cluster() -> Iterator[str]:
-    """One local Ray for the module (a start costs 5-10 s): the CLI's sessions join it with --ray ADDRESS."""
-    ray.init(address="local", num_cpus=2, include_dashboard=False, log_to_driver=False, configure_logging=False, namespace="hilgait",
-             _node_ip_address="127.0.0.1")
+    """One local Ray for the module (a start costs 5-10 s), started as hilgait starts one (``init_ray``): the CLI's
+    sessions join it with --ray ADDRESS."""
+    init_ray(2, None, "hilgait")
     try:
         yield ray.get_runtime_context().gcs_address
     finally:
@@ -58,6 +61,72 @@ def rows(folder: Path) -> list[tuple[Any, ...]]:
             extra = json.loads(r[-1]) if r[-1] else {}
             out.append((table, *r[:-1], {k: v for k, v in extra.items() if "late" not in k and "log" not in k and "wall" not in k and "duration" not in k}))
     return out
+
+
+def _descendants(root: int) -> set[int]:
+    """``root`` and every process under it (by /proc/*/stat's parent pid)."""
+    parent = {}
+    for pid in filter(str.isdigit, os.listdir("/proc")):
+        try:
+            stat = Path(f"/proc/{pid}/stat").read_text()
+        except OSError:
+            continue
+        parent[int(pid)] = int(stat.rsplit(")", 1)[1].split()[1])
+    found, grew = {root}, True
+    while grew:
+        more = {p for p, pp in parent.items() if pp in found} - found
+        found |= more
+        grew = bool(more)
+    return found
+
+
+def _listening(pids: set[int]) -> list[tuple[int, str, str]]:
+    """(pid, process name, local address) of every TCP socket in LISTEN that one of ``pids`` holds (/proc/net/tcp, tcp6)."""
+    addr_of: dict[str, str] = {}
+    for table in ("tcp", "tcp6"):
+        for line in Path(f"/proc/net/{table}").read_text().splitlines()[1:]:
+            f = line.split()
+            if f[3] != "0A":  # TCP_LISTEN
+                continue
+            ip_hex, port_hex = f[1].split(":")
+            raw = bytes.fromhex(ip_hex)
+            ip = ipaddress.ip_address(b"".join(raw[i : i + 4][::-1] for i in range(0, len(raw), 4)))  # 32-bit words, host order
+            addr_of[f[9]] = f"{ip}:{int(port_hex, 16)}"
+    out = []
+    for pid in pids:
+        try:
+            name = Path(f"/proc/{pid}/comm").read_text().strip()
+            links = [os.readlink(f"/proc/{pid}/fd/{fd}") for fd in os.listdir(f"/proc/{pid}/fd")]
+        except OSError:
+            continue
+        out += [(pid, name, addr_of[link[8:-1]]) for link in links if link.startswith("socket:[") and link[8:-1] in addr_of]
+    return out
+
+
+def _on_loopback(address: str) -> bool:
+    ip = ipaddress.ip_address(address.rsplit(":", 1)[0])
+    mapped = getattr(ip, "ipv4_mapped", None)  # ::ffff:127.0.0.1, an IPv6 socket bound to IPv4's loopback
+    return ip.is_loopback or (mapped is not None and mapped.is_loopback)
+
+
+def test_a_local_cluster_listens_on_loopback_only(cluster: str) -> None:
+    """Every TCP socket the local cluster's processes (this driver, its GCS, raylet, workers, an actor) listen on is loopback."""
+
+    @ray.remote(num_cpus=0)
+    class Probe:
+        def pid(self) -> int:
+            return os.getpid()
+
+    probe = Probe.remote()  # type: ignore[attr-defined]
+    try:
+        assert ray.get(probe.pid.remote()) in _descendants(os.getpid())
+        listening = _listening(_descendants(os.getpid()))
+        assert {"gcs_server", "raylet"} <= {name for _, name, _ in listening}, listening
+        assert any(name.startswith("ray::Probe") for _, name, _ in listening), listening
+        assert all(_on_loopback(address) for _, _, address in listening), listening
+        assert cluster.startswith("127.0.0.1:"), cluster
+    finally:
+        ray.kill(probe)
 
 
 def valid_slots(folder: Path) -> dict[tuple[int, int], int]:
@@ -141,6 +210,21 @@ def test_a_session_resumes_with_one_rig_fewer(cluster: str, tmp_path: Path) -> N
     assert after and set(after) == {"v2"}, after  # v1 is gone: its share went to v2
 
 
+def test_a_flat_rig_of_two_costs_only_its_own_walk(cluster: str, tmp_path: Path) -> None:
+    """v2's battery is flat (--rig-faults v2:voltage=10.2, below the 10.5 V start window): its walk is journaled invalid,
+    cause voltage, the slot walked by v1; v2 stays out (it is still flat), every slot ends valid, torque off on both."""
+    folder = tmp_path / "f"
+    out = finish(hilgait("dry-run", "--rigs", "2", "--gens", "2", *SHORT, "--rig-faults", "v2:voltage=10.2", "--ray", cluster, "--out", str(folder)))
+    db = sqlite3.connect(folder / "journal.sqlite")
+    lost = db.execute("SELECT generation, slot, rig, reason FROM trials WHERE valid = 0").fetchall()
+    assert len(lost) == 1 and lost[0][2] == "v2" and lost[0][3].startswith("voltage: rig v2: refusing to start: supply reads 10.2"), (lost, out)
+    g, slot = lost[0][:2]
+    assert db.execute("SELECT rig FROM trials WHERE generation = ? AND slot = ? AND valid = 1", (g, slot)).fetchall() == [("v1",)]
+    assert valid_slots(folder) == {(g, s): 1 for g in range(2) for s in range(4)}
+    assert {r for (r,) in db.execute("SELECT rig FROM trials WHERE valid = 1")} == {"v1"}
+    assert "rig v1: torque off" in out and "rig v2: torque off" in out, out
+
+
 def test_bad_fleet_input_is_one_line(tmp_path: Path) -> None:
     a = tmp_path / "a.toml"
     a.write_text('[rig]\nport = "/dev/null"\nmorphology = "active"\n')
@@ -150,6 +234,9 @@ def test_bad_fleet_input_is_one_line(tmp_path: Path) -> None:
         (["evolve", "--rigs", f"{a},{a}"], "is given twice"),
         (["evolve", "--rigs", f"{a},{b}"], "different robots"),
         (["dry-run", "--rigs", "2", "--ray", "127.0.0.1:1"], "no Ray cluster answers"),
+        (["dry-run", "--rigs", "2", "--rig-faults", "v3:voltage=9"], "no rig named 'v3'"),
+        (["dry-run", "--rig-faults", "v1:voltage=9"], "--rig-faults is for several virtual rigs"),
+        (["dry-run", "--rigs", "2", "--rig-faults", "v1:volts=9"], "cannot read 'volts=9'"),
         (["evolve", "--rigs", f"{a},{tmp_path / 'c.toml'}"], "c.toml"),  # a missing file
     ):
         out = subprocess.run([sys.executable, "-m", "hilgait.cli", *argv, "--out", str(tmp_path / "x")], capture_output=True, text=True, timeout=120)

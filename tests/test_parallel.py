@@ -96,12 +96,17 @@ def gated_worker(folder: Path, held: int, others: int) -> type:
 
 @pytest.fixture(scope="module")
 def local_ray() -> Iterator[str]:
-    """A local Ray of 2 CPUs for this module's tests (one start-up, ~10-20 s): its GCS address."""
+    """A local Ray of 2 CPUs for this module's tests (one start-up, ~10-20 s), started as ``--ray`` without an address
+    starts one: its GCS address, on loopback (tests/test_fleet.py checks every socket of such a cluster)."""
     import ray
 
-    ray.init(address="local", num_cpus=2, include_dashboard=False, log_to_driver=False, configure_logging=False)
+    from hilgait.trials.evaluation.twin import init_ray
+
+    init_ray(2, None)
     try:
-        yield ray.get_runtime_context().gcs_address
+        address = ray.get_runtime_context().gcs_address
+        assert address.startswith("127.0.0.1:"), address
+        yield address
     finally:
         ray.shutdown()
 

@@ -12,10 +12,13 @@ from __future__ import annotations
 
 import argparse
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from hilgait.commands import SESSION_DEFAULTS, add_reality_flag, add_session_flags, add_twin_flag, given_settings
 from hilgait.errors import UserError
+
+if TYPE_CHECKING:
+    from hilgait.sim_twin.faults import Faults
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -41,6 +44,10 @@ def register(sub: argparse._SubParsersAction) -> None:
         "--realities", default=None, metavar="A.toml,B.toml",
         help="one virtual rig per reality file, comma-separated, named by the files' names: rigs that walk differently",
     )
+    p.add_argument(
+        "--rig-faults", action="append", default=[], metavar="RIG:SPEC",
+        help="with --rigs/--realities: that rig's own faults, over --faults (e.g. v2:voltage=9.5, a flat battery; may repeat)",
+    )
     p.add_argument("--ray", default=None, metavar="ADDRESS", help="with --rigs/--realities: run the virtual rigs on that Ray cluster (default a local Ray)")
     add_twin_flag(p, "the session's twin (predictions, a bo prior; overrides [twin].file)")
     p.set_defaults(func=run)
@@ -52,8 +59,9 @@ def run(args: argparse.Namespace) -> int:
     faults = args.faults if args.usb_latency_ms is None else ",".join(filter(None, (args.faults, f"usb_latency_ms={args.usb_latency_ms:g}")))
     if args.rigs is not None or args.realities is not None:
         return _fleet(args, faults)
-    if args.ray is not None:
-        raise UserError("--ray is for several virtual rigs", "add --rigs N or --realities A.toml,B.toml")
+    for flag, given in (("--ray", args.ray is not None), ("--rig-faults", bool(args.rig_faults))):
+        if given:
+            raise UserError(f"{flag} is for several virtual rigs", "add --rigs N or --realities A.toml,B.toml")
     spec = SessionSpec.dry_run(args.config, given_settings(args), faults, args.out, args.twin, args.reality, args.realtime)
     return launch(spec, live=not args.no_live)
 
@@ -81,6 +89,23 @@ def _fleet(args: argparse.Namespace, faults: str) -> int:
         named: list[tuple[str, Any]] = [(p.stem, read_reality(p, f"--realities {p}")) for p in paths]
     else:
         named = default_realities(args.rigs, read_reality(args.reality) if args.reality is not None else None)
-    rigs = tuple(RigSpec(name, Config(), RigChoice(None, None, reality)) for name, reality in named)
+    own = _rig_faults(args.rig_faults, faults, [name for name, _ in named])
+    rigs = tuple(RigSpec(name, Config(), RigChoice(None, own.get(name), reality)) for name, reality in named)
     spec = SessionSpec.fleet(args.config, given_settings(args), args.out, args.twin, rigs=rigs, ray=args.ray, faults_text=faults)
     return launch(spec, live=False)
+
+
+def _rig_faults(items: list[str], faults: str, names: list[str]) -> dict[str, Faults]:
+    """``--rig-faults RIG:SPEC`` (may repeat): each named rig's faults, its SPEC's keys over the session's ``--faults``."""
+    from hilgait.sim_twin.faults import parse_faults
+    from hilgait.trials.app.hardware import DRY_RUN_FAULTS
+
+    base, own = parse_faults(faults, DRY_RUN_FAULTS), {}
+    for item in items:
+        name, sep, spec = item.partition(":")
+        if not sep or name not in names:
+            raise UserError(f"--rig-faults {item}: no rig named {name!r}", f"give RIG:SPEC with RIG one of {', '.join(names)}")
+        if name in own:
+            raise UserError(f"--rig-faults: rig {name}'s faults are given twice", "give each rig's faults once, comma-separated in one SPEC")
+        own[name] = parse_faults(spec, base)
+    return own

@@ -93,9 +93,10 @@ def hardware_rigs(paths: Sequence[Path], given: dict[str, Any]) -> list[RigSpec]
     return specs
 
 
-def virtual_rigs(cfg: Config, faults: Faults, realities: Sequence[tuple[str, Reality | None]]) -> list[RigSpec]:
-    """Virtual rigs on simulated time, one per (name, reality); the same session config and faults."""
-    return [RigSpec(name, cfg, RigChoice(None, faults, reality, False)) for name, reality in realities]
+def virtual_rigs(cfg: Config, faults: Faults, rigs: Sequence[RigSpec]) -> list[RigSpec]:
+    """Virtual rigs on simulated time, one per given rig (its name, reality and its own faults, else the session's
+    ``faults``: ``dry-run --rig-faults``), all on the session config."""
+    return [RigSpec(r.name, cfg, RigChoice(None, r.choice.faults or faults, r.choice.reality, False)) for r in rigs]
 
 
 def check_fleet(specs: Sequence[RigSpec]) -> None:
@@ -160,6 +161,8 @@ def open_fleet(specs: Sequence[RigSpec], address: str | None) -> Iterator[list[t
         closing = [a.close.remote() for a in owned] + [a.release.remote() for a in served]
         with contextlib.suppress(Exception):
             ray.wait(closing, num_returns=len(closing), timeout=CLOSE_S)
+        for s, a in zip(specs, owned):
+            _say_torque(s.name, a, ray)
         for a in owned:
             with contextlib.suppress(Exception):
                 ray.kill(a)
@@ -231,6 +234,16 @@ def serve(spec: RigSpec, address: str | None) -> int:
         with contextlib.suppress(Exception):
             ray.kill(actor)
         ray.shutdown()
+
+
+def _say_torque(name: str, actor: Any, ray: Any) -> None:
+    """Each closed rig's torque as the rig reads it (a virtual rig: its servos' registers): off, or on, loudly."""
+    try:
+        on = [i for i, t in enumerate(ray.get(actor.torque.remote(), timeout=10)) if t]
+    except Exception as exc:  # the rig's process gone: its own watchdog and the servos' power are all there is
+        print(f"rig {name}: torque not read at exit ({_cause(exc)}); check that its servos are limp")
+        return
+    print(f"rig {name}: torque off" if not on else f"rig {name}: TORQUE STILL ON at exit (servos {on}): switch its power off")
 
 
 def _cause(exc: BaseException) -> str:

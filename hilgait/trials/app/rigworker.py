@@ -31,6 +31,8 @@ from typing import Any
 
 import numpy as np
 
+from hilgait.robot.errors import SafetyStop, ThermalStop, VoltageStop
+from hilgait.robot.safety import check_start
 from hilgait.sim_twin.inprocess_rig import SimRig
 from hilgait.trial.outcome import Invalid, Outcome
 from hilgait.trials.app.onrobot import RigChoice, open_rig
@@ -126,13 +128,26 @@ class RigWorker:
             except SessionStopped as exc:
                 with contextlib.suppress(Exception):
                     self.evaluator.torque_off()
-                kind = Invalid.VOLTAGE if "volt" in str(exc).lower() else Invalid.BUS_LOST
+                kind = _KINDS.get(type(exc.__context__), Invalid.VOLTAGE if "volt" in str(exc).lower() else Invalid.BUS_LOST)
                 return Walked(Outcome.failed(kind, f"rig {self.name}: {exc.message}"), ref, start, clock.now(), exc.message)
             finally:
                 self._walking = False
             if self.rig.simulated and clock.now() < start + nominal_s:
                 clock.sleep_until(start + nominal_s)
             return Walked(outcome, ref, start, clock.now())
+
+    def ready(self) -> str | None:
+        """Why this rig cannot start a trial now (its start check on fresh telemetry: a flat battery, a servo too hot),
+        else None: a stopped rig rejoins a session only once it could walk (``FleetEvaluator``)."""
+        self.ping()
+        with self._lock:
+            try:
+                tel = self.evaluator._telemetry()
+                if tel is not None:
+                    check_start(tel, self.evaluator.policy)
+            except (SafetyStop, SessionStopped) as exc:
+                return str(exc.message if isinstance(exc, SessionStopped) else exc)
+        return None
 
     def torque(self) -> list[bool]:
         """Each servo's torque enable: the virtual servos' registers (a virtual rig), else what the evaluator last set."""
@@ -174,6 +189,9 @@ class RigWorker:
                     self._say(f"watchdog: torque off failed ({exc})")
                 finally:
                     self._lock.release()
+
+
+_KINDS: dict[type, Invalid] = {VoltageStop: Invalid.VOLTAGE, ThermalStop: Invalid.OVERHEAT}  # a start check's stop, by its kind
 
 
 def ray_actor(worker: type = RigWorker, **options: Any) -> Any:

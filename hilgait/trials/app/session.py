@@ -125,7 +125,7 @@ class SessionSpec:
         notes: tuple[str, ...] = ()
         if dry:
             faults = parse_faults(faults_text or "", DRY_RUN_FAULTS)
-            specs = tuple(fleets.virtual_rigs(cfg, faults, [(r.name, r.choice.reality) for r in rigs or ()]))
+            specs = tuple(fleets.virtual_rigs(cfg, faults, rigs or ()))
             meta = {"dry_run": faults.to_dict(), onrobot.CLOCK: onrobot.SIMULATED}
             notes = (f"dry run on {len(specs)} virtual rigs ({', '.join(r.name for r in specs)}): {cfg.session.describe()}, simulated time",)
         elif not configs:

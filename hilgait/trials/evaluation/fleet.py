@@ -239,7 +239,8 @@ class FleetEvaluator:
 
     def _rejoin(self, ray: Any) -> None:
         """Rigs that were gone and answer again rejoin, on the clock they report: a served rig found by name (``reconnect``),
-        or a rig whose own actor still answers (one that stopped: a flat battery charged, a watchdog abort)."""
+        or a rig whose own actor still answers (one that stopped: a flat battery charged, a watchdog abort), once its start
+        check passes (``ready``)."""
         for rig in self.rigs:
             if rig.alive:
                 continue
@@ -249,6 +250,8 @@ class FleetEvaluator:
             try:
                 ray.get(actor.use.remote(self.journal.settings), timeout=30)
                 info: RigInfo = ray.get(actor.info.remote(), timeout=30)
+                if ray.get(actor.ready.remote(), timeout=60) is not None:  # still flat or hot: it stays out
+                    continue
             except (ray.exceptions.RayError, TimeoutError):
                 continue
             rig.actor, rig.info, rig.clock, rig.alive = actor, info, max(rig.clock, info.clock), True

@@ -27,6 +27,8 @@ refused in seconds, naming the address and how to start a cluster.
 
 from __future__ import annotations
 
+import contextlib
+import ipaddress
 import json
 import multiprocessing
 import os
@@ -265,12 +267,14 @@ def init_ray(workers: int | None, address: str | None, namespace: str | None = N
     try:
         quiet: dict[str, Any] = {"include_dashboard": False, "log_to_driver": False, "configure_logging": False, "namespace": namespace}
         if address is None:
-            ray.init(
-                address="local", num_cpus=workers or os.cpu_count() or 1, _node_ip_address="127.0.0.1", resources=resources, **quiet,
-            )  # new, not a `ray start` one
+            with _loopback_only():
+                ray.init(
+                    address="local", num_cpus=workers or os.cpu_count() or 1, _node_ip_address="127.0.0.1", resources=resources, **quiet,
+                )  # new, not a `ray start` one
         else:
             try:
-                ray.init(address=address, **quiet)
+                with _loopback_only() if _on_loopback(address) else contextlib.nullcontext():
+                    ray.init(address=address, **quiet)
             except ConnectionError as exc:  # no head there after all, or a token the head does not take (its message says how)
                 auth = type(exc).__name__ == "AuthenticationError"
                 raise UserError(f"--ray {address}: {str(exc).splitlines()[0]}", "" if auth else _START_A_CLUSTER) from None
@@ -282,6 +286,41 @@ def init_ray(workers: int | None, address: str | None, namespace: str | None = N
     finally:
         if term is not None:
             signal.signal(signal.SIGTERM, term)
+
+
+def _on_loopback(address: str) -> bool:
+    """A Ray address on this computer's loopback (a cluster hilgait started, or `ray start --node-ip-address 127.0.0.1`):
+    a driver joining it must take 127.0.0.1 as its own node address too, or it waits for a raylet on the host's address."""
+    endpoint = ray_endpoint(address)
+    if endpoint is None:
+        try:
+            endpoint = ray_endpoint(_auto_address() or "")
+        except UserError:
+            return False
+    if endpoint is None:
+        return False
+    try:
+        return endpoint[0] == "localhost" or ipaddress.ip_address(endpoint[0]).is_loopback
+    except ValueError:  # a host name
+        return False
+
+
+@contextlib.contextmanager
+def _loopback_only() -> Iterator[None]:
+    """A local Ray started inside listens on loopback only (GCS, raylet, workers, their gRPC servers).
+
+    Ray 2.61 turns a node address of 127.0.0.1 into the host's network address (``resolve_ip_for_localhost``)
+    unless its ``ENABLE_RAY_CLUSTER`` is off (as on macOS/Windows), and every process binds the node address: off
+    for the ``ray.init`` call alone (the node address is then fixed for the cluster's life), on again after it.
+    """
+    from ray._private import ray_constants  # no public switch: RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER=0 is read at import
+
+    before = ray_constants.ENABLE_RAY_CLUSTER
+    ray_constants.ENABLE_RAY_CLUSTER = False
+    try:
+        yield
+    finally:
+        ray_constants.ENABLE_RAY_CLUSTER = before
 
 
 def make_evaluator(
