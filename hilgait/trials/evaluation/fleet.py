@@ -249,9 +249,9 @@ class FleetEvaluator:
                 continue
             try:
                 ray.get(actor.use.remote(self.journal.settings), timeout=30)
-                info: RigInfo = ray.get(actor.info.remote(), timeout=30)
                 if ray.get(actor.ready.remote(), timeout=60) is not None:  # still flat or hot: it stays out
                     continue
+                info: RigInfo = ray.get(actor.info.remote(), timeout=30)  # its clock after the check's bus reads
             except (ray.exceptions.RayError, TimeoutError):
                 continue
             rig.actor, rig.info, rig.clock, rig.alive = actor, info, max(rig.clock, info.clock), True
