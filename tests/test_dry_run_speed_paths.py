@@ -1,7 +1,7 @@
 """The dry run's fast paths give what the plain ones give: the tracker's window search, the 1x1 inverse of the filter,
 the virtual rig's present registers in scalar arithmetic, a SimRig that hands OpenCV's threads back, and a capped twin's
 array motor calls, the dry run's speed prediction reused for a genome walked again, the thermal model and the stall watch in scalar arithmetic, a virtual servo's goal-only write, a
-whole packet's parse, the present registers of the servo a read asks for and a tick's one telemetry copy."""
+whole packet's parse and a tick's one telemetry copy."""
 
 from __future__ import annotations
 
@@ -22,7 +22,7 @@ from hilgait.robot.camera import Frame, MarkerTracker
 from hilgait.robot.dynamixel import DynamixelRobot
 from hilgait.robot.fusion import CAMERA, ENCODER, HubFilter, Measurement
 from hilgait.robot.interface import JointState
-from hilgait.robot.protocol1 import BROADCAST_ID, READ, SYNC_WRITE, WRITE, PacketParser, encode, sync_write_params
+from hilgait.robot.protocol1 import PacketParser, encode
 from hilgait.robot.safety import SafetyPolicy, StallWatch, Telemetry, blocked_joints
 from hilgait.sim_twin.inprocess_rig import SimRig
 from hilgait.sim_twin.physics import TwinPhysics, Variation
@@ -277,57 +277,6 @@ def test_a_packet_fed_whole_parses_as_it_does_byte_by_byte() -> None:
         a = whole.feed(bytes(raw))
         b = [p for chunk in (raw[:1], raw[1:]) for p in split.feed(bytes(chunk))]  # the general loop (a byte waits in the buffer)
         assert a == b and whole.pending() == split.pending()
-
-
-def test_a_read_writes_its_servos_present_registers_alone_and_reads_what_writing_every_servos_gives() -> None:
-    """The virtual rig writes a servo's present registers when a read asks for them (every servo's at any other packet, or
-    when a servo may shut down: near its temperature limit, its voltage out of range); the plain path writes every servo's
-    at the first packet after a physics step. The same packets to both, physics stepping between them: the same replies,
-    byte for byte, and the same twin, through a voltage shutdown and an overheat shutdown."""
-    rng = np.random.default_rng(12)
-    with SimRig("active") as fast, SimRig("active") as plain:
-        plain.core.lazy = False
-        ids = fast.core.jmap.ids
-        now, lazy_reads = 0.0, 0
-        both = (fast, plain)
-
-        def send(packet: bytes) -> None:
-            replies = [rig.core.receive(packet, now) for rig in both]
-            assert replies[0] == replies[1]
-
-        send(encode(BROADCAST_ID, WRITE, bytes([24, 1])))  # torque on
-        for step in range(900):
-            now += 1.0 / 240.0
-            for rig in both:
-                rig.core.step(now)
-            if step == 300:  # servo 1 also shuts down on its input voltage, and its limits put 12 V out of range
-                send(encode(ids[1], WRITE, bytes([18, 0x25])))
-                send(encode(ids[1], WRITE, bytes([12, 130])))
-            if step == 400:
-                assert not fast.truth().torque[1] and not plain.truth().torque[1] and fast.truth().torque[0]  # shut down on its voltage
-                send(encode(ids[1], WRITE, bytes([12, 60])))
-                send(encode(BROADCAST_ID, WRITE, bytes([24, 1])))
-            if step == 800:  # servo 3's temperature limit below its temperature: it shuts down at the next step
-                send(encode(ids[3], WRITE, bytes([11, 20])))
-            if step in (301, 801):  # the step after: a read of another servo sees servo 1 or 3 shut down at once
-                send(encode(ids[0], READ, bytes([36, 8])))
-                assert fast.truth() == plain.truth()
-            for _ in range(int(rng.integers(0, 6))):
-                u = rng.random()
-                k = int(rng.integers(0, len(ids)))
-                if u < 0.9:
-                    address, size = [(36, 8), (36, 2), (36, 6), (24, 1), (43, 1), (46, 1)][int(rng.integers(0, 6))]
-                    lazy_reads += bool(fast.core._unpublished) and not fast.core._hot and not fast.core._voltage
-                    send(encode(ids[k], READ, bytes([address, size])))
-                elif u < 0.98:
-                    goals = {i: int(g) for i, g in zip(ids, rng.integers(400, 624, len(ids)))}
-                    send(encode(BROADCAST_ID, SYNC_WRITE, sync_write_params(30, 2, {i: g.to_bytes(2, "little") for i, g in goals.items()})))
-                else:
-                    send(encode(ids[k], WRITE, bytes([26, int(rng.integers(0, 4))])))  # a compliance margin: the moving flag's
-            assert fast.truth() == plain.truth()  # the hub's angles, the joints, every torque enable, temperature and goal
-        a = fast.truth()
-        assert not a.torque[3] and a.torque[0] and a.torque[1]  # servo 3 overheated; servo 1 back on
-        assert lazy_reads > 500  # the fast path ran
 
 
 def test_a_ticks_telemetry_is_copied_once_and_reads_what_a_fresh_copy_gives() -> None:

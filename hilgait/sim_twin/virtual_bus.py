@@ -178,20 +178,6 @@ class VirtualServo:
         return bits
 
 
-def _set_present(s: VirtualServo, p: int, v: int, f: int, t: float) -> bool:
-    """One servo's present position, speed, load, temperature and moving flag; the overheat shutdown (True if it turned torque off)."""
-    tb = s.table
-    _PRESENT.pack_into(tb, 36, p, v, f)  # position, speed, load
-    tb[43] = min(max(round(t), 0), 255)  # present temperature
-    margin = max(tb[26], 1)  # CW compliance margin
-    tb[46] = int(abs(tb[30] + 256 * tb[31] - p) > margin)  # moving: |goal - present| beyond the margin
-    if tb[24] and s.shutdown_active():
-        tb[24] = 0  # torque enable
-        tb[25] = 1  # LED
-        return True
-    return False
-
-
 @dataclass
 class Silence:
     """The bus is unplugged for ``start <= now < until`` (wall seconds)."""
@@ -245,12 +231,17 @@ class VirtualBus:
         shut = False
         values = (np.asarray(a).tolist() if not isinstance(a, list) else a for a in (position, speed, load, temperature))
         for s, p, v, f, t in zip(self.servos, *values):
-            shut |= _set_present(s, int(p), int(v), int(f), t)
+            tb = s.table
+            p = int(p)
+            _PRESENT.pack_into(tb, 36, p, int(v), int(f))  # position, speed, load
+            tb[43] = min(max(round(t), 0), 255)  # present temperature
+            margin = max(tb[26], 1)  # CW compliance margin
+            tb[46] = int(abs(tb[30] + 256 * tb[31] - p) > margin)  # moving: |goal - present| beyond the margin
+            if tb[24] and s.shutdown_active():
+                tb[24] = 0  # torque enable
+                tb[25] = 1  # LED
+                shut = True
         return shut
-
-    def set_present_servo(self, k: int, position: int, speed: int, load: int, temperature: float) -> bool:
-        """``set_present`` for servo ``k`` alone (the rig publishes a servo's registers when a read asks for them)."""
-        return _set_present(self.servos[k], position, speed, load, temperature)
 
     # -- wire side ---------------------------------------------------------------
     def byte_time(self) -> float:

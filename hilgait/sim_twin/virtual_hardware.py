@@ -24,10 +24,8 @@ import numpy as np
 from hilgait.morphology import AX18_MAX_SPEED_RAD_S, AX18_STALL_TORQUE_NM, AX18_TICK_RAD, morphology
 from hilgait.robot import ax18
 from hilgait.robot.ax18 import REG
-from hilgait.robot.errors import ErrorBits
 from hilgait.robot.interface import JointState
 from hilgait.robot.jointmap import JointMap
-from hilgait.robot.protocol1 import READ
 from hilgait.sim_twin.faults import Faults
 from hilgait.sim_twin.physics import TwinPhysics
 from hilgait.sim_twin.reality import Reality, build_robot
@@ -36,15 +34,6 @@ from hilgait.sim_twin.virtual_bus import Silence, VirtualBus, thermal_step
 
 CATCH_UP_S = 0.25  # a step this far behind (a long pause on the wall clock) skips ahead rather than races
 _TEMP_LIMIT = REG["temperature_limit"].address
-
-
-def _present_of(d: int, c: int, q: float, w: float, e: float) -> tuple[int, int, int]:
-    """One servo's present position, speed and load registers (direction ``d``, centre tick ``c``; rad, rad/s, N m in the joint frame)."""
-    return (
-        min(max(round(c + d * q / AX18_TICK_RAD), 0), ax18.MAX_TICK),
-        _signed_raw(float(d) * w / ax18.SPEED_UNIT_RAD_S),
-        _signed_raw(float(d) * e / AX18_STALL_TORQUE_NM * 1023.0),
-    )
 
 
 def _signed_raw(value: float) -> int:
@@ -90,12 +79,7 @@ class TwinRig:
         self.temps = np.array([float(s.get("present_temperature")) for s in self.bus.servos])
         self.attachments = list(attachments)
         self._last: tuple[bytes, bytes] | None = None  # what ``_command`` last sent: (enables and limits, goals)
-        self._index = {i: k for k, i in enumerate(jmap.ids)}  # servo id -> index
-        self._unpublished: set[int] = set()  # servos whose present registers are not yet this physics step's (``receive``)
-        # A servo may shut down when its registers are written (it is about to overheat, its voltage is out of range): then
-        # every servo's are written at once, as the plain path does. Known after the first step.
-        self._hot, self._voltage = True, True
-        self.lazy = True  # False: every servo's registers at the first packet after a step (the plain path, kept for the tests)
+        self._stale = False  # physics stepped since the present registers were last written
         self._state: JointState | None = None  # the twin's reading at the step and trial of ``_state_at`` (read once a step)
         self._state_at: tuple[float, int] | None = None
         self.reset(q0, now)
@@ -114,7 +98,6 @@ class TwinRig:
             s.set("torque_enable", 0)
             s.set("goal_position", int(p))
         self._command()
-        self._voltage = self._voltage_alarm()
 
     def _present_ticks(self, position: np.ndarray | None = None) -> np.ndarray:
         return self.jmap.to_ticks(self._read().position if position is None else position, clamp=False)
@@ -158,36 +141,17 @@ class TwinRig:
         order: the same registers, ``tests/test_dry_run_speed_paths.py``), a third of the time of the array calls."""
         ticks, speed, load = [], [], []
         for d, c, q, w, e in zip(self._dirs, self._centres, state.position.tolist(), state.velocity.tolist(), state.effort.tolist()):
-            p, v, f = _present_of(d, c, q, w, e)
-            ticks.append(p)
-            speed.append(v)
-            load.append(f)
+            ticks.append(min(max(round(c + d * q / AX18_TICK_RAD), 0), ax18.MAX_TICK))
+            speed.append(_signed_raw(float(d) * w / ax18.SPEED_UNIT_RAD_S))
+            load.append(_signed_raw(float(d) * e / AX18_STALL_TORQUE_NM * 1023.0))
         return ticks, speed, load
 
     def _publish(self) -> None:
-        """Twin state -> every servo's present registers."""
-        self._unpublished.clear()
+        """Twin state -> present registers."""
+        self._stale = False
         shut = self.bus.set_present(*self._present_registers(self._read()), self.temps)
         if shut:  # an overheat shutdown turned a servo's torque off
             self._command()
-
-    def _publish_servo(self, k: int) -> None:
-        """Servo ``k``'s present registers alone (a read asks for them; no servo is near a shutdown): the bytes ``_publish`` writes."""
-        self._unpublished.discard(k)
-        state = self._read()
-        p, v, f = _present_of(self._dirs[k], self._centres[k], float(state.position[k]), float(state.velocity[k]), float(state.effort[k]))
-        if self.bus.set_present_servo(k, p, v, f, float(self.temps[k])):
-            self._command()
-
-    def _voltage_alarm(self) -> bool:
-        """A servo's voltage is outside its limits: writing its registers may shut it down."""
-        return any(s.state_bits() & ErrorBits.INPUT_VOLTAGE for s in self.bus.servos)
-
-    def _read_target(self, data: bytes) -> int | None:
-        """The servo index ``data`` reads if it is one whole READ packet for one servo (and nothing partial waits before it), else None."""
-        if len(data) != 8 or data[0] != 0xFF or data[1] != 0xFF or data[3] != 4 or data[4] != READ or self.bus._parser.pending():
-            return None
-        return self._index.get(data[2])
 
     def next_step_at(self) -> float:
         return self.t0 + self.twin.sim_time + 1.0 / PHYSICS_HZ
@@ -207,12 +171,10 @@ class TwinRig:
             self.twin.step_until(now - self.t0)
             dt = self.twin.sim_time - before
             self.temps = thermal_step(self.temps, np.abs(self._read().effort), dt, torque)  # torque off: it only cools
-        # The present registers are written when the bus next needs them, from this step's state: the same bytes as writing
-        # them now. A read of one servo writes that servo's, any other packet every servo's (``receive``). Now, and every
-        # servo's at each packet, if a servo is about to cross its temperature limit or its voltage is out of range (its shutdown).
-        self._unpublished.update(range(len(self._dirs)))
-        self._hot = self.temps.max() + 1.0 >= min(s.table[_TEMP_LIMIT] for s in self.bus.servos)
-        if self._hot:
+        # The present registers are written when the bus next needs them (a packet arrives: ``receive``), from this step's
+        # state: the same bytes as writing them now. Now only if a servo is about to cross its temperature limit (its shutdown).
+        self._stale = True
+        if self.temps.max() + 1.0 >= min(s.table[_TEMP_LIMIT] for s in self.bus.servos):
             self._publish()
         yaw, pitch = self.twin.hub_angles()
         for a in self.attachments:  # a held robot is still: its sensors go on streaming
@@ -220,17 +182,12 @@ class TwinRig:
 
     def receive(self, data: bytes, now: float) -> list[tuple[float, bytes]]:
         """The host's bytes at ``now`` -> the bus's replies ``[(due, bytes)]``; new goals and enables reach the twin at once."""
-        if self._unpublished:
-            k = None if self._hot or self._voltage or not self.lazy else self._read_target(data)
-            if k is None:
-                self._publish()
-            elif k in self._unpublished:
-                self._publish_servo(k)
+        if self._stale:
+            self._publish()
         changes = self.bus.changes
         replies = self.bus.receive(data, now)
         if self.bus.changes != changes:
             self._command_if_changed()
-            self._voltage = self._voltage_alarm()  # a write may change a voltage limit
         return replies
 
     def truth(self) -> RigTruth:
@@ -274,7 +231,6 @@ class TwinRig:
                 raise ValueError(f"unknown fault {key!r}: use drop, corrupt, usb_latency_ms, heat, silent, voltage or block")
         self._state = None  # a blocked joint, a new voltage: read the twin again
         self._publish()
-        self._voltage = self._voltage_alarm()
 
     def close(self) -> None:
         for a in self.attachments:
