@@ -41,6 +41,17 @@ gaits and of the logged design's re-walked gaits). Results:
 ``benchmarks/results/transfer-ensemble.json``.
 
     nice .venv/bin/python benchmarks/transfer.py --ensemble --morphologies active --evaluations 60
+
+``--staged`` (the second pass, docs/benchmarks.md "The outside rig, second pass"): the bench + walking ensemble
+(``twin fit BENCH WALK``'s stages; the bench's servo reused from bench-identification.json when it holds that fit)
+beside ``--ensemble``'s saved twins, rig walks and GA runs; GA and bo transfer (``--optimizers``, ``--twins``), the
+denominator (every claim's 3-walk mean, the design's fastest ``--design-rewalk`` re-walked 3x) and the recording's
+trial-equivalents. ``--transfer-only FILE`` adds transfer runs on the twins a staged run saved (another process).
+Results: ``benchmarks/results/transfer-staged.json`` (and ``transfer-staged-bo.json``).
+
+    nice -n 10 .venv/bin/python benchmarks/transfer.py --staged --morphologies active --evaluations 60 --workers 2
+    nice -n 10 .venv/bin/python benchmarks/transfer.py --staged --transfer-only benchmarks/results/transfer-staged.json \
+        --optimizers bo --twins default,fitted --workers 1 --out benchmarks/results/transfer-staged-bo.json
 """
 
 from __future__ import annotations
