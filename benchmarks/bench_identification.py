@@ -83,10 +83,10 @@ def main() -> None:
     genomes = latin_hypercube(a.gaits, genome_length(morph), np.random.default_rng(1))
     walker = LoggedReality(morph.name, config, rig, 1)  # type: ignore[arg-type]
     t = time.monotonic()
-    walks = [walker.walk(g).log for g in genomes]
+    logged = [walker.walk(g).log for g in genomes]
     walker.close()
     out["walk_record_wall_s"] = round(time.monotonic() - t, 1)
-    walks = [w for w in walks if w is not None]
+    walks = [w for w in logged if w is not None]
     twins = {"default": TwinPhysics()}
     for name, spec, base in (
         ("walking only", FitSpec(evaluations=a.evaluations, workers=a.workers, ensemble=0), TwinPhysics()),
@@ -104,7 +104,7 @@ def main() -> None:
         print(name, json.dumps(out[f"walk fit {name}"]), flush=True)
         save()
     unseen = np.random.default_rng(7).random((a.unseen, genome_length(morph)))
-    rig_ev = RealityEvaluator(morph.name, config, rig, 50_001)  # type: ignore[arg-type]
+    rig_ev = RealityEvaluator(morph.name, config, rig, 50_001)
     measured = np.array([rig_ev(g).speed for g in unseen])
     rig_ev.close()
     for name, phys in twins.items():
