@@ -19,6 +19,7 @@ walks nothing, its slots go to the others.
 from __future__ import annotations
 
 import contextlib
+import queue
 import time
 from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
@@ -31,6 +32,7 @@ from hilgait.sim_twin.faults import Faults
 from hilgait.sim_twin.reality import Reality, reality_from_setting, reality_setting
 from hilgait.trials.app.export import export_session
 from hilgait.trials.app.hardware import DRY_RUN_FAULTS
+from hilgait.trials.app.live import live_view
 from hilgait.trials.app.onrobot import DRY_RUN_DEFAULTS, RigChoice, calibration_text, start_session
 from hilgait.trials.app.physics_files import read_reality
 from hilgait.trials.app.rigworker import ACTOR_PREFIX, NAMESPACE, ray_actor
@@ -38,6 +40,7 @@ from hilgait.trials.app.summary import summary_lines
 from hilgait.trials.evaluation.fleet import FleetEvaluator
 from hilgait.trials.evaluation.robot import SessionStopped
 from hilgait.trials.evaluation.twin import check_ray_address, init_ray
+from hilgait.trials.evaluation.view import SessionView
 from hilgait.trials.session.config import Config, merged_config, parse_config
 from hilgait.trials.session.journal import Journal
 from hilgait.trials.session.loop import TrialError, open_optimizer, run_session
@@ -265,9 +268,11 @@ def served_actor(name: str) -> Any | None:
 
 def run_fleet(
     folder: Path, cfg: Config, specs: Sequence[RigSpec], address: str | None, journal: Journal | None = None, meta: dict[str, Any] | None = None,
+    live: bool = False,
 ) -> list[str]:
     """Open the fleet, then write the new session folder (with the fleet in its meta) or take the resumed ``journal``, run
-    the session to its end over the fleet's rigs, export; the summary comes back, with each rig's clock."""
+    the session to its end over the fleet's rigs (``live``: the live view, a row per rig, its keys), export; the summary
+    comes back, with each rig's clock."""
     started = time.monotonic()
     try:
         try:
@@ -278,7 +283,7 @@ def run_fleet(
                 n = len(evaluator.rigs)
                 if journal.settings.pop % n:
                     print(f"note: a batch of {journal.settings.pop} on {n} rigs leaves rigs idle in its last round (a multiple of {n} would not)")
-                opt = _run(journal, evaluator)
+                opt = _run(journal, evaluator, live)
                 clocks = evaluator.clocks()
                 journal.put_meta(CLOCKS, clocks)
                 export_session(journal)
@@ -297,13 +302,31 @@ def run_fleet(
         raise UserError(str(exc), f"session kept in {folder}: continue with  hilgait evolve --resume {folder}") from None
 
 
-def _run(journal: Journal, evaluator: FleetEvaluator) -> Optimizer:
+def _run(journal: Journal, evaluator: FleetEvaluator, live: bool) -> Optimizer:
     s = journal.settings
-    open_optimizer(journal)
-    try:
-        return run_session(journal, evaluator, on_generation=lambda g, stats: evaluator.on_generation(g, s.optimizer))
-    finally:
-        evaluator.close()
+    opt = open_optimizer(journal)
+    gens = opt.generations
+    view = SessionView(
+        title=f"hilgait: {s.morphology}, {s.optimizer}, pop {s.pop} x {gens}, {len(evaluator.rigs)} rigs", generations=gens, status="walking",
+    )
+
+    def seen(g: int) -> None:  # the head's numbers: the generation, the best so far, the walks left
+        view.generation = min(g, gens - 1)
+        view.remaining_trials = max(0, s.pop * gens - journal.count_trials()[0])
+        best = journal.best()
+        if best is not None:
+            view.best_fitness, view.best_speed = best["fitness"], best["speed"]
+
+    def on_generation(g: int, stats: dict[str, float]) -> None:
+        seen(g + 1)
+        evaluator.on_generation(g, s.optimizer)
+
+    seen(len(journal.generations()))
+    with live_view(view, queue.Queue(), enabled=live, rigs=evaluator.rig_states, send=evaluator.command):
+        try:
+            return run_session(journal, evaluator, on_generation=on_generation)
+        finally:
+            evaluator.close()
 
 
 def default_realities(n: int, reality: Reality | None) -> list[tuple[str, Reality | None]]:

@@ -7,7 +7,7 @@ time through a journal-less ``RigEvaluator``: its thermal rests, start checks
 and operator keys are the rig's own; the head journals, and decides when the
 rig walks its reference gait (``walk(..., reference=True)``).
 
-Watchdog: the head pings every rig (``ping``) every ``fleet.PING_S`` seconds of wall
+Watchdog: the head pings every rig (``state``: its reply is the live view's row) every ``fleet.PING_S`` seconds of wall
 time. When no ping has come for ``WATCHDOG_S`` (the head process or the
 network gone), a rig mid-trial is sent the operator's ``abort`` (the runner
 stops within a control tick and the trial ends limp) and an idle rig turns its
@@ -35,8 +35,9 @@ from hilgait.robot.errors import SafetyStop, ThermalStop, VoltageStop
 from hilgait.robot.safety import check_start
 from hilgait.sim_twin.inprocess_rig import SimRig
 from hilgait.trial.outcome import Invalid, Outcome
+from hilgait.trials.app.live import KEYS
 from hilgait.trials.app.onrobot import RigChoice, open_rig
-from hilgait.trials.evaluation.fleet import RigInfo, Walked
+from hilgait.trials.evaluation.fleet import RigInfo, RigState, Walked
 from hilgait.trials.evaluation.robot import RigEvaluator, SessionStopped
 from hilgait.trials.evaluation.view import SessionView
 from hilgait.trials.session.config import Config
@@ -65,6 +66,8 @@ class RigWorker:
         self.digest = calibration_digest(choice.calibration_text)
         self._lock = threading.Lock()  # the bus: a trial or the watchdog's torque off
         self._walking = False
+        self._doing = "idle"  # what ``state`` says it walks: the head's label of the trial, "reference", "idle", "stopped"
+        self._stale_abort = False  # the watchdog's abort, not yet taken by a trial: dropped by the next walk
         self._last_ping = time.monotonic()
         self._closed = threading.Event()
         threading.Thread(target=self._watch, name=f"watchdog {name}", daemon=True).start()
@@ -104,7 +107,27 @@ class RigWorker:
         gap, self._last_ping = now - self._last_ping, now
         return gap
 
-    def walk(self, genome: list[float], reference: list[float] | None = None, nominal_s: float = 0.0) -> Walked:
+    def state(self) -> RigState:
+        """The head's heartbeat (``ping``), answered with what the rig walks now and its latest telemetry (the live view's row)."""
+        self.ping()
+        view = self.evaluator.view
+        doing = self._doing
+        if self._walking and view.status.startswith(("resting", "paused")):
+            doing = f"{view.status.split(':')[0]} ({doing})"
+        temps = view.temperature
+        hottest = float(np.nanmax(temps)) if temps is not None and len(temps) and not np.all(np.isnan(temps)) else float("nan")
+        return RigState(self.name, doing, hottest, view.voltage, self.rig.robot.clock.now())
+
+    def command(self, key: str) -> None:
+        """An operator's key for this rig (``p``/``r``/``s``/``a``, or its action's name): into its commands queue, which its
+        running trial and its next trial's start obey as a single rig's session does."""
+        action = KEYS.get(key, key)
+        if action not in KEYS.values():
+            raise ValueError(f"unknown operator key {key!r}: one of {', '.join(KEYS)}")
+        self.ping()
+        self.commands.put(action)
+
+    def walk(self, genome: list[float], reference: list[float] | None = None, nominal_s: float = 0.0, label: str = "a trial") -> Walked:
         """Walk ``reference`` (the rig's reference gait, when the head says it is due) and then ``genome``.
 
         On simulated time the rig's clock is advanced to at least ``nominal_s`` after the walk began (a trial that ended
@@ -117,21 +140,27 @@ class RigWorker:
         with self._lock:
             self._walking = True
             self.evaluator.runner.aborted = False  # a head that came back after a watchdog abort
-            while not self.commands.empty():
-                self.commands.get_nowait()
+            if self._stale_abort:  # the watchdog's abort, not an operator's key: the head is back
+                while not self.commands.empty():
+                    self.commands.get_nowait()
+                self._stale_abort = False
             start = clock.now()
             ref = None
             try:
                 if reference is not None:
+                    self._doing = "reference"
                     ref = self.evaluator.trial(np.asarray(reference, dtype=float))
+                self._doing = label
                 outcome = self.evaluator.trial(np.asarray(genome, dtype=float))
             except SessionStopped as exc:
                 with contextlib.suppress(Exception):
                     self.evaluator.torque_off()
                 kind = _KINDS.get(type(exc.__context__), Invalid.VOLTAGE if "volt" in str(exc).lower() else Invalid.BUS_LOST)
+                self._walking, self._doing = False, "stopped"
                 return Walked(Outcome.failed(kind, f"rig {self.name}: {exc.message}"), ref, start, clock.now(), exc.message)
             finally:
                 self._walking = False
+            self._doing = "idle"
             if self.rig.simulated and clock.now() < start + nominal_s:
                 clock.sleep_until(start + nominal_s)
             return Walked(outcome, ref, start, clock.now())
@@ -164,6 +193,7 @@ class RigWorker:
     def close(self) -> None:
         """Torque off and close the rig (its bus, sensors, virtual rig)."""
         self._closed.set()
+        self._doing = "stopped"
         with self._lock:
             try:
                 self.evaluator.close()
@@ -179,7 +209,7 @@ class RigWorker:
             if self._walking and not aborted:
                 self._say(f"watchdog: no word from the session's head for {self.watchdog_s:g} s: the trial stops, torque off")
                 self.commands.put("abort")  # the runner ends the trial limp within a tick
-                aborted = True
+                self._stale_abort = aborted = True
             elif not self._walking and self._lock.acquire(blocking=False):
                 try:
                     if self.evaluator._torque:

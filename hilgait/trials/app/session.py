@@ -202,7 +202,7 @@ def _on_rig(spec: SessionSpec, live: bool) -> list[str]:
 
 def _on_fleet(spec: SessionSpec, live: bool) -> list[str]:
     """A session over several rigs: the fleet opened (a local Ray, or the cluster at ``--ray``), then the journal."""
-    return fleets.run_fleet(spec.folder, spec.config, spec.rigs, spec.ray, spec.journal, spec.meta)
+    return fleets.run_fleet(spec.folder, spec.config, spec.rigs, spec.ray, spec.journal, spec.meta, live)
 
 
 RUNNERS: dict[str, Runner] = {TWIN: _on_twin, RIG: _on_rig, FLEET: _on_fleet}  # who walks the trials -> how its session runs

@@ -73,6 +73,18 @@ class RigInfo:
 
 
 @dataclass(frozen=True)
+class RigState:
+    """A rig as its heartbeat reply tells it, for the live view: what it walks now (a trial's label, "reference",
+    "resting", "paused", "idle" or "stopped"), its latest telemetry's hottest servo and battery (NaN: none yet), its clock."""
+
+    name: str
+    doing: str
+    temperature_max: float
+    voltage: float
+    clock: float
+
+
+@dataclass(frozen=True)
 class Walked:
     """One walk's return: its outcome (and the reference walk before it, if asked), the rig's clock before and after,
     and ``stopped``: why the rig cannot go on (a flat battery, a watchdog abort), else None."""
@@ -126,6 +138,7 @@ class FleetEvaluator:
         if len({r.info.simulated for r in self.rigs}) > 1:
             raise UserError("the fleet mixes virtual rigs (simulated time) with real ones", "run virtual rigs and robots in separate sessions")
         self.simulated = bool(self.rigs) and self.rigs[0].info.simulated
+        self.states: dict[str, RigState] = {}  # each rig's latest heartbeat reply (the live view's rows)
         self._stop = threading.Event()
         self._pinger = threading.Thread(target=self._heartbeat, name="fleet heartbeat", daemon=True)
         self._pinger.start()
@@ -181,7 +194,7 @@ class FleetEvaluator:
             rig.walked[keys[slot]] = rig.walked.get(keys[slot], 0) + 1
             rig.started = rig.clock
             ref = [float(x) for x in self.reference] if due else None
-            return rig.actor.walk.remote(list(keys[slot]), ref, self.nominal)
+            return rig.actor.walk.remote(list(keys[slot]), ref, self.nominal, f"generation {self.generation + 1} slot {slot + 1}")
 
         def collect(w: int, slot: int, ref: Any) -> tuple[Outcome, bool]:
             rig = live[w]
@@ -261,14 +274,45 @@ class FleetEvaluator:
         """Each rig's clock (s) as the head last heard it: simulated rig time for virtual rigs."""
         return {r.name: r.clock for r in self.rigs}
 
+    def rig_states(self) -> list[RigState]:
+        """Every rig's latest heartbeat reply, in the fleet's order (by name: the live view's rows, its keys' numbers); a rig
+        not heard yet, or gone, says so."""
+        def row(r: FleetRig) -> RigState:
+            last = self.states.get(r.name)
+            if last is None:
+                return RigState(r.name, "starting" if r.alive else "stopped", float("nan"), float("nan"), r.clock)
+            return last if r.alive else replace(last, doing="stopped")
+
+        return [row(r) for r in self.rigs]
+
+    def command(self, action: str, rig: int | None = None) -> None:
+        """An operator's key (``pause``, ``resume``, ``skip``, ``abort``) for every rig (None) or the ``rig``-th (1-based, by name)."""
+        for k, r in enumerate(self.rigs, 1):
+            if rig is None or rig == k:
+                try:
+                    r.actor.command.remote(action)
+                except Exception:  # a dead rig's handle: nothing to steer
+                    pass
+
     def _heartbeat(self) -> None:
+        """Every rig's ``state`` each ``PING_S``: the call is its heartbeat, its reply the live view's row (a reply not
+        back by the next tick is read then; a rig that never answers keeps its last row)."""
+        import ray
+
+        pending: dict[str, list[Any]] = {}
         while not self._stop.wait(PING_S):
             for rig in self.rigs:
-                if rig.alive:
-                    try:
-                        rig.actor.ping.remote()
-                    except Exception:  # an actor handle of a dead rig: its walk's result says so
-                        pass
+                if not rig.alive:
+                    continue
+                refs = pending.setdefault(rig.name, [])
+                try:
+                    refs.append(rig.actor.state.remote())
+                    ready, _ = ray.wait(refs, num_returns=len(refs), timeout=0)
+                    for ref in [r for r in refs if r in ready]:
+                        self.states[rig.name] = ray.get(ref)
+                    pending[rig.name] = [r for r in refs if r not in ready][-20:]
+                except Exception:  # a dead rig: its walk's result says so
+                    pending[rig.name] = []
 
     def _say(self, line: str) -> None:
         if self.echo is not None:
