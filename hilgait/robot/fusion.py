@@ -31,7 +31,6 @@ from dataclasses import dataclass, field
 from typing import Protocol
 
 import numpy as np
-from filterpy.kalman import KalmanFilter
 
 from hilgait.clock import Clock, WallClock
 from hilgait.robot.encoder import EncoderSample, StaleOdometry
@@ -108,6 +107,10 @@ class HubFilter:
         self.path_radius = path_radius
         self.q, self.q_b, self.gate = accel_psd, offset_psd, gate
         self._rate_sigma0, self._reanchor_after = rate_sigma0, reanchor_after
+        # filterpy imported here, not at the top: it loads all of scipy.stats (~1.5 s of CPU), which every hilgait start
+        # would pay (a twin session, `--help`, each test subprocess) though only a fused odometer uses it.
+        from filterpy.kalman import KalmanFilter
+
         self.kf = KalmanFilter(dim_x=3, dim_z=1)
         self.kf.inv = _reciprocal  # filterpy's hook for the inverse of S (dim_z = 1); a measurement costs it ~20 % less
         self.t: float | None = None  # time of the state
