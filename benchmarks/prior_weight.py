@@ -25,7 +25,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from rig_efficiency import RESULTS, REWALK_TRIAL0, REWALKS, at, reality, stopped_by_stall_watch
+from rig_efficiency import RESULTS, REWALK_TRIAL0, at, reality, stopped_by_stall_watch
 from threadpoolctl import threadpool_limits
 
 from hilgait.gait.genome import genome_length
@@ -40,6 +40,7 @@ from hilgait.trials.app.prior import twin_prior
 from hilgait.trials.session.settings import SessionSettings
 
 PRIOR_SEED = 7
+REWALKS = 5  # this table's re-walks of each claim (rig_efficiency.py's first-half-hour grid uses 3)
 
 
 def twin_prior_of(twin: Path | None, morph: str, candidates: int, out: Path) -> Prior:
