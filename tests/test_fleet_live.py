@@ -55,7 +55,7 @@ def test_a_rig_worker_takes_a_key_into_its_queue_and_says_what_it_walks() -> Non
         walked = worker.walk([float(x) for x in default_genome(morphology(spec.config.session.morphology))], None, 0.0, "generation 1 slot 3")
         assert walked.outcome.valid, walked.outcome.reason
         doing = [s.doing for s in seen]
-        assert doing[0] == "paused (generation 1 slot 3)" and doing[-1] == "generation 1 slot 3", doing
+        assert "paused (generation 1 slot 3)" in doing and doing[-1] == "generation 1 slot 3", doing  # paused, then walking it
         after = worker.state()
         assert after.doing == "idle" and after.clock > idle.clock
         assert 5.0 < after.temperature_max < 90.0 and 9.0 < after.voltage < 14.0  # its latest telemetry (a virtual rig's)

@@ -92,7 +92,7 @@ def _fleet(args: argparse.Namespace, faults: str) -> int:
     own = _rig_faults(args.rig_faults, faults, [name for name, _ in named])
     rigs = tuple(RigSpec(name, Config(), RigChoice(None, own.get(name), reality)) for name, reality in named)
     spec = SessionSpec.fleet(args.config, given_settings(args), args.out, args.twin, rigs=rigs, ray=args.ray, faults_text=faults)
-    return launch(spec, live=False)
+    return launch(spec, live=not args.no_live)
 
 
 def _rig_faults(items: list[str], faults: str, names: list[str]) -> dict[str, Faults]:

@@ -112,8 +112,10 @@ class RigWorker:
         self.ping()
         view = self.evaluator.view
         doing = self._doing
-        if self._walking and view.status.startswith(("resting", "paused")):
-            doing = f"{view.status.split(':')[0]} ({doing})"
+        if self.evaluator.runner.paused:  # the operator's pause: the rig waits for resume (its view may still say "between trials")
+            doing = f"paused ({doing})" if self._walking else "paused"
+        elif self._walking and view.status.startswith("resting"):
+            doing = f"resting ({doing})"
         temps = view.temperature
         hottest = float(np.nanmax(temps)) if temps is not None and len(temps) and not np.all(np.isnan(temps)) else float("nan")
         return RigState(self.name, doing, hottest, view.voltage, self.rig.robot.clock.now())
@@ -155,7 +157,9 @@ class RigWorker:
             except SessionStopped as exc:
                 with contextlib.suppress(Exception):
                     self.evaluator.torque_off()
-                kind = _KINDS.get(type(exc.__context__), Invalid.VOLTAGE if "volt" in str(exc).lower() else Invalid.BUS_LOST)
+                said = str(exc).lower()
+                guess = Invalid.ABORTED if "aborted" in said else Invalid.VOLTAGE if "volt" in said else Invalid.BUS_LOST
+                kind = _KINDS.get(type(exc.__context__), guess)  # an operator's or the watchdog's abort: aborted
                 self._walking, self._doing = False, "stopped"
                 return Walked(Outcome.failed(kind, f"rig {self.name}: {exc.message}"), ref, start, clock.now(), exc.message)
             finally:
