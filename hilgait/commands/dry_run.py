@@ -12,13 +12,9 @@ from __future__ import annotations
 
 import argparse
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
 
 from hilgait.commands import SESSION_DEFAULTS, add_reality_flag, add_session_flags, add_twin_flag, given_settings
 from hilgait.errors import UserError
-
-if TYPE_CHECKING:
-    from hilgait.sim_twin.faults import Faults
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -68,44 +64,15 @@ def run(args: argparse.Namespace) -> int:
 
 def _fleet(args: argparse.Namespace, faults: str) -> int:
     """A dry run over several virtual rigs on simulated time (each its own actor, its own reality)."""
-    from hilgait.trials.app.fleet import RigSpec, default_realities
-    from hilgait.trials.app.onrobot import RigChoice
-    from hilgait.trials.app.physics_files import read_reality
+    from hilgait.trials.app.fleet import dry_run_rigs
     from hilgait.trials.app.session import SessionSpec, launch
-    from hilgait.trials.session.config import Config
 
     if args.realtime:
         raise UserError("--realtime runs one virtual rig", "several virtual rigs run on simulated time: drop --realtime")
     if args.rigs is not None and args.realities is not None:
         raise UserError("give --rigs N or --realities A.toml,B.toml, not both")
-    if args.realities is not None:
-        if args.reality is not None:
-            raise UserError("--realities gives each rig its reality: drop --reality")
-        paths = [Path(n.strip()) for n in args.realities.split(",") if n.strip()]
-        stems = [p.stem for p in paths]
-        twice = sorted({n for n in stems if stems.count(n) > 1})
-        if twice:
-            raise UserError(f"--realities: two files name the rig {twice[0]}", "give each rig's reality once, in files of different names")
-        named: list[tuple[str, Any]] = [(p.stem, read_reality(p, f"--realities {p}")) for p in paths]
-    else:
-        named = default_realities(args.rigs, read_reality(args.reality) if args.reality is not None else None)
-    own = _rig_faults(args.rig_faults, faults, [name for name, _ in named])
-    rigs = tuple(RigSpec(name, Config(), RigChoice(None, own.get(name), reality)) for name, reality in named)
+    if args.realities is not None and args.reality is not None:
+        raise UserError("--realities gives each rig its reality: drop --reality")
+    rigs = dry_run_rigs(args.rigs, args.realities, args.reality, args.rig_faults, faults)
     spec = SessionSpec.fleet(args.config, given_settings(args), args.out, args.twin, rigs=rigs, ray=args.ray, faults_text=faults)
     return launch(spec, live=not args.no_live)
-
-
-def _rig_faults(items: list[str], faults: str, names: list[str]) -> dict[str, Faults]:
-    """``--rig-faults RIG:SPEC`` (may repeat): each named rig's faults, its SPEC's keys over the session's ``--faults``."""
-    from hilgait.sim_twin.faults import parse_faults
-    from hilgait.trials.app.hardware import DRY_RUN_FAULTS
-
-    base, own = parse_faults(faults, DRY_RUN_FAULTS), {}
-    for item in items:
-        name, sep, spec = item.partition(":")
-        if not sep or name not in names:
-            raise UserError(f"--rig-faults {item}: no rig named {name!r}", f"give RIG:SPEC with RIG one of {', '.join(names)}")
-        if name in own:
-            raise UserError(f"--rig-faults: rig {name}'s faults are given twice", "give each rig's faults once, comma-separated in one SPEC")
-        own[name] = parse_faults(spec, base)
-    return own

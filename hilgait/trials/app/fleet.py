@@ -28,7 +28,7 @@ from typing import Any
 
 from hilgait.errors import UserError
 from hilgait.optimizer import Optimizer
-from hilgait.sim_twin.faults import Faults
+from hilgait.sim_twin.faults import Faults, parse_faults
 from hilgait.sim_twin.reality import Reality, reality_from_setting, reality_setting
 from hilgait.trials.app.export import export_session
 from hilgait.trials.app.hardware import DRY_RUN_FAULTS
@@ -335,3 +335,31 @@ def default_realities(n: int, reality: Reality | None) -> list[tuple[str, Realit
         raise UserError(f"--rigs {n}: need one or more virtual rigs")
     return [(f"v{k + 1}", reality) for k in range(n)]
 
+
+def dry_run_rigs(n: int | None, realities: str | None, reality: Path | None, rig_faults: Sequence[str], faults: str) -> tuple[RigSpec, ...]:
+    """The virtual rigs of ``dry-run --rigs N`` (named v1..vN, each ``reality`` or the twin) or ``--realities A.toml,B.toml``
+    (named by the files' stems), each with the session's ``faults`` and its own ``--rig-faults RIG:SPEC`` over them."""
+    if realities is not None:
+        paths = [Path(name.strip()) for name in realities.split(",") if name.strip()]
+        stems = [p.stem for p in paths]
+        twice = sorted({name for name in stems if stems.count(name) > 1})
+        if twice:
+            raise UserError(f"--realities: two files name the rig {twice[0]}", "give each rig's reality once, in files of different names")
+        named: list[tuple[str, Reality | None]] = [(p.stem, read_reality(p, f"--realities {p}")) for p in paths]
+    else:
+        named = default_realities(n if n is not None else 1, read_reality(reality) if reality is not None else None)
+    own = rig_faults_by_name(rig_faults, faults, [name for name, _ in named])
+    return tuple(RigSpec(name, Config(), RigChoice(None, own.get(name), physics)) for name, physics in named)
+
+
+def rig_faults_by_name(items: Sequence[str], faults: str, names: Sequence[str]) -> dict[str, Faults]:
+    """``--rig-faults RIG:SPEC`` (may repeat): each named rig's faults, its SPEC's keys over the session's ``--faults``."""
+    base, own = parse_faults(faults, DRY_RUN_FAULTS), {}
+    for item in items:
+        name, sep, spec = item.partition(":")
+        if not sep or name not in names:
+            raise UserError(f"--rig-faults {item}: no rig named {name!r}", f"give RIG:SPEC with RIG one of {', '.join(names)}")
+        if name in own:
+            raise UserError(f"--rig-faults: rig {name}'s faults are given twice", "give each rig's faults once, comma-separated in one SPEC")
+        own[name] = parse_faults(spec, base)
+    return own
