@@ -271,10 +271,11 @@ def test_a_served_rig_ends_torque_off_when_its_session_head_is_killed(cluster: s
         head.kill()  # the head gone without a word: no close, no release
         head.communicate()
         killed = time.monotonic()
-        while any(ray.get(actor.torque.remote())):
+        give_up = killed + 60.0  # a guard against hanging, not a margin: the watchdog acts after 3 s
+        while any(ray.get(actor.torque.remote())) and time.monotonic() < give_up:
             time.sleep(0.1)
         print(f"torque off {time.monotonic() - killed:.1f} s after the head was killed")
-        assert not any(ray.get(actor.torque.remote()))
+        assert not any(ray.get(actor.torque.remote())), "the served rig kept torque on 60 s after its head was killed"
     finally:
         server.send_signal(signal.SIGINT)
         out, _ = server.communicate(timeout=60)
