@@ -292,6 +292,7 @@ def run(
     return {
         "method": method, "seed": seed, "rig": rig, "morphology": morph, "pop": pop, "curve": curve, "budget": budget,
         "invalid": int(sum(h["invalid"] for h in history)), "trials": len(history), "learn_weight": learn_weight,
+        "fresh_with_prior": bool(kind == "bo" and prior is not None and opt.fresh_with_prior),
         "best_single_walk_speed": float(max(h["speed"] for h in history)),
         "optimizer_s": ask_s, "wall_s": time.monotonic() - started, "cpu_s": time.process_time() - cpu,
         "load": [load, os.getloadavg()[0]], "rewalks": {k: v for k, v in known.items() if k not in before},
@@ -430,15 +431,17 @@ def main() -> None:
     ap.add_argument("--evaluations", type=int, default=60, help="twin fit's evaluations for the ensemble")
     ap.add_argument("--fitted", type=Path, default=None, help="bo+fitted's twin file (default: the fitted ensemble's centre)")
     ap.add_argument("--full-weight", action="store_true", help="bo with the prior at weight 1 (learn_weight=False: before issue 22)")
+    ap.add_argument("--tag", default="", help="appended to the runs' file and plot names (e.g. fresh: bo after its fresh candidates)")
     ap.add_argument("--out", type=Path, default=RESULTS / "rig_efficiency")
     ap.add_argument("--img", type=Path, default=None, help="default docs/img/rig_efficiency-RIG-MORPH-BUDGET.png")
     ap.add_argument("--report-only", action="store_true")
     args = ap.parse_args()
     args.out.mkdir(parents=True, exist_ok=True)
     legacy = (args.rig, args.morphology, args.budget, args.full_weight) == ("soft", "active", 400, True)
-    stem = "rig_efficiency" if legacy else f"rig_efficiency-{args.rig}-{args.morphology}-{args.budget}{'-full' if args.full_weight else ''}"
+    tag = f"{'-full' if args.full_weight else ''}{f'-{args.tag}' if args.tag else ''}"
+    stem = "rig_efficiency" if legacy else f"rig_efficiency-{args.rig}-{args.morphology}-{args.budget}{tag}"
     img = args.img or Path(__file__).resolve().parents[1] / "docs" / "img" / f"{stem}.png"
-    path = args.out / ("runs.json" if legacy else f"runs-{args.rig}-{args.morphology}-{args.budget}{'-full' if args.full_weight else ''}.json")
+    path = args.out / ("runs.json" if legacy else f"runs-{args.rig}-{args.morphology}-{args.budget}{tag}.json")
     cache_path = args.out / f"rewalks-{args.rig}-{args.morphology}.json"
     results: dict[str, dict[str, Any]] = json.loads(path.read_text()) if path.exists() else {}
     known: dict[str, dict[str, list[float]]] = json.loads(cache_path.read_text()) if cache_path.exists() else {}

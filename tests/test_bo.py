@@ -135,7 +135,8 @@ def test_a_prior_state_saved_before_local_samples_resumes_as_it_was_asking_from_
         x = bo.ask()
         bo.tell(x, peak(x))
     old = json.loads(json.dumps(bo.state()))
-    del old["local_with_prior"]
+    for key in ("local_with_prior", "fresh_with_prior", "explore", "explored"):  # that state is from before fresh candidates too
+        del old[key]
     asked = restore(old).ask()
     assert all(any(np.array_equal(g, c) for c in genomes) for g in asked)
     assert np.array_equal(restore(json.loads(json.dumps(bo.state()))).ask(), bo.ask())
@@ -394,3 +395,82 @@ def test_a_drifting_reference_left_out_of_the_fit_does_not_inflate_the_noise():
         bo.tell(bo.ask(), y)
         noise[in_fit] = bo.noise_std
     assert noise[False] < 0.1 and noise[True] > 1.5 * noise[False], noise
+
+
+# ---------------------------------------------------------------- a prior that fades gives back bo without one (issue 22)
+
+BEFORE_FRESH = Path(__file__).parent / "data" / "bo_state_before_fresh.json"
+
+
+def corner_prior(seed: int) -> Prior:
+    """A useless prior: 400 candidates confined to the corner [0, 0.3]^6, the peak's values shuffled over them."""
+    genomes = 0.3 * np.random.default_rng(50 + seed).random((400, 6))
+    return Prior(genomes, peak(genomes)[np.random.default_rng(70 + seed).permutation(400)], source="corner")
+
+
+@pytest.mark.slow  # 3 seeds x 40 evaluations (the no-prior runs shared with the tests above): ~18 s of CPU
+def test_a_useless_corner_prior_fades_and_bo_explores_as_without_one(plain_runs: dict[int, BayesOpt]):
+    """Criterion: the true value of the claim, mean over 3 seeds, within 0.1 of bo without a prior (the seeds' spread
+    is ~0.05), and every seed above 0.5 (bo before the fix claimed 0.89, 0.09 and 0.08 here: it searched the corner)."""
+    with_prior, without = [], []
+    for seed in range(3):
+        bo = run_peak(corner_prior(seed), seed)
+        assert bo.fresh_with_prior and bo.explored > 0  # the space-filling design came back as the weight fell
+        assert not all((g <= 0.3).all() for g in bo.X)  # it left the corner
+        with_prior.append(peak(bo.best()[0])[0])
+        without.append(peak(plain_runs[seed].best()[0])[0])
+    assert np.mean(with_prior) > np.mean(without) - 0.1, (with_prior, without)
+    assert min(with_prior) > 0.5, with_prior
+
+
+@pytest.mark.slow  # 3 seeds x 2 runs of 10 evaluations, a 2,000-point prior: ~5 s of CPU
+def test_a_perfect_prior_is_still_ahead_of_no_prior_at_10_trials():
+    """The prior: the true peak at 2,000 uniform candidates (a ~ 1: no exploration replaces its picks)."""
+    for seed in range(3):
+        genomes = np.random.default_rng(50 + seed).random((2000, 6))
+        bo = run_peak(Prior(genomes, peak(genomes)), seed, budget=10)
+        plain = run_peak(None, seed, budget=10)
+        assert bo.explored == 0, bo.prior_weight
+        assert peak(bo.best()[0])[0] > peak(plain.best()[0])[0] + 0.1, (peak(bo.best()[0]), peak(plain.best()[0]))
+
+
+def test_a_state_saved_before_fresh_candidates_resumes_as_the_old_code_asked():
+    """The fixture: bo.py of fa3228d (the learned weight, before fresh candidates), 3 batches told, then each next ask.
+    Restored by today's code it asks the same (the prior's set and local samples only, no exploration), and saved
+    again it is still a state from before."""
+    data = json.loads(BEFORE_FRESH.read_text())
+    assert "fresh_with_prior" not in data["state"] and data["state"]["learn_weight"] is True
+    bo = restore(data["state"])
+    assert isinstance(bo, BayesOpt) and not bo.fresh_with_prior and len(bo.explore) == 0
+    for k, asked in enumerate(data["asks"]):
+        np.testing.assert_allclose(bo.ask(), np.array(asked), rtol=0, atol=LAPACK_TOLERANCE)
+        if k < len(data["fitnesses"]):
+            bo.tell(np.array(asked), np.array(data["fitnesses"][k]))
+            assert "fresh_with_prior" not in json.loads(json.dumps(bo.state()))
+    assert bo.best()[1] == pytest.approx(data["best"], abs=1e-9)
+    assert bo.prior_weight == pytest.approx(data["weight"], abs=1e-9)
+
+
+def test_exploration_grows_as_the_weight_falls_and_the_prior_off_its_set_reverts_to_its_mean():
+    from hilgait.optimizer.bo import explore_count
+    from hilgait.optimizer.gp import kriged_prior, matern52, prior_field
+
+    assert [explore_count(4, a) for a in (1.3, 1.0, 0.8, 0.75, 0.5, 0.25, 0.1, 0.0, -0.2)] == [0, 0, 0, 1, 2, 3, 3, 4, 4]
+    rng = np.random.default_rng(0)
+    genomes = rng.random((300, 3))
+    smooth = np.exp(-((genomes - 0.5) ** 2).sum(axis=1) / 0.2)
+    mu, var, length = prior_field(genomes, smooth)
+    assert mu == pytest.approx(smooth.mean()) and var == pytest.approx(smooth.var()) and length > 0.2
+    _, _, short = prior_field(genomes, rng.permutation(smooth))  # neighbours that disagree: no correlation length
+    assert short < 0.05
+    m, v = kriged_prior(genomes, smooth, (mu, var, length), genomes[:5])
+    assert np.array_equal(m, smooth[:5]) and np.array_equal(v, np.zeros(5))  # exact on the set
+    far = np.array([[0.5, 0.5, 0.5 + d] for d in (0.0, 0.02, 0.2)]) + 10.0  # far off the set: the field's mean, all its variance
+    m, v = kriged_prior(genomes, smooth, (mu, var, length), far)
+    np.testing.assert_allclose(m, mu, atol=1e-12)
+    np.testing.assert_allclose(v, var, rtol=1e-12)
+    x = genomes[:1] + 0.05  # near a candidate: rho of its distance
+    c = int(np.argmin(((genomes - x) ** 2).sum(axis=1)))
+    rho = matern52(np.linalg.norm(genomes[c] - x), length)
+    m, v = kriged_prior(genomes, smooth, (mu, var, length), x)
+    assert m[0] == pytest.approx(mu + rho * (smooth[c] - mu)) and v[0] == pytest.approx(var * (1 - rho**2))

@@ -136,9 +136,11 @@ from hilgait.optimizer.gp import (
     _spread,
     expected_improvement,
     fit_theta,
+    kriged_prior,
     make_kernel,
     posterior,
     predict_latent,
+    prior_field,
     prior_weight,
 )
 from hilgait.optimizer.prior import Prior, sq_dist
@@ -148,6 +150,13 @@ __all__ = ["JITTER", "WEIGHT_PRIOR", "BayesOpt", "make_kernel", "prior_weight"]
 MIN_FIT = 3  # feasible observations before the hyperparameters are fitted (theta0 until then)
 FIT_MAX = 150  # the hyperparameters are fitted on the most recent FIT_MAX feasible observations (the posterior uses all)
 LOCAL_SIGMAS = (0.01, 0.03, 0.1)
+
+
+def explore_count(free: int, weight: float) -> int:
+    """Space-filling points in an early batch of ``free`` acquired slots: floor(free (1 - a)), a clipped to [0, 1]
+    (a good prior, a >= 0.75 in batches of 4, keeps its prior-first batches; a = 0 explores as bo without a prior)."""
+    return int(math.floor(free * (1.0 - min(max(weight, 0.0), 1.0)) + 1e-9))
+
 @dataclass(frozen=True)
 class _Model:
     gp: Any  # GaussianProcessRegressor on the standardized residuals
@@ -205,11 +214,17 @@ class BayesOpt:
         self.candidates, self.local, self.restarts, self.infeasible_radius = int(candidates), int(local), int(restarts), float(infeasible_radius)
         self.local_with_prior = True  # False only for states saved before local samples joined a prior's set (their resume stays exact)
         self.observes = True  # False for states saved before observe(): such a session observes nothing
+        self.fresh_with_prior = self.learn_weight  # False for states saved before (and learn_weight=False): the prior's set only
         self.rng = rng
         if prior is None:
             self.design = latin_hypercube(initial, dim, rng)
         else:
             self.design = prior_design(prior, initial, self.learn_weight)
+        plain = default_initial(dim, pop, budget, False)  # bo without a prior's design: what a faded prior explores
+        self.explore = latin_hypercube(plain, dim, rng) if prior is not None and self.fresh_with_prior else np.empty((0, dim))
+        self.explored = 0  # rows of ``explore`` asked so far
+        self._pending_explore = 0
+        self._field: tuple[float, float, float] | None = None
         self.generation = 0
         self.trials = 0  # told genomes, infeasible included (the budget counts rig trials)
         self.X = np.empty((0, dim))
@@ -290,6 +305,7 @@ class BayesOpt:
         self.X_infeasible = np.vstack([self.X_infeasible, g[~ok]])
         self.seen_told = len(self.y_seen)
         self.trials += len(g)
+        self.explored += self._pending_explore
         self.generation += 1
         self.injected = np.empty((0, self.dim))
         self.ask_seed = int(self.rng.integers(2**63))
@@ -316,7 +332,7 @@ class BayesOpt:
         if self._model is None:
             raise ValueError("no feasible trial yet")
         Z = np.asarray(genomes, dtype=float).reshape(-1, self.dim)
-        return self._mean_std(self._model.gp, Z, self._prior_at(Z))
+        return self._mean_std(self._model.gp, Z, self._prior_at(Z), self._prior_var(Z))
 
     @property
     def noise_std(self) -> float | None:
@@ -326,7 +342,24 @@ class BayesOpt:
         return float(np.sqrt(np.exp(self._model.gp.kernel_.theta[-1])) * self._model.scale)
 
     def _prior_at(self, Z: np.ndarray) -> np.ndarray:
-        return np.zeros(len(Z)) if self.prior is None else self.prior.at(Z)
+        """The prior mean at Z: its set's values; off the set the nearest candidate's (``kriged_prior`` with fresh candidates)."""
+        if self.prior is None:
+            return np.zeros(len(Z))
+        if not self.fresh_with_prior:
+            return self.prior.at(Z)
+        return kriged_prior(self.prior.genomes, self.prior.mean, self._prior_field(), Z)[0]
+
+    def _prior_var(self, Z: np.ndarray) -> np.ndarray:
+        """The prior's own variance at Z (0 on its set; 0 everywhere for states without fresh candidates)."""
+        if self.prior is None or not self.fresh_with_prior:
+            return np.zeros(len(Z))
+        return kriged_prior(self.prior.genomes, self.prior.mean, self._prior_field(), Z)[1]
+
+    def _prior_field(self) -> tuple[float, float, float]:
+        if self._field is None:
+            assert self.prior is not None
+            self._field = prior_field(self.prior.genomes, self.prior.mean)
+        return self._field
 
     @property
     def prior_weight(self) -> float | None:
@@ -337,7 +370,7 @@ class BayesOpt:
         """Spearman's rho of the prior and the walked fitness over the told trials (NaN without a prior, < 3 trials or no spread)."""
         if self.prior is None or len(self.y) < 3:
             return math.nan
-        p = self.prior.at(self.X)
+        p = self._prior_at(self.X)
         if np.ptp(p) == 0 or np.ptp(self.y) == 0:
             return math.nan
         from scipy.stats import spearmanr
@@ -453,11 +486,17 @@ class BayesOpt:
         mu = a * self._prior_at(self.X) + b + s * gp.predict(self.X)
         self._model = _Model(gp, a, float(b), s, mu, extra)
 
-    def _mean_std(self, gp, Z: np.ndarray, prior_z: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def _mean_std(self, gp, Z: np.ndarray, prior_z: np.ndarray, prior_var: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Posterior mean a prior + b + s mu_r and latent std sqrt(s^2 sd_r^2 + a^2 v q): v the prior's own variance off
+        its set (``kriged_prior``), q = min(1, sd_r^2 / c) the share of the residual's variance c the walks left, as if
+        the prior's error were correlated like the residual (walks near x tell its error there too)."""
         m = self._model
         assert m is not None
         mu, sd = predict_latent(gp, Z)
-        return m.weight * prior_z + m.offset + m.scale * mu, m.scale * sd
+        var = (m.scale * sd) ** 2
+        if prior_var.any():
+            var = var + m.weight**2 * prior_var * np.minimum(1.0, sd * sd / float(np.exp(gp.kernel_.theta[0])))
+        return m.weight * prior_z + m.offset + m.scale * mu, np.sqrt(var)
 
     # ---------------------------------------------------------------- acquisition
 
@@ -467,17 +506,26 @@ class BayesOpt:
         fixed = [row for row in self.injected[:k]]
         while len(fixed) < k and self.trials + len(fixed) < self.initial:
             fixed.append(self.design[self.trials + len(fixed)])
+        self._pending_explore = 0
+        if self._model is not None and self.trials < self.initial + len(self.explore):  # early batches: explore as a fades
+            j = min(explore_count(k - len(fixed), self._model.weight), len(self.explore) - self.explored)
+            fixed += list(self.explore[self.explored : self.explored + j])
+            self._pending_explore = j
         fixed_arr = np.array(fixed, dtype=float).reshape(-1, self.dim)
         if len(fixed_arr) == k:
             return fixed_arr
         return np.vstack([fixed_arr, self._acquire(fixed_arr, k - len(fixed_arr))])
 
-    def _candidate_set(self) -> tuple[np.ndarray, np.ndarray]:
-        """(candidates, their prior mean): the prior's set (else uniform samples), plus local samples around
-        the best posterior means once there is a model, drawn from ``ask_seed``."""
+    def _candidate_set(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(candidates, their prior mean, the prior's variance there): the prior's set (else uniform samples), plus once
+        there is a model ``candidates`` fresh uniform samples beside a prior's set (``fresh_with_prior``) and local samples
+        around the best posterior means, drawn from ``ask_seed``."""
         rng = np.random.default_rng(self.ask_seed)
         if self.prior is not None:
             C, prior_c = self.prior.genomes, self.prior.mean
+            if self._model is not None and self.fresh_with_prior:
+                C = np.vstack([C, rng.random((self.candidates, self.dim))])
+                prior_c = np.concatenate([prior_c, self._prior_at(C[len(prior_c) :])])
         else:
             C = rng.random((self.candidates, self.dim))
             prior_c = np.zeros(len(C))
@@ -487,7 +535,7 @@ class BayesOpt:
             sigma = np.array(LOCAL_SIGMAS)[rng.integers(len(LOCAL_SIGMAS), size=self.local)]
             L = np.clip(centres + sigma[:, None] * rng.standard_normal((self.local, self.dim)), 0.0, 1.0)
             C, prior_c = np.vstack([C, L]), np.concatenate([prior_c, self._prior_at(L)])
-        return C, prior_c
+        return C, prior_c, self._prior_var(C)
 
     def _allowed(self, C: np.ndarray) -> np.ndarray:
         """Candidates farther than ``infeasible_radius`` from every infeasible genome (all, if none would be left)."""
@@ -497,7 +545,7 @@ class BayesOpt:
         return ok if ok.any() else np.ones(len(C), dtype=bool)
 
     def _acquire(self, fixed: np.ndarray, n: int) -> np.ndarray:
-        C, prior_c = self._candidate_set()
+        C, prior_c, prior_v = self._candidate_set()
         allowed = self._allowed(C)
         if self._model is None:  # no feasible trial yet: the prior's best, or the first uniform samples
             score = prior_c if self.prior is not None else -np.arange(len(C), dtype=float)
@@ -512,7 +560,7 @@ class BayesOpt:
             gp = posterior(X, r, self.theta, model.extra)
         picks: list[int] = []
         for j in range(n):
-            mu, sd = self._mean_std(gp, C, prior_c)
+            mu, sd = self._mean_std(gp, C, prior_c, prior_v)
             ei = expected_improvement(mu, sd, incumbent)
             ei[~allowed] = -np.inf
             ei[picks] = -np.inf
@@ -539,6 +587,7 @@ class BayesOpt:
             "candidates": self.candidates,
             "local": self.local,
             "local_with_prior": self.local_with_prior,
+            **({"fresh_with_prior": True, "explore": to_list(self.explore), "explored": self.explored} if self.fresh_with_prior else {}),
             "learn_weight": self.learn_weight,
             "restarts": self.restarts,
             "infeasible_radius": self.infeasible_radius,
@@ -568,6 +617,7 @@ class BayesOpt:
         bo.infeasible_radius = float(state["infeasible_radius"])
         bo.local_with_prior = bool(state.get("local_with_prior", False))  # absent: a state from before (the prior's set only)
         bo.learn_weight = bool(state.get("learn_weight", False))  # absent: from before the weight (a = 1, b the residuals' mean)
+        bo.fresh_with_prior = bool(state.get("fresh_with_prior", False))  # absent: from before (the prior's set, no exploration)
         bo.observes = "X_seen" in state  # absent: from before observe() (this session observes nothing)
         bo.generation, bo.trials = int(state["generation"]), int(state["trials"])
 
@@ -575,6 +625,8 @@ class BayesOpt:
             return np.array(state[key], dtype=float).reshape(-1, dim)
 
         bo.X, bo.X_infeasible, bo.design, bo.injected = rows("X"), rows("X_infeasible"), rows("design"), rows("injected")
+        bo.explore = rows("explore") if bo.fresh_with_prior else np.empty((0, dim))
+        bo.explored, bo._pending_explore, bo._field = int(state.get("explored", 0)), 0, None
         bo.y = np.array(state["y"], dtype=float).reshape(-1)
         bo.X_seen = rows("X_seen") if bo.observes else np.empty((0, dim))
         bo.y_seen = np.array(state.get("y_seen", []), dtype=float).reshape(-1)

@@ -16,7 +16,7 @@ from typing import Any
 
 import numpy as np
 
-from hilgait.optimizer.prior import nearest
+from hilgait.optimizer.prior import nearest, sq_dist
 
 AMPLITUDE_BOUNDS = (0.05, 20.0)  # c, in units of the standardized target's variance
 LENGTH_BOUNDS = (0.02, 10.0)  # l_i, in units of the genome cube's side (10: the gene hardly matters)
@@ -28,6 +28,7 @@ WEIGHT_PRIOR = (1.0, 1.0)  # Gaussian hyperprior on the prior's weight a: mean, 
 WEIGHT_SWEEPS = 4  # fixed-point sweeps of (a, b) against the residual's scale s = std(y - a prior)
 SPREAD_LENGTH = 0.5  # the ensemble prior's error correlation length (cube sides; LENGTH_PRIOR's median), fixed
 JITTER = 1e-10  # GaussianProcessRegressor's alpha: added to K's diagonal, here too
+FIELD_LENGTHS = np.geomspace(*LENGTH_BOUNDS, 61)  # the prior field's correlation lengths tried (cube sides)
 
 
 def make_kernel(dim: int, theta: Sequence[float] | None = None):
@@ -103,6 +104,43 @@ def prior_weight(K: np.ndarray, p: np.ndarray, y: np.ndarray) -> tuple[float, fl
         if a < 0.0:
             a, b = 0.0, c[1] / A[1, 1]
     return float(a), float(b), _spread(y - a * p)
+
+
+def matern52(d: np.ndarray, length: float) -> np.ndarray:
+    """Matern 5/2 correlation at distance d: (1 + r + r^2 / 3) exp(-r), r = sqrt(5) d / length."""
+    r = math.sqrt(5.0) * np.asarray(d, dtype=float) / length
+    return (1.0 + r + r * r / 3.0) * np.exp(-r)
+
+
+def prior_field(genomes: np.ndarray, mean: np.ndarray) -> tuple[float, float, float]:
+    """(mu, sigma^2, length): the prior's values on its set read as a stationary field, f ~ mu + sigma Matern_5/2(length).
+
+    mu and sigma^2 are the values' mean and variance; the length is the one of ``FIELD_LENGTHS`` whose semivariogram
+    sigma^2 (1 - rho(d)) fits best (least squares) the nearest-neighbour pairs' semivariances (f_i - f_j)^2 / 2 at
+    their distances d_ij: a prior whose neighbours agree gets a long length, a shuffled one the shortest."""
+    f = np.asarray(mean, dtype=float)
+    mu, var = float(f.mean()), float(f.var())
+    if len(f) < 2 or var == 0.0:
+        return mu, var, float(LENGTH_BOUNDS[0])
+    d2 = sq_dist(genomes, genomes)
+    np.fill_diagonal(d2, np.inf)
+    j = np.argmin(d2, axis=1)
+    d = np.sqrt(d2[np.arange(len(f)), j])
+    g = 0.5 * (f - f[j]) ** 2
+    err = [float(((var * (1.0 - matern52(d, ell)) - g) ** 2).sum()) for ell in FIELD_LENGTHS]
+    return mu, var, float(FIELD_LENGTHS[int(np.argmin(err))])
+
+
+def kriged_prior(genomes: np.ndarray, mean: np.ndarray, field: tuple[float, float, float], Z: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The prior off its set from its nearest candidate c (simple kriging on one neighbour, ``prior_field``'s field):
+    mean mu + rho (f_c - mu) and variance sigma^2 (1 - rho^2), rho = Matern_5/2(|x - c|; length); exact on the set."""
+    mu, var, length = field
+    d2 = sq_dist(np.asarray(Z, dtype=float).reshape(-1, genomes.shape[1]), genomes)
+    c = np.argmin(d2, axis=1)
+    d2c = d2[np.arange(len(c)), c]
+    on_set = d2c < 1e-12  # sq_dist's rounding: a candidate itself is ~1e-16 away
+    rho = np.where(on_set, 1.0, matern52(np.sqrt(d2c), length))
+    return np.where(on_set, mean[c], mu + rho * (mean[c] - mu)), np.where(on_set, 0.0, var * (1.0 - rho * rho))
 
 
 def _spread(res: np.ndarray) -> float:
