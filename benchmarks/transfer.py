@@ -62,7 +62,7 @@ import math
 import os
 import resource
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from pathlib import Path
 
 import numpy as np
@@ -74,9 +74,13 @@ from hilgait.optimizer import make_optimizer
 from hilgait.optimizer.design import latin_hypercube
 from hilgait.sim_twin.evaluate import RealityEvaluator, TwinEvaluator
 from hilgait.sim_twin.fit import FitSpec, LoggedReality, fit, physics_value
-from hilgait.sim_twin.fit.spec import BODY_PARAMS
+from hilgait.sim_twin.fit.logs import split_by_genome
+from hilgait.sim_twin.fit.replay import Replayer
+from hilgait.sim_twin.fit.search import validate
+from hilgait.sim_twin.fit.spec import BODY_PARAMS, DEFAULT_PARAMS
+from hilgait.sim_twin.fit.spread import calibrate, coverage
 from hilgait.sim_twin.outside.spec import OutsidePhysics, load_outside
-from hilgait.sim_twin.physics import TwinPhysics, parse_physics
+from hilgait.sim_twin.physics import TwinPhysics, ensemble_fitness, parse_physics
 from hilgait.trial.bench import bench_design
 from hilgait.trial.log import TrialRecord
 from hilgait.trial.plan import TrialConfig
@@ -340,6 +344,8 @@ def transfer_runs(twins: dict[str, TwinPhysics], morph: str, args: argparse.Name
                 for name in args.twins.split(","):
                     if kind == "ga" and name != "staged" and name in first["transfer"]:
                         continue  # walked in the first pass (its GA on the same twins and seeds): reused
+                    if any(r["seed"] == seed for r in out["transfer"].get(f"{kind} {name}", [])):
+                        continue  # walked by an earlier run of this pass (its saved results)
                     c = cpu_s()
                     g, f, v = evolve_on(twins[name], morph, seed, args.workers, args.ga_pop, args.ga_gens, kind)
                     rewalks = [rig_walker(g).speed for _ in range(3)]
@@ -375,6 +381,91 @@ def transfer_only(rig_name: str, morph: str, args: argparse.Namespace, first: di
         save(out)
 
     transfer_runs(twins_of(first, done["ensemble_members"]), morph, args, first, out, args.rig_first_trial, stage)
+    return out
+
+
+CALIBRATED_FIRST_TRIAL = 600_001  # the third pass's claims' rig walks
+STATISTICS = ("mean", "mean-std", "mean-2std", "q25", "q0")  # the wider statistics compared on the gaits walked so far
+
+
+def third_case(rig_name: str, morph: str, args: argparse.Namespace, first: dict, save: Callable[[dict], None]) -> dict:
+    """The third pass (issue 19): the first two passes' ensembles widened on ``twin fit``'s held-out gaits (``fit/spread.py``,
+    what ``twin fit --calibrate`` does after its bootstrap: the same logs, split and members, so the same result), their
+    coverage before and after on the held-out and the 30 unseen gaits, the wider statistics on every gait walked 3 times so
+    far, then ``--optimizers`` on ``--twins`` (trials 600 001 on). Stages already in ``args.out`` are reused; ``save`` after each."""
+    res = Path(__file__).parent / "results"
+    staged = next(x for x in json.loads((res / "transfer-staged.json").read_text()) if (x["rig"], x["morphology"]) == (rig_name, morph))
+    bo = next(x for x in json.loads((res / "transfer-staged-bo.json").read_text()) if (x["rig"], x["morphology"]) == (rig_name, morph))
+    done = [x for x in (json.loads(args.out.read_text()) if args.out.exists() else []) if (x["rig"], x["morphology"]) == (rig_name, morph)]
+    out: dict = done[0] if done else {"rig": rig_name, "morphology": morph, "cpu_s": {}, "transfer": {}, "load_average": [], "calibrated": {}}
+
+    def stage(name: str, t0: float) -> None:
+        out["cpu_s"][name] = round(cpu_s() - t0, 1)
+        out["load_average"].append([name, *os.getloadavg()])
+        save(out)
+
+    base = twins_of(first, staged["ensemble_members"])
+    params = {"ensemble": DEFAULT_PARAMS, "staged": BODY_PARAMS}  # what each fit searched (the staged: the body's three, the servo fixed)
+    genomes = np.random.default_rng(args.seed + 1000).uniform(size=(args.unseen, genome_length(morphology(morph))))
+    measured = np.array(first["rig_walks"]).mean(axis=0)
+    if not out["calibrated"]:
+        c = cpu_s()
+        logs = record(outside(rig_name), morph, args.gaits, args.rewalk, args.seed)
+        _, test = split_by_genome(logs, FitSpec().holdout, args.seed)
+        held = np.array([logs[i].measured_speed for i in test])
+        with Replayer(logs, args.workers) as rep:
+            def predict(twins: Sequence[TwinPhysics]) -> np.ndarray:
+                return np.array([validate(rep, t, test)["predicted_m_s"] for t in twins])
+
+            for name in ("ensemble", "staged"):
+                members = list(base[name].members())
+                before = predict(members)
+                kept, after, record_ = calibrate(members, params[name], before, held, predict)
+                per_before = member_speeds(base[name], morph, genomes)
+                widened_twin = parse_physics({**kept[0].to_dict(), "ensemble": [m.to_dict() for m in kept]}, f"the widened {name}")
+                per_after = per_before if record_["scale"] == 1.0 else member_speeds(widened_twin, morph, genomes)
+                out["calibrated"][name] = {
+                    "record": record_, "heldout_inside_before": coverage(before, held), "heldout_inside_after": coverage(after, held),
+                    "heldout_trials": len(test), "heldout_range_before_m_s": float(np.median(np.ptp(before, axis=0))),
+                    "heldout_range_after_m_s": float(np.median(np.ptp(after, axis=0))),
+                    "unseen_before": {**compare(per_before.mean(axis=0), measured), "inside_range": coverage(per_before, measured),
+                                      "median_range_m_s": float(np.median(np.ptp(per_before, axis=0)))},
+                    "unseen_after": {**compare(per_after.mean(axis=0), measured), "inside_range": coverage(per_after, measured),
+                                     "median_range_m_s": float(np.median(np.ptp(per_after, axis=0)))},
+                    "members": [m.to_dict() for m in kept], "params": list(params[name]),
+                    "unseen_member_speeds_before": per_before.tolist(), "unseen_member_speeds_after": per_after.tolist(),
+                }
+                print(f"  {name}: widened x{record_['scale']:g}; held-out inside {record_['inside_range_tried']}; unseen inside "
+                      f"{out['calibrated'][name]['unseen_before']['inside_range']:.0%} -> {out['calibrated'][name]['unseen_after']['inside_range']:.0%}",
+                      flush=True)
+                stage(f"calibrate {name}", c)
+                c = cpu_s()
+    twins = {**base, **{f"calibrated {n}": parse_physics({**v["members"][0], "ensemble": v["members"]}, f"the widened {n}")
+                        for n, v in out["calibrated"].items()}}
+    if "statistics" not in out and args.statistics:
+        c = cpu_s()
+        claims = [c_ for d in (first, staged, bo) for rows in d["transfer"].values() for c_ in rows]
+        claimed = np.array([c_["genome"] for c_ in claims])
+        rig = np.concatenate([measured, [np.mean(c_["rig_speeds"]) for c_ in claims]])
+        out["statistics"] = {"gaits": len(rig), "unseen": len(measured), "claims": len(claims), "rig_best_m_s": float(rig.max())}
+        for name in ("ensemble", "staged", "calibrated ensemble", "calibrated staged"):
+            cal = out["calibrated"][name.removeprefix("calibrated ")]
+            unseen_per = np.array(cal["unseen_member_speeds_after" if name.startswith("calibrated") else "unseen_member_speeds_before"])
+            per = np.hstack([unseen_per, member_speeds(twins[name], morph, claimed)])  # the unseen gaits' member walks reused
+            row = {}
+            for st in STATISTICS:
+                score = np.array([ensemble_fitness(per[:, j], st) for j in range(per.shape[1])])
+                top = np.argsort(-score)[:3]
+                row[st] = {"spearman": float(spearmanr(score, rig).statistic), "rig_of_best_m_s": float(rig[top[0]]),
+                           "rig_of_top3_m_s": float(rig[top].mean())}
+            out["statistics"][name] = row
+            print(f"  statistics on {name}: " + ", ".join(f"{k} {v['rig_of_best_m_s']:.3f}" for k, v in row.items()), flush=True)
+            stage(f"statistics {name}", c)
+            c = cpu_s()
+    transfer_runs(twins, morph, args, first, out, CALIBRATED_FIRST_TRIAL + 10 * sum(len(v) for v in out["transfer"].values()), stage)
+    claims = [np.mean(c_["rig_speeds"]) for d in (first, staged, bo, out) for rows in d["transfer"].values() for c_ in rows]
+    out["rig_best_3walk_mean_m_s"] = float(max([*claims, *(np.mean(d["rig_speeds"]) for d in staged["design_rewalks"])]))
+    save(out)
     return out
 
 
@@ -464,8 +555,26 @@ def main() -> None:
     ap.add_argument("--design-rewalk", type=int, default=5)
     ap.add_argument("--transfer-only", type=Path, default=None, metavar="STAGED_JSON", help="--staged: transfer runs only, on the twins that file saved")
     ap.add_argument("--rig-first-trial", type=int, default=500_001, help="--transfer-only: the claims' rig walks' first trial number")
+    ap.add_argument("--calibrated", action="store_true", help="the third pass: the ensembles widened on the held-out gaits, the wider "
+                    "statistics, transfer on --twins (e.g. 'calibrated ensemble,calibrated staged')")
+    ap.add_argument("--no-statistics", dest="statistics", action="store_false", help="--calibrated: skip the wider statistics' comparison")
     args = ap.parse_args()
     started = time.monotonic()
+    if args.calibrated:
+        first_path = Path(__file__).parent / "results" / "transfer-ensemble.json"
+        args.out = args.out or Path(__file__).parent / "results" / "transfer-calibrated.json"
+        for rig in args.rigs.split(","):
+            for morph in args.morphologies.split(","):
+                first = next(x for x in json.loads(first_path.read_text()) if (x["rig"], x["morphology"]) == (rig, morph))
+
+                def save_third(r: dict, out: Path = args.out) -> None:
+                    kept = [x for x in (json.loads(out.read_text()) if out.exists() else []) if (x["rig"], x["morphology"]) != (r["rig"], r["morphology"])]
+                    out.write_text(json.dumps([*kept, r], indent=1, default=float) + "\n")
+
+                r = third_case(rig, morph, args, first, save_third)
+                print(f"  rig's best 3-walk mean so far {r['rig_best_3walk_mean_m_s']:.3f} m/s", flush=True)
+        print(f"total {(time.monotonic() - started) / 60:.1f} min; {args.out}")
+        return
     if args.staged:
         first_path = Path(__file__).parent / "results" / "transfer-ensemble.json"
         out = args.out or Path(__file__).parent / "results" / "transfer-staged.json"

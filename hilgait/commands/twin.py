@@ -27,6 +27,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     f.add_argument("--workers", type=int, default=None, help="worker processes (default: all cores; 1 = serial)")
     f.add_argument("--ensemble", type=int, default=None, metavar="K",
                    help="write K plausible twins ([[ensemble]], a bootstrap over the gaits; default 5; 0 = one twin)")
+    f.add_argument("--calibrate", action="store_true", help="widen the ensemble's members (their offsets from the fit) until the held-out "
+                   "gaits' measured speeds fall inside their range at the nominal rate, (K-1)/(K+1) (docs/twin.md)")
     f.add_argument("--quiet", action="store_true", help="no progress bar")
     f.add_argument("--force", action="store_true", help="write the fitted twin even when it predicts the held-out gaits worse than the twin it started from")
     f.set_defaults(func=run_fit)
@@ -69,7 +71,8 @@ def run_fit(args: argparse.Namespace) -> int:
         params = tuple(p.strip() for p in args.params.split(",") if p.strip())
         if not params:
             raise UserError("--params: give at least one dotted key, e.g. ax18.latency_s,contact.ground_friction")
-    return fit_twin(args.logs, args.out, {"servo": args.servo, "params": params, **given}, args.base, quiet=args.quiet, force=args.force)
+    flags = {"servo": args.servo, "params": params, **given, **({"calibrate": True} if args.calibrate else {})}
+    return fit_twin(args.logs, args.out, flags, args.base, quiet=args.quiet, force=args.force)
 
 
 def run_record(args: argparse.Namespace) -> int:

@@ -172,7 +172,8 @@ def provenance(report: FitReport, best: LawFit, records: Sequence[TrialRecord], 
         "fitted": summary(best.validation),
         "repeatability": report.repeatability,
         "ensemble": {
-            **report.ensemble, "how": "bootstrap over the training gaits on the search's candidates; member 1 is the fit",
+            **report.ensemble, "how": "bootstrap over the training gaits on the search's candidates; member 1 is the fit"
+            + ("; then widened on the held-out gaits (calibration)" if "calibration" in report.ensemble else ""),
         } if report.ensemble else None,
     })
 
@@ -217,6 +218,13 @@ def format_report(report: FitReport) -> str:
             f"their range for {e['inside_range']:.0%}; their mean: Spearman {_fmt('{:.2f}', e['mean_spearman'])}, "
             f"median |error| {e['mean_median_abs_speed_error_m_s']:.3f} m/s"
         )
+        c = e.get("calibration")
+        if c:
+            lines.append(
+                f"  --calibrate: the members' offsets from the fit widened x{c['scale']:g}: inside their range {c['inside_range_before']:.0%} -> "
+                f"{e['inside_range']:.0%} of the held-out gaits (target {c['target_inside_range']:.0%}"
+                f"{'' if c['reached'] else ', not reached by x' + format(c['scales_tried'][-1], 'g')}; fitted on these gaits, so not a check of it)"
+            )
     lines.extend(f"  note: {n}" for n in report.notes)
     return "\n".join(lines)
 

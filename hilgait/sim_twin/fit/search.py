@@ -16,7 +16,8 @@ together) of the training gaits, never one chosen before. It costs no replay
 beyond the members' held-out validation: the search's per-trial losses are
 kept. (The CMA-ES final distribution was the other candidate: it measures the
 search's step size, which shrinks to nothing as it converges, not what the logs
-leave open.)
+leave open.) ``FitSpec.calibrate`` then widens the members until the held-out speeds fall inside their range at the
+nominal rate (``spread.calibrate``): a bootstrap's spread is the logs' sampling error, not the model class's.
 """
 
 from __future__ import annotations
@@ -32,6 +33,7 @@ from hilgait.sim_twin.fit.logs import MIN_HOLDOUT, genome_groups, required_genom
 from hilgait.sim_twin.fit.replay import Replayer, is_bench_log, speed_of, trial_loss
 from hilgait.sim_twin.fit.report import FitReport, LawFit, ensemble_metrics, metrics, periods_text, provenance, repeatability, replayed_periods
 from hilgait.sim_twin.fit.spec import FitError, FitSpec, candidate, params_for, physics_value, to_unit
+from hilgait.sim_twin.fit.spread import calibrate
 from hilgait.sim_twin.physics import TwinPhysics
 from hilgait.trial.log import TrialRecord
 
@@ -132,10 +134,16 @@ def fit_ensemble(
             f"give --evaluations of at least {spec.members}, or a smaller --ensemble",
         )
     members = [lf.physics] + [lf.candidates[i] for i in picks[1:]]
-    predicted = [np.array(lf.validation["predicted_m_s"])]
-    for k, m in enumerate(members[1:], 2):
-        predicted.append(np.array(validate(replayer, m, test, spec.weights, progress, f"ensemble member {k}")["predicted_m_s"]))
-    return members, ensemble_metrics(np.array(predicted), np.array(lf.validation["measured_m_s"]))
+
+    def predict(twins: Sequence[TwinPhysics], what: str = "ensemble member") -> np.ndarray:
+        return np.array([validate(replayer, m, test, spec.weights, progress, f"{what} {k}")["predicted_m_s"] for k, m in enumerate(twins, 2)])
+
+    measured = np.array(lf.validation["measured_m_s"])
+    predicted = np.vstack([lf.validation["predicted_m_s"], predict(members[1:])])
+    if not spec.calibrate:
+        return members, ensemble_metrics(predicted, measured)
+    members, predicted, record = calibrate(members, lf.params, predicted, measured, lambda twins: predict(twins, "widened member"))
+    return members, {**ensemble_metrics(predicted, measured), "calibration": record}
 
 
 def fit(

@@ -116,6 +116,7 @@ class FitSpec:
     popsize: int | None = None  # None: pycma's 4 + 3 ln(n)
     weights: tuple[float, float] = (1.0, 1.0)  # (w_q, w_d) of the loss
     ensemble: int | None = None  # members of the ensemble written beside the fit (a bootstrap over the gaits); 0: one twin; None: 5, at most --evaluations
+    calibrate: bool = False  # widen the ensemble's members until the held-out speeds fall inside their range at the nominal rate (fit/spread.py)
 
     def __post_init__(self) -> None:
         if self.servo not in (*SERVO_LAWS, "both"):
@@ -131,6 +132,10 @@ class FitSpec:
         if self.ensemble is not None and (self.ensemble < 0 or self.ensemble == 1):
             raise FitError(
                 f"--ensemble {self.ensemble}: an ensemble needs K >= 2 members", "give --ensemble 5 (the default), or --ensemble 0 for one twin",
+            )
+        if self.calibrate and self.members < 2:
+            raise FitError(
+                "--calibrate widens an ensemble's spread, and --ensemble is 0 (one twin)", "give --ensemble K >= 2 (default 5), or leave --calibrate out",
             )
         if self.ensemble is not None and self.ensemble > self.evaluations:
             raise FitError(

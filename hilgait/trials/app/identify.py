@@ -121,6 +121,9 @@ def fit_stages(records: list[TrialRecord], spec: FitSpec) -> list[tuple[str, lis
         return [("walking logs", walk, spec)]
     servo = BENCH_PARAMS if spec.params is None else tuple(p for p in spec.params if p in BENCH_PARAMS or p.startswith(("ax18.", "stiff.")))
     if not walk:
+        if spec.calibrate:
+            raise FitError("--calibrate: bench logs walk no gait, so there are no held-out speeds to widen the ensemble on",
+                           "give walking logs too (twin fit BENCH WALK --calibrate), or leave --calibrate out")
         return [("the servo on the bench", bench, replace(spec, params=servo or spec.params))]
     rest = BODY_PARAMS if spec.params is None else tuple(p for p in spec.params if p not in servo)
     if not servo or not rest:
@@ -129,7 +132,7 @@ def fit_stages(records: list[TrialRecord], spec: FitSpec) -> list[tuple[str, lis
             "the rest on the walks: give some of each", f"e.g. --params {','.join(BENCH_PARAMS[:2])},{','.join(BODY_PARAMS)}, or leave --params out",
         )
     return [
-        ("the servo on the bench", bench, replace(spec, params=servo, ensemble=0)),
+        ("the servo on the bench", bench, replace(spec, params=servo, ensemble=0, calibrate=False)),
         ("the rest on the walks, the servo fixed", walk, replace(spec, params=rest)),
     ]
 
