@@ -469,8 +469,11 @@ def test_exploration_grows_as_the_weight_falls_and_the_prior_off_its_set_reverts
     m, v = kriged_prior(genomes, smooth, (mu, var, length), far)
     np.testing.assert_allclose(m, mu, atol=1e-12)
     np.testing.assert_allclose(v, var, rtol=1e-12)
-    x = genomes[:1] + 0.05  # near a candidate: rho of its distance
-    c = int(np.argmin(((genomes - x) ** 2).sum(axis=1)))
-    rho = matern52(np.linalg.norm(genomes[c] - x), length)
+    x = genomes[:1] + 0.05  # near the set: simple kriging on the 8 nearest candidates, written out
+    near = np.argsort(((genomes - x) ** 2).sum(axis=1))[:8]
+    dist = np.linalg.norm(genomes[near][:, None] - genomes[near][None], axis=-1)
+    r = matern52(np.linalg.norm(genomes[near] - x, axis=1), length)
+    w = np.linalg.solve(matern52(dist, length) + 1e-6 * np.eye(8), r)
     m, v = kriged_prior(genomes, smooth, (mu, var, length), x)
-    assert m[0] == pytest.approx(mu + rho * (smooth[c] - mu)) and v[0] == pytest.approx(var * (1 - rho**2))
+    assert m[0] == pytest.approx(mu + w @ (smooth[near] - mu), rel=1e-9) and v[0] == pytest.approx(var * (1 - w @ r), rel=1e-9)
+    assert abs(m[0] - float(np.exp(-((x - 0.5) ** 2).sum() / 0.2))) < 0.05  # and it interpolates the smooth field

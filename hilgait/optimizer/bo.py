@@ -332,7 +332,7 @@ class BayesOpt:
         if self._model is None:
             raise ValueError("no feasible trial yet")
         Z = np.asarray(genomes, dtype=float).reshape(-1, self.dim)
-        return self._mean_std(self._model.gp, Z, self._prior_at(Z), self._prior_var(Z))
+        return self._mean_std(self._model.gp, Z, *self._prior_mv(Z))
 
     @property
     def noise_std(self) -> float | None:
@@ -342,18 +342,19 @@ class BayesOpt:
         return float(np.sqrt(np.exp(self._model.gp.kernel_.theta[-1])) * self._model.scale)
 
     def _prior_at(self, Z: np.ndarray) -> np.ndarray:
-        """The prior mean at Z: its set's values; off the set the nearest candidate's (``kriged_prior`` with fresh candidates)."""
-        if self.prior is None:
-            return np.zeros(len(Z))
-        if not self.fresh_with_prior:
+        """The prior mean at Z: its set's values; off the set the nearest candidate's (kriged with fresh candidates)."""
+        if self.prior is not None and not self.fresh_with_prior:
             return self.prior.at(Z)
-        return kriged_prior(self.prior.genomes, self.prior.mean, self._prior_field(), Z)[0]
+        return self._prior_mv(Z)[0]
 
-    def _prior_var(self, Z: np.ndarray) -> np.ndarray:
-        """The prior's own variance at Z (0 on its set; 0 everywhere for states without fresh candidates)."""
-        if self.prior is None or not self.fresh_with_prior:
-            return np.zeros(len(Z))
-        return kriged_prior(self.prior.genomes, self.prior.mean, self._prior_field(), Z)[1]
+    def _prior_mv(self, Z: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The prior's mean and own variance at Z: ``kriged_prior`` (exact, variance 0, on its set); zeros without a prior.
+        States without fresh candidates: the nearest candidate's value, variance 0."""
+        if self.prior is None:
+            return np.zeros(len(Z)), np.zeros(len(Z))
+        if not self.fresh_with_prior:
+            return self.prior.at(Z), np.zeros(len(Z))
+        return kriged_prior(self.prior.genomes, self.prior.mean, self._prior_field(), Z)
 
     def _prior_field(self) -> tuple[float, float, float]:
         if self._field is None:
@@ -493,10 +494,11 @@ class BayesOpt:
         m = self._model
         assert m is not None
         mu, sd = predict_latent(gp, Z)
-        var = (m.scale * sd) ** 2
-        if prior_var.any():
-            var = var + m.weight**2 * prior_var * np.minimum(1.0, sd * sd / float(np.exp(gp.kernel_.theta[0])))
-        return m.weight * prior_z + m.offset + m.scale * mu, np.sqrt(var)
+        mean = m.weight * prior_z + m.offset + m.scale * mu
+        if not prior_var.any():  # on the prior's set, or no prior: the residual's std alone (as before fresh candidates)
+            return mean, m.scale * sd
+        share = np.minimum(1.0, sd * sd / float(np.exp(gp.kernel_.theta[0])))
+        return mean, np.sqrt((m.scale * sd) ** 2 + m.weight**2 * prior_var * share)
 
     # ---------------------------------------------------------------- acquisition
 
@@ -522,20 +524,22 @@ class BayesOpt:
         around the best posterior means, drawn from ``ask_seed``."""
         rng = np.random.default_rng(self.ask_seed)
         if self.prior is not None:
-            C, prior_c = self.prior.genomes, self.prior.mean
+            C = self.prior.genomes
             if self._model is not None and self.fresh_with_prior:
                 C = np.vstack([C, rng.random((self.candidates, self.dim))])
-                prior_c = np.concatenate([prior_c, self._prior_at(C[len(prior_c) :])])
         else:
             C = rng.random((self.candidates, self.dim))
-            prior_c = np.zeros(len(C))
         if self._model is not None and self.local and (self.prior is None or self.local_with_prior):
             top = self.X[np.argsort(-self._model.mean_at_obs, kind="stable")[:3]]
             centres = top[np.arange(self.local) % len(top)]
             sigma = np.array(LOCAL_SIGMAS)[rng.integers(len(LOCAL_SIGMAS), size=self.local)]
             L = np.clip(centres + sigma[:, None] * rng.standard_normal((self.local, self.dim)), 0.0, 1.0)
-            C, prior_c = np.vstack([C, L]), np.concatenate([prior_c, self._prior_at(L)])
-        return C, prior_c, self._prior_var(C)
+            C = np.vstack([C, L])
+        if self.prior is None:
+            return C, np.zeros(len(C)), np.zeros(len(C))
+        m = len(self.prior)
+        off_mean, off_var = self._prior_mv(C[m:])
+        return C, np.concatenate([self.prior.mean, off_mean]), np.concatenate([np.zeros(m), off_var])
 
     def _allowed(self, C: np.ndarray) -> np.ndarray:
         """Candidates farther than ``infeasible_radius`` from every infeasible genome (all, if none would be left)."""

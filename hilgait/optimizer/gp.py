@@ -131,16 +131,26 @@ def prior_field(genomes: np.ndarray, mean: np.ndarray) -> tuple[float, float, fl
     return mu, var, float(FIELD_LENGTHS[int(np.argmin(err))])
 
 
-def kriged_prior(genomes: np.ndarray, mean: np.ndarray, field: tuple[float, float, float], Z: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """The prior off its set from its nearest candidate c (simple kriging on one neighbour, ``prior_field``'s field):
-    mean mu + rho (f_c - mu) and variance sigma^2 (1 - rho^2), rho = Matern_5/2(|x - c|; length); exact on the set."""
+def kriged_prior(
+    genomes: np.ndarray, mean: np.ndarray, field: tuple[float, float, float], Z: np.ndarray, k: int = 8
+) -> tuple[np.ndarray, np.ndarray]:
+    """The prior off its set by simple kriging on its ``k`` nearest candidates N in ``prior_field``'s field: weights
+    w = R_NN^-1 r_N(x), mean mu + w . (f_N - mu), variance sigma^2 (1 - w . r_N(x)), R Matern_5/2 correlations at the
+    field's length; exact on the set (a candidate's own value, variance 0)."""
     mu, var, length = field
-    d2 = sq_dist(np.asarray(Z, dtype=float).reshape(-1, genomes.shape[1]), genomes)
+    Z = np.asarray(Z, dtype=float).reshape(-1, genomes.shape[1])
+    k = min(k, len(mean))
+    d2 = sq_dist(Z, genomes)
+    N = np.argpartition(d2, k - 1, axis=1)[:, :k]
+    r = matern52(np.sqrt(np.take_along_axis(d2, N, axis=1)), length)
+    G = genomes[N]
+    R = matern52(np.sqrt(((G[:, :, None, :] - G[:, None, :, :]) ** 2).sum(axis=-1)), length) + 1e-6 * np.eye(k)  # nugget: conditioning
+    w = np.linalg.solve(R, r[..., None])[..., 0]
     c = np.argmin(d2, axis=1)
-    d2c = d2[np.arange(len(c)), c]
-    on_set = d2c < 1e-12  # sq_dist's rounding: a candidate itself is ~1e-16 away
-    rho = np.where(on_set, 1.0, matern52(np.sqrt(d2c), length))
-    return np.where(on_set, mean[c], mu + rho * (mean[c] - mu)), np.where(on_set, 0.0, var * (1.0 - rho * rho))
+    on_set = d2[np.arange(len(c)), c] < 1e-12  # sq_dist's rounding: a candidate itself is ~1e-16 away
+    m = mu + (w * (mean[N] - mu)).sum(axis=1)
+    v = var * np.maximum(1.0 - (w * r).sum(axis=1), 0.0)
+    return np.where(on_set, mean[c], m), np.where(on_set, 0.0, v)
 
 
 def _spread(res: np.ndarray) -> float:
