@@ -46,8 +46,8 @@ function of (X, y, theta), so resume stays exact; each fit takes the
 residual of the weight at the previous hyperparameters, and the posterior the
 weight at the new ones (one coordinate-ascent sweep per tell). A prior that
 ranks gaits like the robot keeps ``a`` near 1; one that ranks them no better
-than chance fades to ``a -> 0`` and bo behaves as without it (the candidate
-set aside). A state saved before the weight (no ``learn_weight`` key) keeps
+than chance fades to ``a -> 0`` and bo behaves as without it (next paragraph
+but one: the candidates and the design come back too). A state saved before the weight (no ``learn_weight`` key) keeps
 ``a = 1`` and ``b`` the residuals' mean for the whole session, the model it was saved with.
 The session never waits on the twin, so off the set the
 prior is its nearest candidate's value (piecewise constant: near a walked
@@ -63,6 +63,25 @@ walk: on the soft reality rig every prior run claimed the same candidate
 (docs/benchmarks.md, "Few-trial optimization"); a state saved before that
 change (no ``local_with_prior`` key) resumes without them, the candidates it was saved with. The
 session should put injected genomes in the candidate set.
+
+**A prior that fades gives back bo without one** (``fresh_with_prior``). With
+the prior's set alone a useless prior, even at ``a = 0``, kept bo in the set's
+region (a corner prior on a 6-d peak: claims of 0.89 / 0.09 / 0.08 where bo
+without a prior claims 0.85 / 0.86 / 0.77). So, once there is a model, every
+ask adds ``candidates`` fresh uniform samples beside the set, and the prior off
+its set is simple kriging on its 8 nearest candidates in a stationary field
+fitted to the set (``gp.prior_field``, ``gp.kriged_prior``): it reverts to the
+prior's mean where the set says nothing (a shuffled prior's field has no
+correlation length: every fresh point gets the mean), and its variance ``v``
+enters the latent variance as ``a^2 v q``, ``q = min(1, sd_r^2 / c)`` the share
+of the residual's variance the walks left (walks near x tell the prior's error
+there too). And the early batches explore as the weight falls: while
+``trials < initial + n0`` (n0: bo without a prior's design size), a batch of k
+free slots starts with ``explore_count = floor(k (1 - a))`` points of a Latin
+hypercube of n0 points drawn at construction (a >= 0.75 in batches of 4:
+today's prior-first batches; a = 0: the design bo without a prior walks). A
+state saved before (no ``fresh_with_prior`` key), and ``learn_weight=False``,
+keep the prior's set, the nearest candidate's value and no exploration.
 
 **Acquisition: expected improvement** over the candidates,
 ``EI(x) = (mu - f*) Phi(z) + sigma phi(z)``, ``z = (mu - f*) / sigma``, with
