@@ -6,6 +6,7 @@ logged trial's goals, walks as the rig did (``hilgait twin fit``).
 - ``replay``: one log replayed on the twin, its loss, the process pool that replays many;
 - ``search``: CMA-ES per servo law (the project's ``CMAES`` optimizer), validation, ``fit``;
 - ``report``: held-out metrics, repeatability, twin.toml's ``[fit]`` provenance, the printed summary.
+- ``spread``: an ensemble's members widened until the held-out speeds fall inside their range at the nominal rate.
 """
 
 from hilgait.sim_twin.fit.logs import LoggedReality, collect_logs, load_logs, split_by_genome
