@@ -442,9 +442,9 @@ def third_case(rig_name: str, morph: str, args: argparse.Namespace, first: dict,
                 c = cpu_s()
     twins = {**base, **{f"calibrated {n}": parse_physics({**v["members"][0], "ensemble": v["members"]}, f"the widened {n}")
                         for n, v in out["calibrated"].items()}}
-    if "statistics" not in out and args.statistics:
+    if args.statistics and "claims_inside_range" not in out.get("statistics", {}).get("ensemble", {}):
         c = cpu_s()
-        claims = [c_ for d in (first, staged, bo) for rows in d["transfer"].values() for c_ in rows]
+        claims = [c_ for d in (first, staged, bo, out) for rows in d["transfer"].values() for c_ in rows]
         claimed = np.array([c_["genome"] for c_ in claims])
         rig = np.concatenate([measured, [np.mean(c_["rig_speeds"]) for c_ in claims]])
         out["statistics"] = {"gaits": len(rig), "unseen": len(measured), "claims": len(claims), "rig_best_m_s": float(rig.max())}
@@ -452,14 +452,18 @@ def third_case(rig_name: str, morph: str, args: argparse.Namespace, first: dict,
             cal = out["calibrated"][name.removeprefix("calibrated ")]
             unseen_per = np.array(cal["unseen_member_speeds_after" if name.startswith("calibrated") else "unseen_member_speeds_before"])
             per = np.hstack([unseen_per, member_speeds(twins[name], morph, claimed)])  # the unseen gaits' member walks reused
-            row = {}
+            row: dict = {}
             for st in STATISTICS:
                 score = np.array([ensemble_fitness(per[:, j], st) for j in range(per.shape[1])])
                 top = np.argsort(-score)[:3]
                 row[st] = {"spearman": float(spearmanr(score, rig).statistic), "rig_of_best_m_s": float(rig[top[0]]),
                            "rig_of_top3_m_s": float(rig[top].mean())}
+            row["claims_inside_range"] = coverage(per[:, len(measured):], rig[len(measured):])  # at the optimizers' gaits
+            row["claims_median_range_m_s"] = float(np.median(np.ptp(per[:, len(measured):], axis=0)))
+            row["claims_mean_error_m_s"] = float(np.median(per[:, len(measured):].mean(axis=0) - rig[len(measured):]))
             out["statistics"][name] = row
-            print(f"  statistics on {name}: " + ", ".join(f"{k} {v['rig_of_best_m_s']:.3f}" for k, v in row.items()), flush=True)
+            print(f"  statistics on {name}: " + ", ".join(f"{k} {v['rig_of_best_m_s']:.3f}" for k, v in row.items() if isinstance(v, dict))
+                  + f"; the claims inside the members' range {row['claims_inside_range']:.0%}", flush=True)
             stage(f"statistics {name}", c)
             c = cpu_s()
     transfer_runs(twins, morph, args, first, out, CALIBRATED_FIRST_TRIAL + 10 * sum(len(v) for v in out["transfer"].values()), stage)
