@@ -24,7 +24,8 @@ def test_the_example_config_runs_the_real_evolve_path_on_the_virtual_rig(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
 ) -> None:
     """Real time is what it rehearses (the stand-in robot on ptys). A session that a busy host made refuse before it
-    walked ("the bus is too slow for the safety checks") is waited for and resumed, as its one-line error says."""
+    walked ("the bus is too slow for the safety checks"), or whose trials it made late ten times, is waited for and
+    resumed, as its one-line error says."""
     monkeypatch.chdir(tmp_path)
     shutil.copy(EXAMPLE, tmp_path / "rig.toml")
     rig = subprocess.Popen(
@@ -44,7 +45,8 @@ def test_the_example_config_runs_the_real_evolve_path_on_the_virtual_rig(
             if code == 0 or k == 3:
                 break
             err = capsys.readouterr().err
-            assert "too slow" in err and "continue with  hilgait evolve --resume s" in err, err  # a busy host: wait, resume as told
+            busy = "too slow" in err or "a host that could not keep the tick" in err  # refused at its start, or late ticks 10 times
+            assert busy and "continue with  hilgait evolve --resume s" in err, err  # a busy host: wait, resume as told
             argv = ["evolve", "--resume", "s", "--no-live"]
             time.sleep(15.0)
         assert code == 0, capsys.readouterr().err

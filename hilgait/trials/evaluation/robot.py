@@ -221,17 +221,20 @@ class RigEvaluator:
         and so the task's result, the whole trial log (2-5 % of a dry run's CPU)."""
         runner, view = self.runner, self.view
 
+        def copy() -> None:
+            view.phase = runner.log.phase
+            if runner.paused:
+                view.status = "paused: the trial stops; press r to resume"
+            elif runner.log.phase in ("warmup", "scored"):
+                view.status = "walking"
+            view.live_distance, view.live_speed = runner.log.live_distance, runner.log.live_speed
+            tel = runner.last_telemetry
+            if tel is not None:
+                view.temperature, view.voltage = tel.temperature_c, float(np.nanmin(tel.voltage_v))
+
         async def mirror() -> None:
             while True:
-                view.phase = runner.log.phase
-                if runner.paused:
-                    view.status = "paused: the trial stops; press r to resume"
-                elif runner.log.phase in ("warmup", "scored"):
-                    view.status = "walking"
-                view.live_distance, view.live_speed = runner.log.live_distance, runner.log.live_speed
-                tel = runner.last_telemetry
-                if tel is not None:
-                    view.temperature, view.voltage = tel.temperature_c, float(np.nanmin(tel.voltage_v))
+                copy()
                 await asyncio.sleep(0.5)
 
         task = asyncio.ensure_future(mirror())
@@ -239,6 +242,7 @@ class RigEvaluator:
             done.append(await runner.run(genome))
         finally:
             task.cancel()
+            copy()  # the trial's last telemetry, however few times the mirror ran (a short trial on a busy host: none)
 
     # -- between trials -------------------------------------------------------------
     def _between_trials(self) -> None:
