@@ -351,7 +351,11 @@ def bootstrap_diff(a: np.ndarray, b: np.ndarray, n: int = 10_000, seed: int = 0)
     return float(a.mean() - b.mean()), float(np.percentile(d, 2.5)), float(np.percentile(d, 97.5))
 
 
-def report(results: dict[str, dict[str, Any]], out: Path, img: Path, known: dict[str, dict[str, list[float]]], walks: int) -> str:
+def report(
+    results: dict[str, dict[str, Any]], out: Path, img: Path, known: dict[str, dict[str, list[float]]], walks: int,
+    others: dict[str, dict[str, Any]] | None = None,
+) -> str:
+    """The tables of ``results``; the best known gait (the target) from their claims and ``others``' (earlier runs of the rig)."""
     runs_by: dict[str, list[dict[str, Any]]] = {}
     for r in results.values():
         runs_by.setdefault(r["method"], []).append(r)
@@ -359,7 +363,7 @@ def report(results: dict[str, dict[str, Any]], out: Path, img: Path, known: dict
     first = next(iter(results.values()))
     budget = int(first.get("budget", 400))
     marks = [c for c in (LEGACY_CHECKPOINTS if budget == 400 else CHECKPOINTS) if c <= budget]
-    best, how = best_known(results, known, walks, budget)
+    best, how = best_known({**(others or {}), **results}, known, walks, budget)
     target = TARGET_FRACTION * best
     lines = [
         f"Target: {TARGET_FRACTION:.0%} of the best known gait ({how}: {best:.3f} m/s): {target:.3f} m/s.",
@@ -432,6 +436,7 @@ def main() -> None:
     ap.add_argument("--fitted", type=Path, default=None, help="bo+fitted's twin file (default: the fitted ensemble's centre)")
     ap.add_argument("--full-weight", action="store_true", help="bo with the prior at weight 1 (learn_weight=False: before issue 22)")
     ap.add_argument("--tag", default="", help="appended to the runs' file and plot names (e.g. fresh: bo after its fresh candidates)")
+    ap.add_argument("--best-of", type=Path, nargs="*", default=[], help="earlier runs files of this rig: their claims join the best known gait")
     ap.add_argument("--out", type=Path, default=RESULTS / "rig_efficiency")
     ap.add_argument("--img", type=Path, default=None, help="default docs/img/rig_efficiency-RIG-MORPH-BUDGET.png")
     ap.add_argument("--report-only", action="store_true")
@@ -445,6 +450,7 @@ def main() -> None:
     cache_path = args.out / f"rewalks-{args.rig}-{args.morphology}.json"
     results: dict[str, dict[str, Any]] = json.loads(path.read_text()) if path.exists() else {}
     known: dict[str, dict[str, list[float]]] = json.loads(cache_path.read_text()) if cache_path.exists() else {}
+    others = {f"{p.name}:{k}": v for p in args.best_of for k, v in json.loads(p.read_text()).items()}
     if not args.report_only:
         methods = [m.strip() for m in args.methods.split(",")]
         unknown = [m for m in methods if m not in METHODS]
@@ -473,10 +479,10 @@ def main() -> None:
                     print(f"{r['method']} seed {r['seed']}: {at(r['curve'], args.budget):.3f} m/s at {r['trials']}, "
                           f"{r['cpu_s']:.0f} s CPU, {r['wall_s'] / 60:.1f} min, load {r['load'][0]:.1f}-{r['load'][1]:.1f}", flush=True)
         t = time.process_time()
-        confirm(results, args.rig, args.morphology, known, args.rewalks)
+        confirm({**others, **results}, args.rig, args.morphology, known, args.rewalks)
         save(known, cache_path)
         print(f"best known confirmed: {time.process_time() - t:.0f} s CPU", flush=True)
-    print(report(results, args.out, img, known, args.rewalks))
+    print(report(results, args.out, img, known, args.rewalks, others))
 
 
 if __name__ == "__main__":
