@@ -17,8 +17,10 @@ from hilgait.optimizer.design import latin_hypercube
 from hilgait.sim_twin.fit import FitError, FitSpec, LoggedReality
 from hilgait.sim_twin.fit.spread import calibrate, coverage, inflate, nominal_coverage, unit_coordinates, widened
 from hilgait.sim_twin.physics import TwinPhysics, load_physics
+from hilgait.trial.bench import bench_design
 from hilgait.trial.log import save_npz
 from hilgait.trial.plan import TrialConfig
+from hilgait.trials.app.servo_bench import QUICK, simulated_bench
 
 PARAMS = ("contact.ground_friction", "hub.yaw_coulomb_nm")
 FIT = TwinPhysics().with_values(**{"contact.ground_friction": 0.6, "hub.yaw_coulomb_nm": 0.1})
@@ -68,7 +70,7 @@ def test_calibration_that_cannot_reach_the_target_keeps_its_best_scale_and_says_
     assert not record["reached"] and record["scale"] == 1.0 and kept == MEMBERS and len(record["scales_tried"]) == 7
 
 
-def test_calibrate_without_an_ensemble_or_on_bench_logs_alone_is_refused(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+def test_calibrate_without_an_ensemble_is_refused(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     with pytest.raises(FitError, match="--calibrate widens an ensemble's spread, and --ensemble is 0"):
         FitSpec(ensemble=0, calibrate=True)
     out = tmp_path / "twin.toml"
@@ -77,15 +79,34 @@ def test_calibrate_without_an_ensemble_or_on_bench_logs_alone_is_refused(tmp_pat
     assert "--calibrate widens an ensemble's spread" in err and "give --ensemble K >= 2" in err and not out.exists()
 
 
-@pytest.mark.slow  # the bench's rehearsal: a process start and 20 s of simulated bench
-def test_calibrate_on_a_bench_log_alone_is_refused(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+@pytest.mark.slow  # a bench and walks recorded, two short fits: ~10 s of CPU
+def test_calibrate_is_refused_on_bench_logs_alone_and_widens_the_walking_stage_of_a_staged_fit(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str],
+) -> None:
+    nofoot = morphology("nofoot")
+    late = TwinPhysics(servo="ax18").with_values(**{"ax18.latency_s": 0.02, "contact.ground_friction": 0.4})
     bench = tmp_path / "bench"
-    assert main(["twin", "record", "--bench", "--quick", "--dry-run", "--morphology", "nofoot", "--out", str(bench)]) == 0
-    capsys.readouterr()
-    out = tmp_path / "servo.toml"
-    assert main(["twin", "fit", str(bench), "--out", str(out), "--params", "ax18.latency_s", "--evaluations", "4", "--calibrate", "--quiet"]) == 2
+    bench.mkdir()
+    for i, r in enumerate(simulated_bench(nofoot, late, bench_design(nofoot, QUICK["amplitudes_deg"], QUICK["speeds_rad_s"], QUICK["torque_fractions"]))):
+        save_npz(r, bench / f"bench-{i:03d}.npz")
+    walk = tmp_path / "walk"
+    rig = LoggedReality("nofoot", TrialConfig(periods=2, warmup_periods=1), late)
+    try:
+        for i, g in enumerate(latin_hypercube(10, genome_length(nofoot), np.random.default_rng(4))):
+            save_npz(rig.walk(g).log, walk / f"trial-{i}.npz")  # type: ignore[arg-type]
+    finally:
+        rig.close()
+    out = tmp_path / "twin.toml"
+    args = ["--out", str(out), "--evaluations", "4", "--workers", "1", "--quiet", "--force", "--calibrate", "--ensemble", "2"]
+    assert main(["twin", "fit", str(bench), *args, "--params", "ax18.latency_s"]) == 2
     err = capsys.readouterr().err
     assert "--calibrate: bench logs walk no gait" in err and "twin fit BENCH WALK --calibrate" in err and not out.exists()
+    assert main(["twin", "fit", str(bench), str(walk), *args, "--params", "ax18.latency_s,contact.ground_friction"]) == 0
+    printed = capsys.readouterr().out
+    assert "stage 2 of 2" in printed and "--calibrate: the members' offsets from the fit widened x" in printed
+    twin = load_physics(out)
+    assert len(twin.ensemble) == 2 and {m.ax18.latency_s for m in twin.ensemble} == {twin.ax18.latency_s}  # the bench's servo, fixed
+    assert "calibration" in tomllib.loads(out.read_text())["fit"]["ensemble"]
 
 
 @pytest.mark.slow  # two fits: ~20 s of CPU
