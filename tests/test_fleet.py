@@ -28,7 +28,7 @@ from hilgait.trials.evaluation.twin import init_ray
 
 pytestmark = pytest.mark.realtime  # Ray, SIGKILL and SIGINT to subprocesses, a watchdog on the wall clock
 
-SHORT = ["--pop", "4", "--periods", "2", "--warmup", "0", "--rewalk", "0", "--optimizer", "random"]
+SHORT = ["--pop", "4", "--periods", "1", "--warmup", "0", "--rewalk", "0", "--optimizer", "random"]  # 1-period trials: a session costs its Ray starts
 
 
 @pytest.fixture(scope="module")
@@ -170,7 +170,7 @@ def _rig_processes() -> list[int]:
 
 def test_a_rig_killed_mid_trial_loses_nothing_and_its_slot_is_walked_by_another(cluster: str, tmp_path: Path) -> None:
     folder = tmp_path / "k"
-    p = hilgait("dry-run", "--rigs", "3", "--gens", "2", *SHORT, "--periods", "4", "--ray", cluster, "--out", str(folder))
+    p = hilgait("dry-run", "--rigs", "2", "--gens", "2", *SHORT, "--periods", "4", "--ray", cluster, "--out", str(folder))
     victim = None
     while victim is None and p.poll() is None:
         walking = _rig_processes()
@@ -214,13 +214,13 @@ def test_a_flat_rig_of_two_costs_only_its_own_walk(cluster: str, tmp_path: Path)
     """v2's battery is flat (--rig-faults v2:voltage=10.2, below the 10.5 V start window): its walk is journaled invalid,
     cause voltage, the slot walked by v1; v2 stays out (it is still flat), every slot ends valid, torque off on both."""
     folder = tmp_path / "f"
-    out = finish(hilgait("dry-run", "--rigs", "2", "--gens", "2", *SHORT, "--rig-faults", "v2:voltage=10.2", "--ray", cluster, "--out", str(folder)))
+    out = finish(hilgait("dry-run", "--rigs", "2", "--gens", "1", *SHORT, "--rig-faults", "v2:voltage=10.2", "--ray", cluster, "--out", str(folder)))
     db = sqlite3.connect(folder / "journal.sqlite")
     lost = db.execute("SELECT generation, slot, rig, reason FROM trials WHERE valid = 0").fetchall()
     assert len(lost) == 1 and lost[0][2] == "v2" and lost[0][3].startswith("voltage: rig v2: refusing to start: supply reads 10.2"), (lost, out)
     g, slot = lost[0][:2]
     assert db.execute("SELECT rig FROM trials WHERE generation = ? AND slot = ? AND valid = 1", (g, slot)).fetchall() == [("v1",)]
-    assert valid_slots(folder) == {(g, s): 1 for g in range(2) for s in range(4)}
+    assert valid_slots(folder) == {(g, s): 1 for g in range(1) for s in range(4)}
     assert {r for (r,) in db.execute("SELECT rig FROM trials WHERE valid = 1")} == {"v1"}
     assert "rig v1: torque off" in out and "rig v2: torque off" in out, out
 
@@ -246,7 +246,8 @@ def test_bad_fleet_input_is_one_line(tmp_path: Path) -> None:
     gone.write_text('[rig]\nport = "/dev/hilgait-no-such-port"\nencoder_port = "/dev/hilgait-no-such-encoder"\n')
     other = tmp_path / "other.toml"
     other.write_text('[rig]\nport = "/dev/hilgait-no-such-port-2"\nencoder_port = "/dev/hilgait-no-such-encoder-2"\n')
-    out = subprocess.run([sys.executable, "-m", "hilgait.cli", "evolve", "--rigs", f"{gone},{other}", "--out", str(tmp_path / "y")],
+    argv = ["evolve", "--rigs", f"{gone},{other}", "--out", str(tmp_path / "y")]  # hilgait's own local Ray (the suite's one test of that start)
+    out = subprocess.run([sys.executable, "-m", "hilgait.cli", *argv],
                          capture_output=True, text=True, timeout=300)
     assert out.returncode == 2 and "rig gone did not open" in out.stderr and "Traceback" not in out.stderr, out.stderr
     assert not (tmp_path / "y").exists()

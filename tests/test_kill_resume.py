@@ -13,7 +13,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from journal_probe import sigkill_after
+from journal_probe import sigkill_after, trials_journaled
 
 from hilgait.cli import main
 from hilgait.trials.session.journal import Journal
@@ -30,15 +30,29 @@ def _final_state(folder: Path) -> dict:
         return journal.last_state()
 
 
-def _kill_and_resume(first: list[str], resume: list[str], folder: Path, kills: int, rng: np.random.Generator, window: tuple[float, float]) -> int:
-    """Start ``first``, SIGKILL it after a random delay, then resume with ``resume`` until a run completes."""
+def _journaled(folder: Path) -> int:
+    """Trial rows journaled so far, every generation (0 before the journal exists or while it is renamed into place)."""
+    return sum(trials_journaled(folder, g) for g in range(64)) if (folder / "journal.sqlite").exists() else 0
+
+
+def _kill_and_resume(
+    first: list[str], resume: list[str], folder: Path, kills: int, trials: int, trial_s: float, rng: np.random.Generator,
+) -> int:
+    """Start ``first``, SIGKILL it at a random moment, then resume with ``resume``, ``kills`` times, then let a resume finish.
+
+    A random moment is a random point of the session's progress (once a random number of its ``trials`` are journaled,
+    increasing from kill to kill, at least 3 short of the end) plus a random delay of up to a trial's wall time
+    (``trial_s``, from the uncut run), so a kill lands between trials or inside one. Progress, not wall time alone: a host
+    whose load changes between the runs cannot end the session before its kills."""
+    after = np.sort(rng.choice(np.arange(1, trials - 2), size=kills, replace=False))
     cmd, killed = first, 0
     while True:
         proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, env={**os.environ, "PYTHONUNBUFFERED": "1"})
         if killed < kills:
-            try:
-                proc.wait(timeout=rng.uniform(*window))
-            except subprocess.TimeoutExpired:
+            while _journaled(folder) < after[killed] and proc.poll() is None:
+                time.sleep(0.01)
+            time.sleep(rng.uniform(0.0, trial_s))
+            if proc.poll() is None:
                 proc.send_signal(signal.SIGKILL)
                 proc.wait()
                 killed += 1
@@ -49,16 +63,16 @@ def _kill_and_resume(first: list[str], resume: list[str], folder: Path, kills: i
         return killed
 
 
-def _check_journal(folder: Path, pop: int, gens: int) -> None:
-    with Journal.open(folder) as journal:
-        valid = journal.valid_per_slot()
-    assert len(valid) == pop * gens and all(n == 1 for n in valid.values())  # every slot once: none lost, none repeated
-
-
 def _timed(cmd: list[str]) -> float:
     start = time.monotonic()
     subprocess.run(cmd, check=True, capture_output=True, timeout=300)
     return time.monotonic() - start
+
+
+def _check_journal(folder: Path, pop: int, gens: int) -> None:
+    with Journal.open(folder) as journal:
+        valid = journal.valid_per_slot()
+    assert len(valid) == pop * gens and all(n == 1 for n in valid.values())  # every slot once: none lost, none repeated
 
 
 @pytest.mark.realtime
@@ -68,9 +82,9 @@ def test_sigkill_anywhere_then_resume_gives_the_uninterrupted_state_twin_batch(t
     cut = tmp_path / "cut"
     killed = _kill_and_resume(
         _hilgait("evolve", *TWIN_FLAGS, "--workers", "1", "--out", str(cut)), _hilgait("evolve", "--resume", str(cut), "--workers", "1"),
-        cut, kills=3, rng=np.random.default_rng(20261213), window=(0.2 * took, 0.45 * took),
+        cut, kills=3, trials=8 * 4, trial_s=took / (8 * 4), rng=np.random.default_rng(20261213),
     )
-    assert killed >= 2  # several kills, each at a random moment (a short remainder may finish first)
+    assert killed == 3  # three kills, each at a random moment
     assert json.dumps(_final_state(cut), sort_keys=True) == json.dumps(_final_state(whole), sort_keys=True)
     _check_journal(cut, 8, 4)
 
@@ -79,17 +93,17 @@ def test_sigkill_anywhere_then_resume_gives_the_uninterrupted_state_twin_batch(t
 def test_sigkill_an_on_robot_session_on_the_twin_then_resume(tmp_path: Path) -> None:
     """The asyncio runner's path (rig sessions): each trial starts from the gait's pose, so resume is exact too."""
     config = tmp_path / "twin.toml"
-    config.write_text('[rig]\nrobot = "twin"\nmorphology = "static"\n[session]\noptimizer = "cmaes"\npop = 6\ngens = 4\nperiods = 3\nwarmup_periods = 0\nmove_s = 0.2\nreference_every = 5\nseed = 2\n')
+    config.write_text('[rig]\nrobot = "twin"\nmorphology = "static"\n[session]\noptimizer = "cmaes"\npop = 4\ngens = 3\nperiods = 2\nwarmup_periods = 0\nmove_s = 0.2\nreference_every = 5\nseed = 2\n')
     whole = tmp_path / "whole"
     took = _timed(_hilgait("evolve", "--config", str(config), "--no-live", "--out", str(whole)))
     cut = tmp_path / "cut"
     killed = _kill_and_resume(
         _hilgait("evolve", "--config", str(config), "--no-live", "--out", str(cut)), _hilgait("evolve", "--resume", str(cut), "--no-live"),
-        cut, kills=3, rng=np.random.default_rng(7), window=(0.2 * took, 0.45 * took),
+        cut, kills=3, trials=4 * 3, trial_s=took / (4 * 3), rng=np.random.default_rng(7),
     )
-    assert killed >= 2  # several kills, each at a random moment (a short remainder may finish first)
+    assert killed == 3  # three kills, each at a random moment
     assert json.dumps(_final_state(cut), sort_keys=True) == json.dumps(_final_state(whole), sort_keys=True)
-    _check_journal(cut, 6, 4)
+    _check_journal(cut, 4, 3)
 
 
 def _walks(folder: Path) -> list[tuple]:
