@@ -390,7 +390,8 @@ def _until_not_busy(argv: list[str], env: dict[str, str], tries: int = 4, wait_s
 def test_a_signalled_rig_session_turns_torque_off_and_resumes(tmp_path: Path, signum: int) -> None:
     """The real CLI on the hardware path (`evolve --config`), pointed at virtual servos and a virtual encoder on ptys:
     real time is what it tests (signals, serial ports). It waits for the session to walk; a session a busy host refused
-    (the bus too slow for the safety checks) is tried again after a wait."""
+    (the bus too slow for the safety checks) is tried again after a wait. Both signals end it torque off with the resume
+    command; the resume is walked after SIGINT (after SIGTERM the journal is the same)."""
     encoder = AttachmentSpec("hilgait.sim_twin.virtual_encoder:VirtualEncoder", {"counts_per_lap": ENCODER_COUNTS_PER_LAP})
     env = {**os.environ, "PYTHONUNBUFFERED": "1"}
     with start_rig("nofoot", attachments=[encoder]) as rig:
@@ -415,9 +416,12 @@ def test_a_signalled_rig_session_turns_torque_off_and_resumes(tmp_path: Path, si
             time.sleep(15.0)
         time.sleep(1.0)
         proc.send_signal(signum)
-        proc.wait(timeout=60)
+        said, err = proc.communicate(timeout=60)
         assert proc.returncode != 0
         assert not any(rig.truth().torque)
+        assert f"hilgait evolve --resume {out}" in said + err and "Traceback" not in err, (said, err)
+        if signum == signal.SIGTERM:  # the same journal as after SIGINT: its resume is walked once, there
+            return
         resumed = _until_not_busy([sys.executable, "-m", "hilgait", "evolve", "--resume", str(out), "--no-live"], env)
         assert resumed.returncode == 0, resumed.stderr
         assert not any(rig.truth().torque)

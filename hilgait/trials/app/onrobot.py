@@ -12,6 +12,7 @@ from __future__ import annotations
 import contextlib
 import os
 import queue
+import signal
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -167,6 +168,10 @@ def run(
     except KeyboardInterrupt:
         if (folder / JOURNAL).exists():
             print(f"interrupted, torque off; continue with  hilgait evolve --resume {folder}")
+        raise
+    except SystemExit as exc:  # SIGTERM, which the driver turns into SystemExit(128 + SIGTERM) once torque is off
+        if exc.code == 128 + signal.SIGTERM and (folder / JOURNAL).exists():
+            print(f"stopped by SIGTERM, torque off; continue with  hilgait evolve --resume {folder}")
         raise
 
 
