@@ -52,6 +52,13 @@ Results: ``benchmarks/results/transfer-staged.json`` (and ``transfer-staged-bo.j
     nice -n 10 .venv/bin/python benchmarks/transfer.py --staged --morphologies active --evaluations 60 --workers 2
     nice -n 10 .venv/bin/python benchmarks/transfer.py --staged --transfer-only benchmarks/results/transfer-staged.json \
         --optimizers bo --twins default,fitted --workers 1 --out benchmarks/results/transfer-staged-bo.json
+
+``--calibrated`` (the third pass, docs/benchmarks.md "The outside rig, third pass"): the two passes' saved ensembles widened
+on ``twin fit``'s held-out gaits (``fit/spread.py``, ``twin fit --calibrate``), their coverage on the held-out, the unseen
+gaits and every claim walked so far, the wider statistics on those gaits, and GA/bo transfer on ``--twins`` (``calibrated
+ensemble``, ``calibrated staged``, or the earlier twins). Results: ``benchmarks/results/transfer-calibrated.json``.
+
+    nice -n 10 .venv/bin/python benchmarks/transfer.py --calibrated --morphologies active --optimizers ga --twins "calibrated ensemble"
 """
 
 from __future__ import annotations
