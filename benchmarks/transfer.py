@@ -379,15 +379,18 @@ def transfer_only(rig_name: str, morph: str, args: argparse.Namespace, first: di
     """More transfer runs on the twins a ``--staged`` run saved (``--transfer-only FILE``: no record, no fit), its rig walks
     numbered from ``--rig-first-trial``: the same functions, another process."""
     done = next(x for x in json.loads(args.transfer_only.read_text()) if (x["rig"], x["morphology"]) == (rig_name, morph))
-    out: dict = {"rig": rig_name, "morphology": morph, "from": str(args.transfer_only.name), "cpu_s": {}, "transfer": {}, "load_average": [],
-                 "rig_first_trial": args.rig_first_trial}
+    saved = [x for x in (json.loads(args.out.read_text()) if args.out and args.out.exists() else [])
+             if (x["rig"], x["morphology"], x.get("from")) == (rig_name, morph, args.transfer_only.name)]
+    out: dict = saved[0] if saved else {"rig": rig_name, "morphology": morph, "from": str(args.transfer_only.name), "cpu_s": {}, "transfer": {},
+                                        "load_average": [], "rig_first_trial": args.rig_first_trial}  # an earlier run's seeds are kept, not re-run
 
     def stage(name: str, t0: float) -> None:
         out["cpu_s"][name] = round(cpu_s() - t0, 1)
         out["load_average"].append([name, *os.getloadavg()])
         save(out)
 
-    transfer_runs(twins_of(first, done["ensemble_members"]), morph, args, first, out, args.rig_first_trial, stage)
+    runs = sum(len(v) for v in out["transfer"].values())  # a resumed run's rig walks numbered after the earlier ones'
+    transfer_runs(twins_of(first, done["ensemble_members"]), morph, args, first, out, args.rig_first_trial + 10 * runs, stage)
     return out
 
 
