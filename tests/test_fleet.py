@@ -24,6 +24,7 @@ from typing import Any
 import pytest
 import ray
 
+from hilgait.cli import main
 from hilgait.trials.evaluation.twin import init_ray
 
 pytestmark = pytest.mark.realtime  # Ray, SIGKILL and SIGINT to subprocesses, a watchdog on the wall clock
@@ -225,7 +226,9 @@ def test_a_flat_rig_of_two_costs_only_its_own_walk(cluster: str, tmp_path: Path)
     assert "rig v1: torque off" in out and "rig v2: torque off" in out, out
 
 
-def test_bad_fleet_input_is_one_line(tmp_path: Path) -> None:
+def test_bad_fleet_input_is_one_line(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """Each refused before a folder or a Ray is made; in process (each a subprocess cost ~0.8 s of CPU), but the rig that
+    cannot open, which starts hilgait's own local Ray."""
     a = tmp_path / "a.toml"
     a.write_text('[rig]\nport = "/dev/null"\nmorphology = "active"\n')
     b = tmp_path / "b.toml"
@@ -239,8 +242,9 @@ def test_bad_fleet_input_is_one_line(tmp_path: Path) -> None:
         (["dry-run", "--rigs", "2", "--rig-faults", "v1:volts=9"], "cannot read 'volts=9'"),
         (["evolve", "--rigs", f"{a},{tmp_path / 'c.toml'}"], "c.toml"),  # a missing file
     ):
-        out = subprocess.run([sys.executable, "-m", "hilgait.cli", *argv, "--out", str(tmp_path / "x")], capture_output=True, text=True, timeout=120)
-        assert out.returncode == 2 and want in out.stderr and "Traceback" not in out.stderr, out.stderr
+        code = main([*argv, "--out", str(tmp_path / "x")])
+        err = capsys.readouterr().err
+        assert code == 2 and want in err and len(err.strip().splitlines()) == 1, err
         assert not (tmp_path / "x").exists()
     gone = tmp_path / "gone.toml"  # a rig that cannot open (its port is not there): refused before the folder is written
     gone.write_text('[rig]\nport = "/dev/hilgait-no-such-port"\nencoder_port = "/dev/hilgait-no-such-encoder"\n')
