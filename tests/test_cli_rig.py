@@ -161,7 +161,8 @@ def test_the_live_view_shows_generation_servos_and_keys_and_a_aborts_with_the_re
     pressed: list[float] = []
 
     def operator(text: str, write) -> None:  # noqa: ANN001
-        if not pressed and "keys:" in text and "walking" in text:  # the panel is up and a trial is running
+        under_way = "walking" in text or "moving into the start pose" in text  # a trial, from its move into the start pose
+        if not pressed and "keys:" in text and under_way:  # the panel is up and a trial is running
             write(b"a")
             pressed.append(time.monotonic())
 

@@ -215,7 +215,8 @@ class RigEvaluator:
             raise SessionStopped(f"{exc}; the journal is consistent, --resume when the robot is safe") from None
 
     async def _run_with_view(self, genome: np.ndarray, done: list[tuple[Outcome, TrialLog]]) -> None:
-        """The trial, with a small task copying live numbers into the view twice a second; its outcome and log go into
+        """The trial, with a small task copying live numbers into the view four times a second (the live view's refresh: a
+        trial on simulated time may last a fraction of a second of wall time); its outcome and log go into
         ``done``, not out as the task's result: as ``asyncio.run`` ends it looks up the SIGINT handler it set
         (``signal.getsignal``), whose failed enum lookup formats that handler's repr, a partial holding the main task
         and so the task's result, the whole trial log (2-5 % of a dry run's CPU)."""
@@ -235,7 +236,7 @@ class RigEvaluator:
         async def mirror() -> None:
             while True:
                 copy()
-                await asyncio.sleep(0.5)
+                await asyncio.sleep(0.25)
 
         task = asyncio.ensure_future(mirror())
         try:
