@@ -5,8 +5,10 @@ BIN := $(VENV)/bin
 # bash for `time`: each test target ends with the suite's wall and CPU time (user + sys, its subprocesses included).
 SHELL := bash
 # pytest-xdist: the suite over 2 processes; an idle one takes tests from a busy one (long ones first: tests/conftest.py).
+# One BLAS thread a process: with a test process per core, OpenBLAS's own threads only spin against the other one
+# (bo's GP fits took 1.7x their wall time in CPU; docs/benchmarks.md, "Test suite").
 TEST_WORKERS ?= 2
-PYTEST := $(BIN)/python -m pytest -q -n $(TEST_WORKERS) --dist worksteal
+PYTEST := OPENBLAS_NUM_THREADS=1 OMP_NUM_THREADS=1 $(BIN)/python -m pytest -q -n $(TEST_WORKERS) --dist worksteal
 
 .PHONY: demo test test-fast test-loaded lint bench clean
 

@@ -111,16 +111,21 @@ def _on_loopback(address: str) -> bool:
 
 
 def test_a_local_cluster_listens_on_loopback_only(cluster: str) -> None:
-    """Every TCP socket the local cluster's processes (this driver, its GCS, raylet, workers, an actor) listen on is loopback."""
+    """Every TCP socket the local cluster's processes (this driver, its GCS, raylet, workers, an actor) listen on is loopback;
+    its actors run at normal priority (a rig's trials are real time)."""
 
     @ray.remote(num_cpus=0)
     class Probe:
         def pid(self) -> int:
             return os.getpid()
 
+        def niceness(self) -> int:
+            return os.getpriority(os.PRIO_PROCESS, 0)
+
     probe = Probe.remote()  # type: ignore[attr-defined]
     try:
         assert ray.get(probe.pid.remote()) in _descendants(os.getpid())
+        assert ray.get(probe.niceness.remote()) == 0  # Ray's workers run at nice 15 unless hilgait's local cluster says 0
         listening = _listening(_descendants(os.getpid()))
         assert {"gcs_server", "raylet"} <= {name for _, name, _ in listening}, listening
         assert any(name.startswith("ray::Probe") for _, name, _ in listening), listening
@@ -224,6 +229,14 @@ def test_a_flat_rig_of_two_costs_only_its_own_walk(cluster: str, tmp_path: Path)
     assert valid_slots(folder) == {(g, s): 1 for g in range(1) for s in range(4)}
     assert {r for (r,) in db.execute("SELECT rig FROM trials WHERE valid = 1")} == {"v1"}
     assert "rig v1: torque off" in out and "rig v2: torque off" in out, out
+
+
+def test_a_rig_worker_at_rays_nice_15_goes_back_to_0_or_says_how() -> None:
+    """A served rig joins a cluster ``ray start`` made, whose workers run at nice 15: the worker lowers itself where the OS
+    lets it (root, CAP_SYS_NICE, RLIMIT_NICE), else its first line says how to start the node."""
+    code = "import os; os.nice(15); from hilgait.trials.app.rigworker import at_normal_priority as f; n = f(); print(os.getpriority(os.PRIO_PROCESS, 0), n)"
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60, check=True).stdout.split(maxsplit=1)
+    assert (out[0], out[1].strip()) == ("0", "None") or (out[0] == "15" and "RAY_worker_niceness=0 ray start" in out[1]), out
 
 
 def test_bad_fleet_input_is_one_line(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:

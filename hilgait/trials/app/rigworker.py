@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import contextlib
 import hashlib
+import os
 import queue
 import threading
 import time
@@ -52,15 +53,33 @@ def calibration_digest(text: str | None) -> str | None:
     return hashlib.sha256(text.encode()).hexdigest() if text else None
 
 
+def at_normal_priority() -> str | None:
+    """This thread (a Ray worker's, which runs the actor's calls) back to nice 0 if it runs lower: Ray starts its workers
+    at nice 15, where a rig's control loop and safety watch yield to every other process on its computer. None when
+    done (or nothing to do); else what to do, when the OS refuses (lowering niceness needs CAP_SYS_NICE or RLIMIT_NICE)."""
+    now = os.getpriority(os.PRIO_PROCESS, 0)
+    if now <= 0:
+        return None
+    try:
+        os.setpriority(os.PRIO_PROCESS, 0, 0)
+    except PermissionError:
+        return (
+            f"warning: this rig's Ray worker runs at nice {now} (Ray's default for workers), so its trials yield to every other "
+            "process on this computer; start this node with  RAY_worker_niceness=0 ray start ...  (or raise its RLIMIT_NICE)"
+        )
+    return None
+
+
 class RigWorker:
     """An opened rig behind a Ray actor (module docstring); the fleet head's ``FleetEvaluator`` drives it."""
 
     def __init__(self, name: str, cfg: Config, choice: RigChoice, watchdog_s: float = WATCHDOG_S, echo: bool = False) -> None:
         self.name, self.cfg, self.watchdog_s = name, cfg, watchdog_s
+        niceness = at_normal_priority()  # before the rig's threads start: they inherit it
         self._stack = contextlib.ExitStack()
         self.rig = self._stack.enter_context(open_rig(cfg, choice))
         self._echo = echo
-        self._news: list[str] = []  # lines not yet fetched by ``news`` (a served rig's terminal prints them)
+        self._news: list[str] = [niceness] if niceness else []  # lines not yet fetched by ``news`` (a served rig's terminal prints them)
         self.commands: queue.Queue[str] = queue.Queue()
         self.evaluator = self._evaluator(cfg.session)
         self.digest = calibration_digest(choice.calibration_text)

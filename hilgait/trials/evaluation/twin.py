@@ -269,8 +269,9 @@ def init_ray(workers: int | None, address: str | None, namespace: str | None = N
         if address is None:
             with _loopback_only():
                 ray.init(
-                    address="local", num_cpus=workers or os.cpu_count() or 1, _node_ip_address="127.0.0.1", resources=resources, **quiet,
-                )  # new, not a `ray start` one
+                    address="local", num_cpus=workers or os.cpu_count() or 1, _node_ip_address="127.0.0.1", resources=resources,
+                    _system_config={"worker_niceness": 0}, **quiet,
+                )  # new, not a `ray start` one; its workers at nice 0, not Ray's 15: a rig actor's trials run in real time
         else:
             try:
                 with _loopback_only() if _on_loopback(address) else contextlib.nullcontext():
