@@ -233,7 +233,7 @@ def test_a_flat_rig_of_two_costs_only_its_own_walk(cluster: str, tmp_path: Path)
 
 def test_a_rig_worker_at_rays_nice_15_goes_back_to_0_or_says_how() -> None:
     """A served rig joins a cluster ``ray start`` made, whose workers run at nice 15: the worker lowers itself where the OS
-    lets it (root, CAP_SYS_NICE, RLIMIT_NICE), else its first line says how to start the node."""
+    lets it (root, CAP_SYS_NICE, RLIMIT_NICE), else it says (a line of the served rig's) how to start the node."""
     code = "import os; os.nice(15); from hilgait.trials.app.rigworker import at_normal_priority as f; n = f(); print(os.getpriority(os.PRIO_PROCESS, 0), n)"
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60, check=True).stdout.split(maxsplit=1)
     assert (out[0], out[1].strip()) == ("0", "None") or (out[0] == "15" and "RAY_worker_niceness=0 ray start" in out[1]), out
