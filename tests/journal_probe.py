@@ -10,13 +10,15 @@ import time
 from pathlib import Path
 
 
-def trials_journaled(folder: Path, generation: int) -> int:
-    """Trial rows of ``generation`` journaled so far (read-only; 0 before the journal exists)."""
+def trials_journaled(folder: Path, generation: int | None) -> int:
+    """Trial rows of ``generation`` (None: of every generation) journaled so far (read-only; 0 before the journal exists)."""
     path = folder / "journal.sqlite"
     if not path.exists():
         return 0
     try:
         with sqlite3.connect(f"file:{path}?mode=ro", uri=True, timeout=1.0) as db:
+            if generation is None:
+                return int(db.execute("SELECT count(*) FROM trials").fetchone()[0])
             return int(db.execute("SELECT count(*) FROM trials WHERE generation = ?", (generation,)).fetchone()[0])
     except sqlite3.OperationalError:  # the journal is being renamed into place
         return 0

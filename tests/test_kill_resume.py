@@ -30,11 +30,6 @@ def _final_state(folder: Path) -> dict:
         return journal.last_state()
 
 
-def _journaled(folder: Path) -> int:
-    """Trial rows journaled so far, every generation (0 before the journal exists or while it is renamed into place)."""
-    return sum(trials_journaled(folder, g) for g in range(64)) if (folder / "journal.sqlite").exists() else 0
-
-
 def _kill_and_resume(
     first: list[str], resume: list[str], folder: Path, kills: int, trials: int, trial_s: float, rng: np.random.Generator,
 ) -> int:
@@ -49,7 +44,7 @@ def _kill_and_resume(
     while True:
         proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, env={**os.environ, "PYTHONUNBUFFERED": "1"})
         if killed < kills:
-            while _journaled(folder) < after[killed] and proc.poll() is None:
+            while trials_journaled(folder, None) < after[killed] and proc.poll() is None:
                 time.sleep(0.01)
             time.sleep(rng.uniform(0.0, trial_s))
             if proc.poll() is None:
