@@ -318,20 +318,22 @@ def on_a_busy_host(fn: Callable[[], Any], tries: int = 3, wait_s: float = 20.0) 
 def test_the_real_time_dry_run_survives_combined_faults_and_reruns_invalid_trials(tmp_path: Path) -> None:
     """Real time is what this tests (the rig process on ptys, the camera thread, the runner's odometry task): 1% dropped
     and 1% corrupt replies, a hot servo, the bus silent for 2 s, an encoder dropout, 5% lost frames, a servo overheating
-    mid-session. Which trials the faults stop depends on the host's timing, so only their kinds and the outcome are checked."""
+    mid-session. Which trials the faults stop depends on the host's timing, so only their kinds and the outcome are checked.
+    The hot servo rests to 1 C below its stop (``tight``): a rest in real time, seconds rather than the 15 s to ``NARROW``'s."""
     faults = Faults(
         drop=0.01, corrupt=0.01, heat=(2, 60.5), silent=(14.0, 2.0), encoder_dropouts=((6.0, 0.3), (18.0, 0.3)), lost_frames=0.05, seed=3
     )
-    cfg = _config(pop=4, gens=2, **BRIEF)  # ~9 s of rest for the hot servo, then eight 1.5 s trials
+    cfg = _config(pop=4, gens=2, **BRIEF)  # eight 1.5 s trials, the re-runs and one rest
+    tight = SafetyPolicy(start_max_c=60.0, warm_c=60.0, cool_c=60.0, stop_c=61.0)
 
     def walk() -> tuple[Journal, Any]:
         folder = tmp_path / f"s{len(list(tmp_path.iterdir()))}"
         journal = start_session(folder, cfg)
-        with open_dry_run("active", faults, NARROW, realtime=True) as rig:
-            hot = threading.Timer(16.0, rig.handle.inject, kwargs={"heat": (4, 62.0)})  # type: ignore[union-attr]
+        with open_dry_run("active", faults, tight, realtime=True) as rig:
+            hot = threading.Timer(12.0, rig.handle.inject, kwargs={"heat": (4, 61.0)})  # type: ignore[union-attr]
             hot.start()
             try:
-                opt = run_rig_session(journal, rig, replace(cfg, safety=NARROW), live=False)
+                opt = run_rig_session(journal, rig, replace(cfg, safety=tight), live=False)
             finally:
                 hot.cancel()
             assert not any(rig.handle.truth().torque)  # type: ignore[union-attr]

@@ -44,8 +44,9 @@ def session(tmp_path, name, evaluator):
     return state, trials
 
 
-@pytest.mark.realtime  # starts a local Ray: ~20 s
-def test_serial_pool_and_ray_give_identical_results(tmp_path):
+@pytest.mark.realtime  # a local Ray (the module's)
+def test_serial_pool_and_ray_give_identical_results(tmp_path: Path, local_ray: str) -> None:
+    """The Ray evaluator joins the Ray already running in this process (the module's), as it would a session's."""
     config = SETTINGS.trial_config()
     serial = session(tmp_path, "serial", SerialEvaluator("active", config))
     pool = session(tmp_path, "pool", PoolEvaluator("active", config, workers=2))

@@ -49,10 +49,15 @@ def _start_pose(rut: RobotUnderTest, genome: np.ndarray) -> None:
     rut.start(joint_trajectory(genome, rut.robot.morphology, np.zeros(1)).q[0])
 
 
+# A trial of 4 periods after 1 of warm-up: the pty rig walks in real time, and 4 periods show a gait walking forward
+# (the default gait walks ~0.5 m a period on every factory) as well as 12 do.
+TRIAL = TrialConfig(periods=4, warmup_periods=1)
+
+
 def _walk(rut: RobotUnderTest, genome: np.ndarray):
     _start_pose(rut, genome)
     with rut.robot:
-        return run_trial(rut.robot, rut.odometer, genome, TrialConfig())
+        return run_trial(rut.robot, rut.odometer, genome, TRIAL)
 
 
 def test_implements_the_protocols(rut: RobotUnderTest) -> None:
@@ -108,7 +113,7 @@ def test_torque_is_off_after_normal_exit_and_after_an_exception(rut: RobotUnderT
 
 def test_default_gait_walks_forward(rut: RobotUnderTest) -> None:
     result = _walk(rut, default_genome(rut.robot.morphology))
-    assert result.distance > 0.5  # metres of arc in 12 periods
+    assert result.distance > 0.5  # metres of arc in 4 periods
     assert result.fitness > 0.0
     assert all(d > 0.0 for d in result.period_distance)
 
