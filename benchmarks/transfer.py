@@ -87,7 +87,7 @@ from hilgait.sim_twin.fit.search import validate
 from hilgait.sim_twin.fit.spec import BODY_PARAMS, DEFAULT_PARAMS
 from hilgait.sim_twin.fit.spread import calibrate, coverage
 from hilgait.sim_twin.outside.spec import OutsidePhysics, load_outside
-from hilgait.sim_twin.physics import TwinPhysics, ensemble_fitness, parse_physics
+from hilgait.sim_twin.physics import TwinPhysics, ensemble_fitness, load_physics, parse_physics, save_physics
 from hilgait.trial.bench import bench_design
 from hilgait.trial.log import TrialRecord
 from hilgait.trial.plan import TrialConfig
@@ -483,6 +483,142 @@ def third_case(rig_name: str, morph: str, args: argparse.Namespace, first: dict,
     return out
 
 
+LOOP_CLAIM_TRIAL = 920_000  # --loop: the claims' logged rig walks (added to the fit's logs), trials 920 001 on
+LOOP_MEASURE_TRIAL = 930_000  # --loop: each run's best walked 3 times (the transfer figure), trials 930 001 on
+LOOP_STUDY_REWALK = 910_001  # twin_study.py --outside: its runs' bests walked at 910 001-910 003
+
+
+def evolve_claims(physics: TwinPhysics, morph: str, seed: int, workers: int, pop: int, gens: int, claims: int) -> list[dict]:
+    """The paper's GA on ``physics`` (an ensemble: its statistic); the run's ``claims`` best distinct genomes by fitness (the
+    first is the run's best, what ``evolve_on`` returns), with their fitness and speed on the twin."""
+    dim = genome_length(morphology(morph))
+    opt = make_optimizer("ga", dim, seed, pop, gens)
+    ev = make_evaluator(morph, TrialConfig(), workers, None, physics)
+    seen: dict[tuple, dict] = {}
+    try:
+        while not opt.stop():
+            x = opt.ask()
+            results = [o.result for o in ev.evaluate(list(x))]
+            f = np.array([r.fitness for r in results])  # type: ignore[union-attr]
+            opt.tell(x, f)
+            for g, fit_, r in zip(x, f, results):
+                key = tuple(np.round(g, 9))
+                if key not in seen or fit_ > seen[key]["twin_fitness"]:
+                    seen[key] = {"genome": g.tolist(), "twin_fitness": float(fit_), "twin_speed": float(r.speed)}  # type: ignore[union-attr]
+    finally:
+        ev.close()
+    return sorted(seen.values(), key=lambda c: -c["twin_fitness"])[:claims]
+
+
+def study_claims(folder: Path, claims: int) -> list[dict]:
+    """Round 0 from ``twin_study.py --outside``'s runs on the fitted ensemble: each run's ``claims`` best distinct genomes (its
+    journal's fitness; the first is the run's best), with its label."""
+    from hilgait.trials.session.journal import Journal
+
+    out = []
+    for run in sorted(p for p in folder.iterdir() if (p / "journal.sqlite").exists()):
+        with Journal.open(run) as j:
+            rows = sorted((r for r in j.trial_rows() if r["valid"] and not r["failed"]), key=lambda r: (-r["fitness"], r["id"]))
+            picked: dict[tuple, dict] = {}
+            for r, g in zip(rows, j.genomes([r["id"] for r in rows])):
+                key = tuple(np.round(g, 9))
+                if key not in picked:
+                    picked[key] = {"run": run.name, "genome": g, "twin_fitness": r["fitness"], "twin_speed": r["speed"]}
+                if len(picked) == claims:
+                    break
+        out.append(list(picked.values()))
+    return [c for run in out for c in run]
+
+
+def loop_case(rig_name: str, morph: str, args: argparse.Namespace, save: Callable[[dict], None]) -> dict:
+    """The sim-to-real loop (issue 19, fourth pass): the fit's 50 logged trials; round 0: the study's GA runs on the fitted
+    ensemble (``--loop-from``), each run's ``--claims`` best walked once on the rig with trial logs; round r: ``twin fit
+    --ensemble`` again on the 50 + every earlier round's claim logs (the same spec as the ensemble file: seed 1, K members,
+    ``--evaluations``), then the GA (pop x gens, seeds 1..``--transfer-seeds``) on the refitted ensemble, each run's best walked
+    3 times on the rig (the transfer figure) and its ``--claims`` best walked once with logs for the next round. Resumable
+    from ``--out``; saved after every stage."""
+    rig = outside(rig_name)
+    done = [x for x in (json.loads(args.out.read_text()) if args.out.exists() else []) if (x["rig"], x["morphology"]) == (rig_name, morph)]
+    out: dict = done[0] if done else {"rig": rig_name, "morphology": morph, "members": args.members, "evaluations": args.evaluations,
+                                      "claims_per_run": args.claims, "pop": args.ga_pop, "gens": args.ga_gens, "rounds": [],
+                                      "cpu_s": {}, "load_average": []}
+
+    def stage(name: str, t0: float) -> None:
+        out["cpu_s"][name] = round(cpu_s() - t0, 1)
+        out["load_average"].append([name, *os.getloadavg()])
+        save(out)
+
+    def walk_logged(claims: list[dict]) -> list[TrialRecord]:
+        """The claims' logged rig walks (trial numbers stored on each claim: a resumed run re-walks the same draws)."""
+        logs = []
+        for cl in claims:
+            walker = LoggedReality(morph, TrialConfig(), rig, cl["rig_trial"])  # type: ignore[arg-type]
+            try:
+                o = walker.walk(np.asarray(cl["genome"], dtype=float))
+            finally:
+                walker.close()
+            cl["rig_speed"] = float(o.result.speed)  # type: ignore[union-attr]
+            logs.append(o.log)
+        return logs  # type: ignore[return-value]
+
+    c = cpu_s()
+    logs = record(rig, morph, args.gaits, args.rewalk, args.seed)
+    if not out["rounds"]:
+        claims = study_claims(args.loop_from, args.claims)
+        for i, cl in enumerate(claims):
+            cl["rig_trial"] = LOOP_CLAIM_TRIAL + 1 + i
+        out["rounds"].append({"round": 0, "source": str(args.loop_from), "claims": claims})
+    extra = [walk_logged(r["claims"]) for r in out["rounds"]]  # each round's claim logs
+    stage("record + claim walks", c)
+    while len(out["rounds"]) <= args.rounds or len(out["rounds"][-1].get("runs", [])) < args.transfer_seeds:
+        if len(out["rounds"][-1].get("runs", [None] * args.transfer_seeds)) < args.transfer_seeds:  # a round stopped early: resumed
+            rnd = out["rounds"][-1]
+            ens = load_physics(args.out.with_name(rnd["twin"]))
+            extra.pop()
+        else:
+            k = len(out["rounds"])
+            c = cpu_s()
+            all_logs = logs + [x for e in extra for x in e]
+            budget = {} if args.evaluations is None else {"evaluations": args.evaluations}
+            spec = FitSpec(workers=args.workers, seed=args.seed, ensemble=args.members, **budget)
+            report = fit(all_logs, [f"{rig_name}/{morph}/{i}" for i in range(len(all_logs))], spec)
+            twin_path = args.out.with_name(f"{args.out.stem}-{morph}-round{k}.toml")
+            save_physics(report.physics, twin_path)
+            ens = report.physics
+            prev = [cl for r in out["rounds"] for cl in r["claims"]]
+            per = member_speeds(ens, morph, np.array([cl["genome"] for cl in prev]))
+            walked = np.array([cl["rig_speed"] for cl in prev])
+            rnd = {"round": k, "trials": len(all_logs), "twin": twin_path.name, "fit_ensemble": report.ensemble,
+                   "fitted": {p: physics_value(ens, p) for p in report.best().params},
+                   "heldout": {q: report.best().validation.get(q) for q in ("spearman", "median_abs_speed_error_m_s", "loss")},
+                   "earlier_claims": {"inside_range": coverage(per, walked), "median_error_m_s": float(np.median(per.mean(axis=0) - walked)),
+                                      "member_speeds": per.tolist()},
+                   "runs": [], "claims": []}
+            out["rounds"].append(rnd)
+            stage(f"round {k} fit", c)
+        logged: list[TrialRecord] = []
+        for seed in range(len(rnd["runs"]) + 1, args.transfer_seeds + 1):
+            c = cpu_s()
+            claims = evolve_claims(ens, morph, seed, args.workers, args.ga_pop, args.ga_gens, args.claims)
+            first = LOOP_MEASURE_TRIAL + 1 + 3 * sum(len(r.get("runs", [])) for r in out["rounds"])
+            walker = RealityEvaluator(morph, TrialConfig(), rig, first)
+            try:
+                rig_speeds = [float(walker(np.asarray(claims[0]["genome"])).speed) for _ in range(3)]
+            finally:
+                walker.close()
+            base = LOOP_CLAIM_TRIAL + 1 + sum(len(r["claims"]) for r in out["rounds"])
+            for i, cl in enumerate(claims):
+                cl.update(seed=seed, rig_trial=base + i)
+            logged += walk_logged(claims)  # their logs join the next round's fit
+            rnd["runs"].append({"seed": seed, **claims[0], "rig_speeds": rig_speeds, "rig_first_trial": first})
+            rnd["claims"] += claims
+            print(f"  round {rnd['round']} seed {seed}: claims {claims[0]['twin_speed']:.3f} m/s, walks {np.mean(rig_speeds):.3f} on the rig; "
+                  f"its {len(claims)} claims walk {[round(cl['rig_speed'], 3) for cl in claims]}", flush=True)
+            stage(f"round {rnd['round']} GA seed {seed}", c)
+        extra.append(walk_logged(rnd["claims"]) if not logged or len(logged) != len(rnd["claims"]) else logged)
+    return out
+
+
 BENCH_MOVE_S = 1.5  # the bench's move into each trial's start pose (docs/twin.md), servo time the log does not hold
 
 
@@ -572,8 +708,24 @@ def main() -> None:
     ap.add_argument("--calibrated", action="store_true", help="the third pass: the ensembles widened on the held-out gaits, the wider "
                     "statistics, transfer on --twins (e.g. 'calibrated ensemble,calibrated staged')")
     ap.add_argument("--no-statistics", dest="statistics", action="store_false", help="--calibrated: skip the wider statistics' comparison")
+    ap.add_argument("--loop", action="store_true", help="the fourth pass: the sim-to-real loop on the fitted ensemble (--loop-from: round 0's runs)")
+    ap.add_argument("--loop-from", type=Path, default=Path("/tmp/twin_study-outside/ensemble-active/active"),
+                    help="--loop: the folder of round 0's GA runs on the fitted ensemble (twin_study.py --outside's)")
+    ap.add_argument("--rounds", type=int, default=1, help="--loop: refits after round 0")
+    ap.add_argument("--claims", type=int, default=3, help="--loop: each run's best distinct gaits walked once with logs")
     args = ap.parse_args()
     started = time.monotonic()
+    if args.loop:
+        args.out = args.out or Path(__file__).parent / "results" / "transfer-loop.json"
+        for rig in args.rigs.split(","):
+            for morph in args.morphologies.split(","):
+                def save_loop(r: dict, out: Path = args.out) -> None:
+                    kept = [x for x in (json.loads(out.read_text()) if out.exists() else []) if (x["rig"], x["morphology"]) != (r["rig"], r["morphology"])]
+                    out.write_text(json.dumps([*kept, r], indent=1, default=float) + "\n")
+
+                loop_case(rig, morph, args, save_loop)
+        print(f"total {(time.monotonic() - started) / 60:.1f} min; {args.out}")
+        return
     if args.calibrated:
         first_path = Path(__file__).parent / "results" / "transfer-ensemble.json"
         args.out = args.out or Path(__file__).parent / "results" / "transfer-calibrated.json"

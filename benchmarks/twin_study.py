@@ -27,12 +27,21 @@ fresh trial numbers, the same ones for every gait: common random numbers).
 Run folders, fitted twin files and fit summaries go to ``--work`` (default
 /tmp/twin_study-<rig>); running the same command again resumes the studies and
 reuses the fits. Prints a Markdown table and writes benchmarks/results/twin_study.json.
+
+``--outside`` (issue 19, fourth pass: docs/benchmarks.md "The outside rig, fourth pass"): the same reduced study on the
+outside rig (``examples/reality/outside.toml``, MuJoCo), each morphology on its own fitted ensemble (``--ensembles``: the
+files ``twin fit LOGS --ensemble 5 --evaluations 60`` wrote from that morphology's 50 logged trials), on its fit alone
+(the ensemble's member 1) and on the default twin; every run's best walked ``--walks`` times on the rig (trials
+910 001 on, the same for every gait). Saved after every study to ``benchmarks/results/twin_study-outside.json``.
+
+    nice -n 10 .venv/bin/python benchmarks/twin_study.py --outside --morphologies active,static --walks 3 --workers 2
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import os
 import time
 from pathlib import Path
 from typing import Any
@@ -108,6 +117,74 @@ def rewalk(morph: str, genome: list[float], physics: dict[str, TwinPhysics], wal
     return out
 
 
+OUTSIDE_REWALK_TRIAL = 910_000  # --outside: re-walk k of every gait is outside-rig trial OUTSIDE_REWALK_TRIAL + k
+ENSEMBLES = Path(__file__).parent / "results" / "rig_efficiency" / "ensemble-outside-{}.toml"
+
+
+def outside_main(args: argparse.Namespace, morphs: list[str], seeds: list[int]) -> None:
+    """The study on the outside rig: each morphology on its fitted ensemble, its fit alone and the default twin (studies in
+    ``--studies`` order; one ``run_study`` per morphology and twin, as ``hilgait study --twin MORPH=FILE``), every run's best
+    walked on the rig and predicted by the three twins. Resumable; saved after every study."""
+    from hilgait.sim_twin.outside.spec import load_outside  # the outside rig: only this mode needs MuJoCo
+
+    rig = load_outside(REALITY_FILES / "outside.toml")
+    args.work.mkdir(parents=True, exist_ok=True)
+    files: dict[tuple[str, str], Path | None] = {}
+    physics: dict[str, dict[str, TwinPhysics]] = {}
+    for m in morphs:
+        ens = load_physics(Path(args.ensembles.format(m)))
+        assert len(ens.ensemble) >= 2, f"{args.ensembles.format(m)}: not an ensemble"
+        files["ensemble", m], files["fitted", m], files["default", m] = args.work / f"ensemble-{m}.toml", args.work / f"fitted-{m}.toml", None
+        save_physics(ens, files["ensemble", m])
+        save_physics(ens.centre(), files["fitted", m])
+        physics[m] = {"default": TwinPhysics(), "fitted": ens.centre(), "ensemble": ens}
+    done = json.loads(args.out.read_text()) if args.out.exists() else {}
+    results: dict[str, Any] = done.get("results", {})
+    cpu: dict[str, float] = done.get("cpu_s", {})
+    for study in args.studies.split(","):
+        for m in morphs:
+            if study in results.get(m, {}):
+                continue
+            c = time.process_time()
+            folder = args.work / f"{study}-{m}"
+            run_study(folder, [m], seeds, args.pop, args.gens, args.workers, None, files[study, m])
+            runs = run_bests(folder, m, seeds)
+            for r in runs:
+                g = np.asarray(r["genome"], dtype=float)
+                for name, ph in physics[m].items():
+                    r[f"{name}_twin_members"] = [_walk(TwinEvaluator(m, TrialConfig(), physics=mb), g) for mb in ph.members()]
+                    r[f"{name}_twin_speed"] = float(np.mean(r[f"{name}_twin_members"]))
+                r["rig_speeds"] = [_walk(RealityEvaluator(m, TrialConfig(), rig, OUTSIDE_REWALK_TRIAL + k), g) for k in range(1, args.walks + 1)]
+                r["rig_mean"] = float(np.mean(r["rig_speeds"]))
+            best = max(runs, key=lambda r: r["fitness"])
+            results.setdefault(m, {})[study] = {"runs": runs, "best": best, "rig_mean_over_runs": float(np.mean([r["rig_mean"] for r in runs])),
+                                                "rig_best_of_runs": float(max(r["rig_mean"] for r in runs))}
+            cpu[f"{study} {m}"] = round(time.process_time() - c, 1)  # this process (the pool workers' CPU not counted)
+            print(f"  {study} study, {m}: best claims {best['speed']:.3f} (fitness {best['fitness']:.3f}), walks {best['rig_mean']:.3f} on the rig; "
+                  f"runs' rig means {[round(r['rig_mean'], 3) for r in runs]}", flush=True)
+            orderings = {}
+            for s in results.get(morphs[0], {}):
+                if all(s in results.get(mm, {}) for mm in morphs):
+                    orderings[f"{s} twin: its best gait's claim"] = {mm: results[mm][s]["best"]["speed"] for mm in morphs}
+                    orderings[f"the rig, re-walking the {s} study's best gait"] = {mm: results[mm][s]["best"]["rig_mean"] for mm in morphs}
+                    orderings[f"the rig, mean over the {s} study's run bests"] = {mm: results[mm][s]["rig_mean_over_runs"] for mm in morphs}
+            doc = {"rig": "outside", "morphologies": morphs, "seeds": seeds, "mutations": list(MUTATIONS), "pop": args.pop, "gens": args.gens,
+                   "walks": args.walks, "rewalk_first_trial": OUTSIDE_REWALK_TRIAL + 1, "ensembles": args.ensembles, "workers": args.workers,
+                   "cpu_s": cpu, "load_average": [*done.get("load_average", []), [f"{study} {m}", *os.getloadavg()]],
+                   "results": results, "orderings": {k: {"order": ordering(v), "values": v} for k, v in orderings.items()}}
+            done = doc
+            args.out.write_text(json.dumps(doc, indent=1, default=float) + "\n")
+    for k, v in done.get("orderings", {}).items():
+        print(f"| {k} | {v['order']} | {', '.join(f'{m} {x:.3f}' for m, x in v['values'].items())} |")
+
+
+def _walk(evaluator: TwinEvaluator | RealityEvaluator, genome: np.ndarray) -> float:
+    try:
+        return float(evaluator(genome).speed)
+    finally:
+        evaluator.close()
+
+
 def ordering(values: dict[str, float]) -> str:
     return " > ".join(sorted(values, key=lambda m: -values[m]))
 
@@ -128,9 +205,19 @@ def main() -> None:
     ap.add_argument("--no-reality-study", action="store_true", help="skip the same-budget evolution on the reality rig")
     ap.add_argument("--work", type=Path, default=None, help="run folders and fitted twins (default /tmp/twin_study-<rig>)")
     ap.add_argument("--out", type=Path, default=Path(__file__).parent / "results" / "twin_study.json")
+    ap.add_argument("--outside", action="store_true", help="the study on the outside rig: each morphology's fitted ensemble, its fit, the default")
+    ap.add_argument("--ensembles", default=str(ENSEMBLES), help="--outside: each morphology's ensemble file ({} = the morphology)")
+    ap.add_argument("--studies", default="ensemble,fitted,default", help="--outside: the twins studied, in this order")
+    ap.add_argument("--workers", type=int, default=1, help="--outside: the study's pool workers")
     args = ap.parse_args()
+    if args.outside:
+        args.rig = "outside"
+        args.out = args.out if args.out != ap.get_default("out") else Path(__file__).parent / "results" / "twin_study-outside.json"
     args.work = args.work or Path(f"/tmp/twin_study-{args.rig}")
     morphs, seeds = args.morphologies.split(","), [int(s) for s in args.seeds.split(",")]
+    if args.outside:
+        outside_main(args, morphs, seeds)
+        return
     reality_file = REALITY_FILES / f"{args.rig}.toml"
     started = time.monotonic()
     wall: dict[str, float] = {}
