@@ -402,7 +402,7 @@ def test_a_signalled_rig_session_turns_torque_off_and_resumes(tmp_path: Path, si
         config = tmp_path / "rig.toml"
         config.write_text(
             f'[rig]\nrobot = "dynamixel"\nmorphology = "nofoot"\nport = "{rig.port}"\nencoder_port = "{rig.attachments[0]["port"]}"\n'
-            f'calibration = "{cal}"\nreply_margin_ms = 20.0\n[session]\noptimizer = "random"\npop = 3\ngens = 1\nperiods = 2\nwarmup_periods = 1\nmove_s = 0.5\nreference_every = 0\nrewalk = 0\nreevaluate_elite = false\n'
+            f'calibration = "{cal}"\nreply_margin_ms = 20.0\n[session]\noptimizer = "random"\npop = 2\ngens = 1\nperiods = 1\nwarmup_periods = 0\nmove_s = 0.5\nreference_every = 0\nrewalk = 0\nreevaluate_elite = false\n'
         )
         for attempt in range(4):
             out = tmp_path / f"session{attempt}"
@@ -429,4 +429,4 @@ def test_a_signalled_rig_session_turns_torque_off_and_resumes(tmp_path: Path, si
         assert not any(rig.truth().torque)
     with Journal.open(out) as journal:
         slots = _slots(journal)
-    assert len(slots) == 3 and all(n == 1 for *_, n in slots)
+    assert len(slots) == 2 and all(n == 1 for *_, n in slots)

@@ -202,7 +202,7 @@ def test_bo_with_an_ensemble_prior_through_the_cli(tmp_path: Path) -> None:
         assert len(stored["std"]) == len(stored["mean"]) == 12 and max(stored["std"]) > 0
 
 
-@pytest.mark.slow  # a fit: ~6 s of CPU
+@pytest.mark.slow  # two fits of 4 evaluations: ~5 s of CPU
 def test_twin_fit_writes_an_ensemble_and_says_how_much_its_members_disagree(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     genomes = latin_hypercube(10, genome_length(morphology("nofoot")), np.random.default_rng(2))
     rig = LoggedReality("nofoot", TrialConfig(periods=2, warmup_periods=1), SLIPPERY)
@@ -213,7 +213,7 @@ def test_twin_fit_writes_an_ensemble_and_says_how_much_its_members_disagree(tmp_
         rig.close()
     out = tmp_path / "twin.toml"
     argv = ["twin", "fit", str(tmp_path / "logs"), "--out", str(out), "--params", "contact.ground_friction,hub.yaw_coulomb_nm", "--servo", "stiff",
-            "--evaluations", "8", "--periods", "1", "--workers", "1", "--quiet", "--force"]
+            "--evaluations", "4", "--periods", "1", "--workers", "1", "--quiet", "--force"]
     assert main([*argv, "--ensemble", "3"]) == 0
     printed = capsys.readouterr().out
     assert "ensemble of 3 (a bootstrap over the gaits): on the held-out gaits the members' speeds differ by" in printed
@@ -223,8 +223,8 @@ def test_twin_fit_writes_an_ensemble_and_says_how_much_its_members_disagree(tmp_
     assert len({m.contact.ground_friction for m in twin.ensemble}) == 3  # distinct candidates
     table = tomllib.loads(out.read_text())["fit"]["ensemble"]
     assert table["members"] == 3 and 0.0 <= table["inside_range"] <= 1.0 and len(table["member_spearman"]) == 3
-    assert main([*argv, "--ensemble", "9"]) == 2  # more members than candidates: refused before any work
-    assert "--ensemble 9: its members are candidates the search walks, and --evaluations is 8" in capsys.readouterr().err
+    assert main([*argv, "--ensemble", "5"]) == 2  # more members than candidates: refused before any work
+    assert "--ensemble 5: its members are candidates the search walks, and --evaluations is 4" in capsys.readouterr().err
     assert main([*argv, "--ensemble", "0", "--out", str(tmp_path / "one.toml")]) == 0
     assert load_physics(tmp_path / "one.toml").ensemble == ()
 

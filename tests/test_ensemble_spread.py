@@ -109,7 +109,7 @@ def test_calibrate_is_refused_on_bench_logs_alone_and_widens_the_walking_stage_o
     assert "calibration" in tomllib.loads(out.read_text())["fit"]["ensemble"]
 
 
-@pytest.mark.slow  # two fits: ~20 s of CPU
+@pytest.mark.slow  # two fits of 4 evaluations (what is tested is the widening, not the fit): ~8 s of CPU
 def test_twin_fit_calibrate_writes_a_widened_ensemble_deterministically(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     reality = TwinPhysics().with_values(**{"contact.ground_friction": 0.35, "hub.yaw_coulomb_nm": 0.15, "masses.body_scale": 1.3})
     genomes = latin_hypercube(16, genome_length(morphology("nofoot")), np.random.default_rng(2))
@@ -119,7 +119,7 @@ def test_twin_fit_calibrate_writes_a_widened_ensemble_deterministically(tmp_path
             save_npz(rig.walk(g).log, tmp_path / "logs" / f"trial-{i + 1}.npz")  # type: ignore[arg-type]
     finally:
         rig.close()
-    argv = ["twin", "fit", str(tmp_path / "logs"), "--params", ",".join(PARAMS), "--servo", "stiff", "--evaluations", "8", "--periods", "1",
+    argv = ["twin", "fit", str(tmp_path / "logs"), "--params", ",".join(PARAMS), "--servo", "stiff", "--evaluations", "4", "--periods", "1",
             "--workers", "1", "--quiet", "--force", "--ensemble", "3", "--calibrate", "--seed", "2"]
     assert main([*argv, "--out", str(tmp_path / "a.toml")]) == 0
     printed = capsys.readouterr().out

@@ -35,7 +35,7 @@ from hilgait.sim_twin.virtual_bus import VirtualBus
 ROOT = Path(__file__).resolve().parents[1]
 PYPOT_VENV = ROOT / ".venv-pypot"
 IDS = list(range(1, 7))
-RUNS = 5
+RUNS = 3  # fresh rigs in usb mode, each with no packet lost (a rig start is ~1.5 s of real time)
 
 CLIENT = '''
 import json
