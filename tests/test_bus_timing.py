@@ -179,25 +179,26 @@ def test_a_3_period_trial_at_2_ms_a_transaction_on_the_virtual_bus_is_valid_and_
 
     Real time is what it tests, so a busy host can make the rig process miss a reply: a trial lost for a reason that is
     not the gait's (the bus, an overrun) is walked again, up to 5 times, as a session would (the timing itself is tested
-    on simulated time above). The torque-on before a re-walk measures the bus again, and on a busy host it can refuse
-    ("the bus is too slow", as it should): the test then waits 2 s and tries again, as an operator would.
+    on simulated time above). The torque-on (the first, and before a re-walk) measures the bus, and on a busy host it can
+    refuse ("the bus is too slow", as it should): the test then waits 2 s and tries again, as an operator would.
     """
     outcome, log = None, None
     with start_rig("active", wire_time=True, faults=Faults(usb_latency_ms=2.0)) as rig:
         robot = DynamixelRobot(rig.port, ACTIVE, margin_ms=5.0)
-        with robot:
-            assert robot.plan.positions_per_tick < 6  # round robin: not every position every tick
-            for attempt in range(5):
-                if attempt:
-                    try:
-                        robot.torque_on()  # as a session does before the next trial: the lost one may have left the legs limp
-                    except BusTooSlow:
-                        time.sleep(2.0)
-                        continue
+        try:
+            for _ in range(5):
+                try:
+                    robot.torque_on()  # measures the bus: the first open, and before a re-walk (the lost one may have left the legs limp)
+                except BusTooSlow:
+                    time.sleep(2.0)
+                    continue
+                assert robot.plan.positions_per_tick < 6  # round robin: not every position every tick
                 runner = TrialRunner(robot, rig.odometer(), TrialConfig(periods=3, warmup_periods=0), move_s=0.3)
                 outcome, log = asyncio.run(runner.run(default_genome(ACTIVE)))
                 if outcome.valid or outcome.invalid is None or outcome.invalid.counts_as_attempt:
                     break
+        finally:
+            robot.torque_off()
     assert outcome is not None and log is not None, "the bus was refused as too slow at every attempt: the host stayed busy"
     assert outcome.valid, outcome.reason
     assert len(log.position_reads) == 6 and min(log.position_reads) > 0

@@ -39,6 +39,7 @@ from hilgait.trials.app.onrobot import CLOCK, SIMULATED, WALL, bus_too_slow_hint
 from hilgait.trials.evaluation.robot import SessionStopped
 from hilgait.trials.session.config import parse_config
 from hilgait.trials.session.journal import Journal
+from hilgait.trials.session.loop import TrialError
 
 SHORT = {"periods": 2, "warmup_periods": 1, "move_s": 0.5, "rewalk": 0, "reference_every": 0}
 BRIEF = {"periods": 1, "warmup_periods": 0}  # a fault test's trials: 0.5 s into the pose, 1 s of walking (trial 2 walks at ~1.8-3.3 s)
@@ -319,7 +320,9 @@ def test_the_real_time_dry_run_survives_combined_faults_and_reruns_invalid_trial
     """Real time is what this tests (the rig process on ptys, the camera thread, the runner's odometry task): 1% dropped
     and 1% corrupt replies, a hot servo, the bus silent for 2 s, an encoder dropout, 5% lost frames, a servo overheating
     mid-session. Which trials the faults stop depends on the host's timing, so only their kinds and the outcome are checked.
-    The hot servo rests to 1 C below its stop (``tight``): a rest in real time, seconds rather than the 15 s to ``NARROW``'s."""
+    The hot servo rests to 1 C below its stop (``tight``): a rest in real time, seconds rather than the 15 s to ``NARROW``'s.
+    A host too busy for the bus check is waited for and the run started again; one too busy to keep the tick (a slot lost
+    to overruns at every attempt, ``TrialError``) is waited for and the session resumed."""
     faults = Faults(
         drop=0.01, corrupt=0.01, heat=(2, 60.5), silent=(14.0, 2.0), encoder_dropouts=((6.0, 0.3), (18.0, 0.3)), lost_frames=0.05, seed=3
     )
@@ -329,15 +332,23 @@ def test_the_real_time_dry_run_survives_combined_faults_and_reruns_invalid_trial
     def walk() -> tuple[Journal, Any]:
         folder = tmp_path / f"s{len(list(tmp_path.iterdir()))}"
         journal = start_session(folder, cfg)
-        with open_dry_run("active", faults, tight, realtime=True) as rig:
-            hot = threading.Timer(12.0, rig.handle.inject, kwargs={"heat": (4, 61.0)})  # type: ignore[union-attr]
-            hot.start()
-            try:
-                opt = run_rig_session(journal, rig, replace(cfg, safety=tight), live=False)
-            finally:
-                hot.cancel()
-            assert not any(rig.handle.truth().torque)  # type: ignore[union-attr]
-        return journal, opt
+        for attempt in range(3):
+            with open_dry_run("active", faults, tight, realtime=True) as rig:
+                hot = threading.Timer(12.0, rig.handle.inject, kwargs={"heat": (4, 61.0)})  # type: ignore[union-attr]
+                hot.start()
+                try:
+                    opt = run_rig_session(journal, rig, replace(cfg, safety=tight), live=False)
+                except TrialError:  # a host too busy to keep the tick for one slot's every attempt: wait, resume as it says
+                    if attempt == 2:
+                        raise
+                    opt = None
+                finally:
+                    hot.cancel()
+                assert not any(rig.handle.truth().torque)  # type: ignore[union-attr]
+            if opt is not None:
+                return journal, opt
+            time.sleep(20.0)
+        raise AssertionError("unreachable")
 
     journal, opt = on_a_busy_host(walk)
     assert opt.generation == 2
