@@ -13,6 +13,16 @@ walked 5 times on the rig (trial numbers of their own, the same five for
 every gait, cached per genome), as in ``rig_efficiency.py``.
 
     .venv/bin/python benchmarks/prior_weight.py --seeds 1 2 3 --budget 30
+
+``--peak``: the same question on tests/test_bo.py's 6-d peak (height 1, noise sd 0.05, batches of 4, seeds 0-2, 60
+trials; seconds a run), with priors that are right far from the peak and wrong near it (the outside rig's fitted
+twin: its weight ~1 while it misranks the gaits bo walks, issue 22): ``displaced`` (the peak's shape, its top 0.25
+away), ``shuffled-top`` (the truth, its values above 0.5 shuffled among those candidates), ``noisy`` (the truth
+plus independent noise of sd 0.15 per candidate), against good ones (``perfect``: the truth; ``minus3``: the truth
+- 3) and a useless one (``corner``), each with the weight by marginal likelihood (``ml``: before, ``loo_weight``
+off) and by leave-one-out likelihood (``loo``: now). The claim's true value at 10 / 20 / 30 / 40 / 60 trials.
+
+    nice -n 10 .venv/bin/python benchmarks/prior_weight.py --peak
 """
 
 from __future__ import annotations
@@ -86,10 +96,86 @@ def run(learn: bool, seed: int, rig: str, morph: str, prior: Prior, budget: int,
     return {"learn": learn, "seed": seed, "curve": curve}
 
 
+CENTRE = np.array([0.3, 0.7, 0.45, 0.6, 0.25, 0.55])  # tests/test_bo.py's peak
+PEAK_MARKS = (10, 20, 30, 40, 60)
+
+
+def peak(x: np.ndarray) -> np.ndarray:
+    """A 6-d peak of height 1: f(x) = exp(-||x - c||^2 / (2 * 0.35^2)) (tests/test_bo.py's)."""
+    return np.exp(-((np.atleast_2d(x) - CENTRE) ** 2).sum(axis=1) / (2 * 0.35**2))
+
+
+def peak_prior(kind: str, seed: int) -> Prior | None:
+    """The synthetic priors of ``--peak`` (the module docstring): 2,000 uniform candidates (the corner: 400 in [0, 0.3]^6)."""
+    g = np.random.default_rng(50 + seed).random((2000, 6))
+    f = peak(g)
+    if kind == "none":
+        return None
+    if kind == "minus3":
+        f = f - 3.0
+    elif kind == "displaced":
+        u = np.random.default_rng(80 + seed).standard_normal(6)
+        f = peak(g - 0.25 * u / np.linalg.norm(u))
+    elif kind == "shuffled-top":
+        top = np.flatnonzero(f > 0.5)
+        f[top] = f[top][np.random.default_rng(70 + seed).permutation(len(top))]
+    elif kind == "noisy":
+        f = f + 0.15 * np.random.default_rng(90 + seed).standard_normal(len(f))
+    elif kind == "corner":
+        g = 0.3 * np.random.default_rng(50 + seed).random((400, 6))
+        f = peak(g)[np.random.default_rng(70 + seed).permutation(400)]
+    elif kind != "perfect":
+        raise ValueError(f"unknown peak prior {kind!r}")
+    return Prior(g, f, source=kind)
+
+
+def peak_run(kind: str, loo: bool, seed: int, budget: int) -> dict[str, Any]:
+    """bo on the peak with ``kind``'s prior (the weight by LOO likelihood or, ``loo=False``, by marginal likelihood)."""
+    prior = peak_prior(kind, seed)
+    noise = np.random.default_rng(100 + seed)
+    bo = BayesOpt(6, np.random.default_rng(seed), pop=4, budget=budget, prior=prior)
+    bo.loo_weight = bo.loo_weight and loo  # off: the optimizer of a state saved before (fresh candidates, the ML weight)
+    cpu, curve = time.process_time(), []
+    while not bo.stop():
+        x = bo.ask()
+        bo.tell(x, peak(x) + 0.05 * noise.standard_normal(len(x)))
+        curve.append({"trials": bo.trials, "true": float(peak(bo.best()[0])[0]), "weight": bo.prior_weight,
+                      "rho": bo.prior_rank_correlation(), "explored": bo.explored})
+    return {"curve": curve, "best_walked": float(peak(bo.X).max()), "cpu_s": time.process_time() - cpu}
+
+
+def peak_main(args: argparse.Namespace) -> None:
+    path = args.out / "peak.json"
+    results: dict[str, Any] = json.loads(path.read_text()) if path.exists() else {}
+    kinds = args.priors.split(",")
+    for kind in kinds:
+        for loo in ((True,) if kind == "none" else (False, True)):
+            for seed in args.seeds:
+                name = f"{kind}/{'loo' if loo else 'ml'}/{seed}"
+                if name not in results:
+                    with threadpool_limits(1):
+                        results[name] = peak_run(kind, loo, seed, args.budget)
+                    path.write_text(json.dumps(results, indent=0) + "\n")
+                r = results[name]
+                print(name, [f"{at(r['curve'], k, 'true'):.2f}" for k in PEAK_MARKS], f"a {r['curve'][-1]['weight']}",
+                      f"cpu {r['cpu_s']:.1f}", flush=True)
+    print("| prior | weight by | " + " | ".join(f"@{k}" for k in PEAK_MARKS) + " | weight a @60 (each seed) | best walked @60 |")
+    print("|---" * (len(PEAK_MARKS) + 4) + "|")
+    for kind in kinds:
+        for loo in ((True,) if kind == "none" else (False, True)):
+            rs = [results[f"{kind}/{'loo' if loo else 'ml'}/{s}"] for s in args.seeds]
+            cells = [" / ".join(f"{at(r['curve'], k, 'true'):.2f}" for r in rs) for k in PEAK_MARKS]
+            w = "-" if kind == "none" else ", ".join(f"{r['curve'][-1]['weight']:.2f}" for r in rs)
+            walked = " / ".join(f"{r['best_walked']:.2f}" for r in rs)
+            print(f"| {kind} | {'-' if kind == 'none' else 'LOO' if loo else 'ML'} | " + " | ".join(cells) + f" | {w} | {walked} |")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("--seeds", type=int, nargs="+", default=[1, 2, 3])
-    ap.add_argument("--budget", type=int, default=30)
+    ap.add_argument("--peak", action="store_true", help="the synthetic 6-d peak instead of the rig (the module docstring)")
+    ap.add_argument("--priors", default="none,perfect,minus3,displaced,shuffled-top,noisy,corner", help="--peak's priors")
+    ap.add_argument("--seeds", type=int, nargs="+", default=None, help="default 1 2 3 (--peak: 0 1 2)")
+    ap.add_argument("--budget", type=int, default=None, help="default 30 (--peak: 60)")
     ap.add_argument("--candidates", type=int, default=400)
     ap.add_argument("--rig", default="soft")
     ap.add_argument("--morphology", default="active")
@@ -97,6 +183,11 @@ def main() -> None:
     ap.add_argument("--out", type=Path, default=RESULTS / "prior_weight")
     args = ap.parse_args()
     args.out.mkdir(parents=True, exist_ok=True)
+    args.seeds = args.seeds or ([0, 1, 2] if args.peak else [1, 2, 3])
+    args.budget = args.budget or (60 if args.peak else 30)
+    if args.peak:
+        peak_main(args)
+        return
     path = args.out / ("runs.json" if args.twin is None else f"runs-{args.twin.stem}.json")
     results: dict[str, Any] = json.loads(path.read_text()) if path.exists() else {}
     started = time.process_time()

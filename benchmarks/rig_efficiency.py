@@ -293,6 +293,7 @@ def run(
         "method": method, "seed": seed, "rig": rig, "morphology": morph, "pop": pop, "curve": curve, "budget": budget,
         "invalid": int(sum(h["invalid"] for h in history)), "trials": len(history), "learn_weight": learn_weight,
         "fresh_with_prior": bool(kind == "bo" and prior is not None and opt.fresh_with_prior),
+        "loo_weight": bool(kind == "bo" and prior is not None and opt.loo_weight),
         "best_single_walk_speed": float(max(h["speed"] for h in history)),
         "optimizer_s": ask_s, "wall_s": time.monotonic() - started, "cpu_s": time.process_time() - cpu,
         "load": [load, os.getloadavg()[0]], "rewalks": {k: v for k, v in known.items() if k not in before},

@@ -49,6 +49,21 @@ ranks gaits like the robot keeps ``a`` near 1; one that ranks them no better
 than chance fades to ``a -> 0`` and bo behaves as without it (next paragraph
 but one: the candidates and the design come back too). A state saved before the weight (no ``learn_weight`` key) keeps
 ``a = 1`` and ``b`` the residuals' mean for the whole session, the model it was saved with.
+
+**The weight by leave-one-out likelihood** (``loo_weight``). The marginal
+likelihood kept ``a ~ 1`` for a prior right on the large scale (it tells
+walking from falling gaits) and wrong near its top, where the gaits bo walks
+differ by less than the twin's error (the outside rig's fitted twin: ``a`` 0.95-1.02
+while its Spearman rho over the walked gaits was 0.14 / 0.17 / -0.36): bo
+trusted its ranking there and got no exploration. So ``a`` and ``b`` maximize
+instead the walked points' leave-one-out predictive likelihood plus the same
+hyperprior (R&W sec. 5.4.2; closed form, ``gp.prior_weights(loo=True)``): the
+same GLS with ``K^-1`` replaced by ``K^-1 Q K^-1``, ``Q = diag(1 / [K^-1]_ii)``,
+which weighs what each walked gait's neighbours cannot predict, so a prior that
+misranks nearby walked gaits loses weight. It is the noisier estimate for a
+good prior (on a noisy peak one seed's ``a`` was 0.53 where the marginal
+likelihood's was ~1; the claims were as good). States saved before (no
+``loo_weight`` key) keep the marginal likelihood's weight.
 The session never waits on the twin, so off the set the
 prior is its nearest candidate's value (piecewise constant: near a walked
 genome the GP's residual, learned from the robot, decides). The candidates
@@ -150,7 +165,6 @@ from hilgait.optimizer.design import DESIGN_SPREAD, default_initial, latin_hyper
 from hilgait.optimizer.gp import (
     JITTER,
     WEIGHT_PRIOR,
-    WEIGHT_SWEEPS,
     SpreadKernel,
     _spread,
     expected_improvement,
@@ -161,6 +175,7 @@ from hilgait.optimizer.gp import (
     predict_latent,
     prior_field,
     prior_weight,
+    prior_weights,
 )
 from hilgait.optimizer.prior import Prior, sq_dist
 
@@ -234,6 +249,7 @@ class BayesOpt:
         self.local_with_prior = True  # False only for states saved before local samples joined a prior's set (their resume stays exact)
         self.observes = True  # False for states saved before observe(): such a session observes nothing
         self.fresh_with_prior = self.learn_weight  # False for states saved before (and learn_weight=False): the prior's set only
+        self.loo_weight = self.fresh_with_prior  # the weight by leave-one-out likelihood; False for states saved before
         self.rng = rng
         if prior is None:
             self.design = latin_hypercube(initial, dim, rng)
@@ -404,7 +420,8 @@ class BayesOpt:
         return X, y, np.concatenate([np.ones(len(self.y), dtype=bool), self.seen_in_fit[:k]])
 
     def _weights(self, X: np.ndarray, y: np.ndarray, theta: Sequence[float] | None) -> tuple[float, Any, float]:
-        """(a, b, s) of y = a prior(x) + b + s r: learned (``prior_weight``) with a prior, else a = 1, b their mean, s their std.
+        """(a, b, s) of y = a prior(x) + b + s r: learned with a prior (``prior_weights``: by the walked points' leave-one-out
+        likelihood, or for states saved before it ``prior_weight``'s marginal likelihood), else a = 1, b their mean, s their std.
 
         With walks of two or more rigs, b is per observation: b + c_rig (``_rig_weights``)."""
         if len(self._rig_names()) >= 2:
@@ -414,7 +431,11 @@ class BayesOpt:
         if self.prior is None or not self.learn_weight:
             res = y - p
             return 1.0, float(res.mean()), _spread(res)
-        return prior_weight(make_kernel(self.dim, theta)(X), p, y)
+        K = make_kernel(self.dim, theta)(X)
+        if not self.loo_weight:
+            return prior_weight(K, p, y)
+        a, beta, s = prior_weights(K, p, y, loo=True)
+        return a, float(beta[0]), s
 
     def _data_rigs(self) -> list[str | None]:
         """The rig of each row of ``_data``: the told trials', then the observed walks' before the last tell."""
@@ -428,8 +449,8 @@ class BayesOpt:
     def _rig_weights(self, X: np.ndarray, y: np.ndarray, theta: Sequence[float] | None) -> tuple[float, np.ndarray, float, dict[str, float]]:
         """(a, offsets, s, c): y = a prior(x) + b + c_rig + s r with c of the first rig (by name; unlabelled walks too) 0.
 
-        GLS under the kernel as ``prior_weight``, H = [prior(X) 1 D] (D: one column per other rig), a ~ N(``WEIGHT_PRIOR``)
-        with a prior whose weight is learned, else a = 1; b and c flat. ``offsets`` is b + c_rig per observation; the
+        ``prior_weights`` under the kernel, H = [prior(X) 1 D] (D: one column per other rig), a ~ N(``WEIGHT_PRIOR``)
+        with a prior whose weight is learned (by LOO likelihood when ``loo_weight``), else a = 1; b and c flat. ``offsets`` is b + c_rig per observation; the
         returned c is each rig's offset from the rigs' mean (what ``rig_offsets`` reports), and a new genome is predicted
         at the rigs' mean (the optimizer looks for the gait that walks best on the fleet, not on one rig)."""
         from scipy.linalg import cho_factor, cho_solve
@@ -438,31 +459,14 @@ class BayesOpt:
         rows = self._data_rigs()
         D = np.array([[float(r == n) for n in names[1:]] for r in rows]).reshape(len(rows), len(names) - 1)
         p = self._prior_at(X)
-        learn = self.prior is not None and self.learn_weight
-        H = np.column_stack([p, np.ones(len(y)), D]) if learn else np.column_stack([np.ones(len(y)), D])
         K = make_kernel(self.dim, theta)(X)
-        KiH = cho_solve(cho_factor(K + JITTER * np.eye(len(K)), lower=True), H)
-        A = H.T @ KiH
-        a = 1.0
-        if learn:
-            centre, width = WEIGHT_PRIOR
-            c_y = KiH.T @ y
-            a = centre
-            for _ in range(WEIGHT_SWEEPS):
-                s2 = _spread(y - a * p) ** 2
-                ridge = np.zeros(H.shape[1])
-                ridge[0] = 1.0 / width**2
-                rhs = c_y / s2
-                rhs[0] += centre / width**2
-                beta = np.linalg.solve(A / s2 + np.diag(ridge), rhs)
-                a = float(beta[0])
-                if a < 0.0:
-                    a = 0.0
-                    beta = np.concatenate([[0.0], np.linalg.solve(A[1:, 1:], KiH[:, 1:].T @ y)])
-            b, c = float(beta[1]), beta[2:]
+        if self.prior is not None and self.learn_weight:
+            a, beta, _ = prior_weights(K, p, y, D, loo=self.loo_weight)
         else:
-            beta = np.linalg.solve(A, KiH.T @ (y - p))
-            b, c = float(beta[0]), beta[1:]
+            H = np.column_stack([np.ones(len(y)), D])
+            KiH = cho_solve(cho_factor(K + JITTER * np.eye(len(K)), lower=True), H)
+            a, beta = 1.0, np.linalg.solve(H.T @ KiH, KiH.T @ (y - p))
+        b, c = float(beta[0]), beta[1:]
         per_rig = np.concatenate([[0.0], c])
         offsets = b + D @ c
         mean_c = float(per_rig.mean())
@@ -611,6 +615,7 @@ class BayesOpt:
             "local": self.local,
             "local_with_prior": self.local_with_prior,
             **({"fresh_with_prior": True, "explore": to_list(self.explore), "explored": self.explored} if self.fresh_with_prior else {}),
+            **({"loo_weight": True} if self.loo_weight else {}),
             "learn_weight": self.learn_weight,
             "restarts": self.restarts,
             "infeasible_radius": self.infeasible_radius,
@@ -642,6 +647,7 @@ class BayesOpt:
         bo.learn_weight = bool(state.get("learn_weight", False))  # absent: from before the weight (a = 1, b the residuals' mean)
         bo.fresh_with_prior = bool(state.get("fresh_with_prior", False))  # absent: from before (the prior's set, no exploration)
         bo.observes = "X_seen" in state  # absent: from before observe() (this session observes nothing)
+        bo.loo_weight = bool(state.get("loo_weight", False))  # absent: from before (the weight by marginal likelihood)
         bo.generation, bo.trials = int(state["generation"]), int(state["trials"])
 
         def rows(key: str) -> np.ndarray:

@@ -91,19 +91,47 @@ def prior_weight(K: np.ndarray, p: np.ndarray, y: np.ndarray) -> tuple[float, fl
     is the MAP under a ~ N(``WEIGHT_PRIOR``), b flat: GLS, [a b] = (H^T (s^2 K)^-1 H + B^-1)^-1 (H^T (s^2 K)^-1 y
     + B^-1 [1 0]); a < 0 is clipped to 0 (b is then the GLS mean). s depends on a: ``WEIGHT_SWEEPS`` fixed-point sweeps from a = 1.
     """
+    a, beta, s = prior_weights(K, p, y)
+    return a, float(beta[0]), s
+
+
+def prior_weights(
+    K: np.ndarray, p: np.ndarray, y: np.ndarray, D: np.ndarray | None = None, loo: bool = False
+) -> tuple[float, np.ndarray, float]:
+    """(a, beta, s): the prior's weight a >= 0 and the flat coefficients beta (the offset b, then one per column of ``D``:
+    other rigs' offsets) in y = a p + b + D c + s r, s = std(y - a p) (1 if 0); ``K`` as in ``prior_weight``.
+
+    Given s, the MAP [a beta] = (H^T W H / s^2 + B^-1)^-1 (H^T W y / s^2 + B^-1 [1 0..0]), H = [p 1 D], a ~ N(``WEIGHT_PRIOR``),
+    beta flat, a < 0 clipped to 0. ``loo=False``: W = K^-1, the marginal likelihood (``prior_weight``'s GLS). ``loo=True``:
+    the leave-one-out predictive likelihood of the walked points instead (Rasmussen & Williams 5.4.2): the LOO residual of
+    point i is [K^-1 e]_i / [K^-1]_ii with variance s^2 / [K^-1]_ii, e = y - H [a beta], so sum_i log p(y_i | y_-i) =
+    const - e^T K^-1 Q K^-1 e / (2 s^2), Q = diag(1 / [K^-1]_ii): W = K^-1 Q K^-1. It weighs what the walked points'
+    neighbours cannot predict, so a prior whose ranking among nearby walked gaits is wrong loses weight even where its
+    large-scale shape (walking vs falling) is right. ``WEIGHT_SWEEPS`` fixed-point sweeps in s from a = 1.
+    """
     from scipy.linalg import cho_factor, cho_solve
 
-    H = np.column_stack([p, np.ones_like(p)])
-    KiH = cho_solve(cho_factor(K + JITTER * np.eye(len(K)), lower=True), H)
+    n = len(y)
+    H = np.column_stack([p, np.ones(n)] + ([] if D is None else [D]))
+    factor = cho_factor(K + JITTER * np.eye(n), lower=True)
+    if loo:
+        Ki = cho_solve(factor, np.eye(n))
+        KiH = Ki @ ((Ki @ H) / np.diag(Ki)[:, None])  # W H, W = K^-1 Q K^-1 (symmetric)
+    else:
+        KiH = cho_solve(factor, H)
     A, c = H.T @ KiH, KiH.T @ y
     centre, width = WEIGHT_PRIOR
-    a, b = centre, 0.0
+    ridge = np.zeros(H.shape[1])
+    ridge[0] = 1.0 / width**2
+    a = centre
+    beta = np.zeros(H.shape[1])
     for _ in range(WEIGHT_SWEEPS):
         s2 = _spread(y - a * p) ** 2
-        a, b = np.linalg.solve(A / s2 + np.diag([1.0 / width**2, 0.0]), c / s2 + np.array([centre / width**2, 0.0]))
-        if a < 0.0:
-            a, b = 0.0, c[1] / A[1, 1]
-    return float(a), float(b), _spread(y - a * p)
+        beta = np.linalg.solve(A / s2 + np.diag(ridge), c / s2 + ridge * centre)
+        if beta[0] < 0.0:  # clipped: the flat coefficients' GLS without the prior (s^2 cancels)
+            beta = np.concatenate([[0.0], np.linalg.solve(A[1:, 1:], c[1:])])
+        a = float(beta[0])
+    return a, beta[1:], _spread(y - a * p)
 
 
 def matern52(d: np.ndarray, length: float) -> np.ndarray:
