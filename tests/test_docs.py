@@ -26,8 +26,10 @@ from pathlib import Path
 
 import pytest
 
+from hilgait.calibration.file import load_calibration
 from hilgait.cli import main
 from hilgait.trials.session.config import parse_config
+from hilgait.trials.session.journal import Journal
 
 ROOT = Path(__file__).resolve().parents[1]
 MARK = "<!-- doc-test -->"
@@ -91,10 +93,13 @@ def test_the_readmes_dry_run_runs_as_written(scratch: Path, capsys: pytest.Captu
 
 @pytest.mark.realtime
 def test_the_operators_rehearsal_runs_as_written(scratch: Path, capsys: pytest.CaptureFixture[str]) -> None:
-    """docs/operator.md section 0: the stand-in robot in one terminal (here a process), the evening in the other.
+    """docs/operator.md section 0: the stand-in robot in one terminal (here a process), the evening in the other, on
+    examples/virtual-rig.toml (the config a user copies for the robot): the links on ptys, its calibration, the real
+    session path, the journal's robot and calibration, the stand-in gone without its links when stopped.
 
-    Real time on ptys is what it rehearses; the doctor's bus-speed verdict and the session tolerate a busy host
-    (the virtual rig's reply margin in examples/virtual-rig.toml), and the stand-in gets a minute to start.
+    Real time on ptys is what it rehearses. The doctor's verdict tolerates a busy host (the config's reply margin); a
+    session a busy host refused before it walked ("the bus is too slow"), or whose trials it made late ten times, is
+    waited for and resumed, as its one-line error says. The stand-in gets a minute to start.
     """
     serve, evening = marked_blocks(ROOT / "docs" / "operator.md")
     assert len(serve) == 1 and serve[0].startswith("hilgait virtual-bus ")
@@ -107,10 +112,27 @@ def test_the_operators_rehearsal_runs_as_written(scratch: Path, capsys: pytest.C
             assert rig.poll() is None, f"virtual-bus ended: {rig.stderr.read() if rig.stderr else ''}"
             assert time.monotonic() < deadline, "virtual-bus made no links within 60 s"
             time.sleep(0.2)
-        run_lines(evening, capsys)
+        assert all(os.path.realpath(scratch / "virtual-rig" / link).startswith("/dev/pts/") for link in ("servos", "encoder"))
+        assert load_calibration(scratch / "virtual-rig" / "calibration.toml").hub.counts_per_lap == 2400.0
+        for line in evening:
+            argv = argv_of(line)
+            for k in range(4):
+                rc = main(argv)
+                out = capsys.readouterr()
+                if rc == 0 or argv[0] != "evolve" or k == 3:
+                    break
+                busy = "too slow" in out.err or "a host that could not keep the tick" in out.err  # refused at its start, or late 10 times
+                assert busy and f"continue with  hilgait evolve --resume {SESSION}" in out.err, out.err  # a busy host: wait, resume as told
+                argv = ["evolve", "--resume", SESSION, "--no-live"]
+                time.sleep(15.0)
+            assert rc == 0, f"`{line}` (as {' '.join(argv)}) exited {rc}:\n{out.err}"
+            assert "Traceback" not in out.err
+        with Journal.open(scratch / SESSION) as journal:
+            assert journal.settings.robot == "dynamixel" and "counts_per_lap" in journal.meta("calibration")
     finally:
         os.killpg(rig.pid, signal.SIGTERM)
         rig.wait(30)
+    assert rig.returncode == 0
     assert not (scratch / "virtual-rig" / "servos").exists()  # the stand-in removes its links when stopped
     assert (scratch / SESSION / "report.png").is_file()  # the evening's last line: the report
 
