@@ -58,9 +58,10 @@ def _kill_and_resume(
         return killed
 
 
-def _timed(cmd: list[str]) -> float:
+def _timed(argv: list[str]) -> float:
+    """The uninterrupted run, through the CLI in this process (a subprocess would add ~1.5 s of start-up): its wall time."""
     start = time.monotonic()
-    subprocess.run(cmd, check=True, capture_output=True, timeout=300)
+    assert main(argv) == 0
     return time.monotonic() - start
 
 
@@ -73,7 +74,7 @@ def _check_journal(folder: Path, pop: int, gens: int) -> None:
 @pytest.mark.realtime
 def test_sigkill_anywhere_then_resume_gives_the_uninterrupted_state_twin_batch(tmp_path: Path) -> None:
     whole = tmp_path / "whole"
-    took = _timed(_hilgait("evolve", *TWIN_FLAGS, "--workers", "1", "--out", str(whole)))
+    took = _timed(["evolve", *TWIN_FLAGS, "--workers", "1", "--out", str(whole)])
     cut = tmp_path / "cut"
     killed = _kill_and_resume(
         _hilgait("evolve", *TWIN_FLAGS, "--workers", "1", "--out", str(cut)), _hilgait("evolve", "--resume", str(cut), "--workers", "1"),
@@ -90,7 +91,7 @@ def test_sigkill_an_on_robot_session_on_the_twin_then_resume(tmp_path: Path) -> 
     config = tmp_path / "twin.toml"
     config.write_text('[rig]\nrobot = "twin"\nmorphology = "static"\n[session]\noptimizer = "cmaes"\npop = 4\ngens = 3\nperiods = 2\nwarmup_periods = 0\nmove_s = 0.2\nreference_every = 5\nseed = 2\n')
     whole = tmp_path / "whole"
-    took = _timed(_hilgait("evolve", "--config", str(config), "--no-live", "--out", str(whole)))
+    took = _timed(["evolve", "--config", str(config), "--no-live", "--out", str(whole)])
     cut = tmp_path / "cut"
     killed = _kill_and_resume(
         _hilgait("evolve", "--config", str(config), "--no-live", "--out", str(cut)), _hilgait("evolve", "--resume", str(cut), "--no-live"),
@@ -114,7 +115,7 @@ def test_a_bo_session_sigkilled_after_a_tell_resumes_to_the_uninterrupted_state(
     flags = ["--robot", "twin", "--morphology", "nofoot", "--optimizer", "bo", "--pop", str(pop), "--gens", str(gens), "--initial", str(pop),
              "--periods", "3", "--warmup", "0", "--seed", "4", "--workers", "1"]
     whole = tmp_path / "whole"
-    subprocess.run(_hilgait("evolve", *flags, "--out", str(whole)), check=True, capture_output=True, timeout=300)
+    assert main(["evolve", *flags, "--out", str(whole)]) == 0  # uninterrupted, in this process
 
     cut = tmp_path / "cut"
     sigkill_after(_hilgait("evolve", *flags, "--out", str(cut)), cut, generation=1, trials=1)
@@ -123,8 +124,7 @@ def test_a_bo_session_sigkilled_after_a_tell_resumes_to_the_uninterrupted_state(
         state = journal.last_state()
     assert 1 <= told < gens and state is not None and state[1]["theta"] is not None  # killed after a tell with a fitted GP, before the end
 
-    resumed = subprocess.run(_hilgait("evolve", "--resume", str(cut), "--workers", "1"), capture_output=True, text=True, timeout=300)
-    assert resumed.returncode == 0, resumed.stderr
+    assert main(["evolve", "--resume", str(cut), "--workers", "1"]) == 0
     assert json.dumps(_final_state(cut), sort_keys=True) == json.dumps(_final_state(whole), sort_keys=True)
     assert _walks(cut) == _walks(whole)
     _check_journal(cut, pop, gens)

@@ -5,7 +5,6 @@ session SIGKILLed in the middle of generation 0 resumes to the uninterrupted run
 from __future__ import annotations
 
 import json
-import subprocess
 import sys
 from pathlib import Path
 
@@ -99,7 +98,7 @@ def test_a_seeded_session_killed_in_generation_0_resumes_to_the_uninterrupted_st
     pop = 6
     flags = ["--robot", "twin", "--pop", str(pop), "--gens", "2", "--periods", "6", "--warmup", "0", "--workers", "1", "--seed-from", str(earlier)]
     whole = tmp_path / "whole"
-    subprocess.run(_hilgait("evolve", *flags, "--out", str(whole)), check=True, capture_output=True, timeout=300)
+    assert main(["evolve", *flags, "--out", str(whole)]) == 0  # uninterrupted, in this process
 
     cut = tmp_path / "cut"
     sigkill_after(_hilgait("evolve", *flags, "--out", str(cut)), cut, generation=0, trials=2)
@@ -111,10 +110,10 @@ def test_a_seeded_session_killed_in_generation_0_resumes_to_the_uninterrupted_st
     hidden = earlier.with_name("A-moved")  # the warm start is in the journal: resume does not need A
     earlier.rename(hidden)
     try:
-        resumed = subprocess.run(_hilgait("evolve", "--resume", str(cut), "--workers", "1"), capture_output=True, text=True, timeout=300)
+        resumed = main(["evolve", "--resume", str(cut), "--workers", "1"])
     finally:
         hidden.rename(earlier)
-    assert resumed.returncode == 0, resumed.stderr
+    assert resumed == 0
     with Journal.open(cut) as journal, Journal.open(whole) as reference:
         assert json.dumps(journal.last_state(), sort_keys=True) == json.dumps(reference.last_state(), sort_keys=True)
         assert journal.settings == reference.settings
