@@ -31,8 +31,9 @@ def run(opt, gens: int) -> list[np.ndarray]:
 
 @pytest.mark.parametrize("kind", KINDS)
 def test_resume_from_json_at_every_generation_is_bit_for_bit(kind):
-    # bo refits its GP for every pick of a batch: a smaller run (its initial design is 12 of the 24 trials: 3 batches of GP picks)
-    pop, gens = (4, 6) if kind == "bo" else (12, 8)
+    # bo refits its GP for every pick of a batch: a smaller run (its initial design is 12 of the 24 trials: 3 batches of GP picks);
+    # TPE's cost grows with its trials, replayed at every cut: 36 (its model past its 10 start-up trials from the second batch)
+    pop, gens = {"bo": (4, 6), "optuna-tpe": (6, 6)}.get(kind, (12, 8))
     reference = make_optimizer(kind, 9, seed=11, pop=pop, generations=gens)
     asked = run(reference, gens)
     for cut in range(gens):
