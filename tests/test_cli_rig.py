@@ -39,22 +39,35 @@ def _problems(out: str) -> list[str]:
     return [line[len("- fix: "):] for line in out.splitlines() if line.startswith("- fix: ")]
 
 
+def _unless_busy(argv: list[str], capsys: pytest.CaptureFixture[str]) -> tuple[int, str]:
+    """``main(argv)`` and what it printed; a verdict of a host too busy to serve the virtual bus in real time ("the bus is
+    too slow", as it should say) is waited for and the command run again, as an operator would, up to 4 times."""
+    for _ in range(4):
+        code = main(argv)
+        said = capsys.readouterr()
+        if code == 0 or "too slow" not in said.out + said.err:
+            break
+        time.sleep(5.0)
+    return code, said.out
+
+
 def test_doctor_passes_a_factory_fresh_bus_and_notes_what_the_driver_sets_itself(capsys) -> None:
-    """Factory-fresh servos: return delay 500 us and full angle limits; the driver writes both on start, so nothing to fix."""
+    """Factory-fresh servos: return delay 500 us and full angle limits; the driver writes both on start, so nothing to fix.
+    Real time on a pty: a busy host's "bus too slow" is waited for (``_unless_busy``)."""
     with start_rig("active") as rig:
-        assert main(["doctor", "--port", rig.port]) == 0
-        out = capsys.readouterr().out
+        code, out = _unless_busy(["doctor", "--port", rig.port], capsys)
+        assert code == 0, out
         notes = [line for line in out.splitlines() if line.startswith("- note")]
         names = ("left_hip", "left_knee", "left_ankle", "right_hip", "right_knee", "right_ankle")
         for i, name in enumerate(names, 1):
             assert any(f"servo {i} ({name}): return delay 500 us" in n for n in notes), out
             assert any(f"servo {i} ({name}): angle limits 0..1023 ticks" in n for n in notes), out
         assert "bus: a read takes" in out and "ready (nothing to fix)" in out
-        assert main(["play", "--robot", "dynamixel", "--port", rig.port, "--periods", "1", "--warmup", "0"]) == 0
-        assert "joint tracking RMS" in capsys.readouterr().out
+        code, out = _unless_busy(["play", "--robot", "dynamixel", "--port", rig.port, "--periods", "1", "--warmup", "0"], capsys)
+        assert code == 0 and "joint tracking RMS" in out, out
         assert not any(rig.truth().torque)  # torque off after the gait
-        assert main(["doctor", "--port", rig.port]) == 0
-        out = capsys.readouterr().out
+        code, out = _unless_busy(["doctor", "--port", rig.port], capsys)
+        assert code == 0, out
         assert "- note" not in out and f"{rig.port}: ready (nothing to fix)" in out
 
 
