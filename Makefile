@@ -20,7 +20,10 @@ $(BIN)/.installed: pyproject.toml
 demo: $(BIN)/.installed
 	$(BIN)/hilgait demo
 
+# pypot's own venv (tests/pypot_venv.py: a peer Dynamixel library, a test client of the virtual bus) is set up here, before
+# the timed run, like this venv; a test builds it itself when pytest runs alone.
 test: $(BIN)/.installed
+	$(BIN)/python tests/pypot_venv.py
 	time $(PYTEST) --durations=20
 
 # The inner loop: everything that does not walk in real time (`realtime`: no virtual rig process, real-time dry run, SIGKILL, Ray
@@ -31,6 +34,7 @@ test-fast: $(BIN)/.installed
 
 # The whole suite with two CPU-bound processes beside it, as on a busy CI runner: it must pass at any host load.
 test-loaded: $(BIN)/.installed
+	$(BIN)/python tests/pypot_venv.py
 	@$(BIN)/python -c "while True: pass" & hog1=$$!; $(BIN)/python -c "while True: pass" & hog2=$$!; \
 	trap 'kill $$hog1 $$hog2 2>/dev/null' EXIT INT TERM; \
 	echo "two CPU hogs running (pids $$hog1 $$hog2)"; time $(PYTEST)

@@ -12,28 +12,23 @@ So the client below runs pypot's own traffic, and in mode ``usb`` makes ``reset_
 what it does on a USB adapter after a complete write: nothing. In mode ``stock`` it is pypot as
 installed: every read is answered, and only reply-less packets can go missing.
 
-pypot comes from its own venv, ``.venv-pypot/`` (git-ignored), built once with
-``pip install --no-deps`` (pypot's requirements pull opencv-contrib-python, whose ``cv2`` clashes with
-opencv-python-headless); its Dynamixel IO imports only pyserial and numpy, pinned to this venv's.
+pypot comes from its own venv, ``.venv-pypot/`` (tests/pypot_venv.py: ``pip install --no-deps``, pinned to this
+venv's pyserial and numpy; pypot's Dynamixel IO imports only those).
 """
 
 from __future__ import annotations
 
-import fcntl
 import json
 import subprocess
-import sys
-from importlib.metadata import version
 from pathlib import Path
 
 import pytest
+from pypot_venv import build
 
 from hilgait.robot.protocol1 import BROADCAST_ID, READ, SYNC_WRITE, PacketParser, decode, encode, sync_write_params
 from hilgait.sim_twin.pty_rig import RigTruth, start_rig
 from hilgait.sim_twin.virtual_bus import VirtualBus
 
-ROOT = Path(__file__).resolve().parents[1]
-PYPOT_VENV = ROOT / ".venv-pypot"
 IDS = list(range(1, 7))
 RUNS = 3  # fresh rigs in usb mode, each with no packet lost (a rig start is ~1.5 s of real time)
 
@@ -79,24 +74,10 @@ PINGS = 8  # scan(1..8): IDs 7 and 8 stay silent
 SYNC_WRITES = 6  # return delay, margin, slope, torque on, goals, torque off
 
 
-def _requirements() -> list[str]:
-    return ["pypot==5.0.2", f"pyserial=={version('pyserial')}", f"numpy=={version('numpy')}"]
-
-
 @pytest.fixture(scope="module")
 def pypot_python() -> Path:
-    """The python of ``.venv-pypot``, built on first use (and again when the pins change)."""
-    python, stamp = PYPOT_VENV / "bin" / "python", PYPOT_VENV / "hilgait-requirements.txt"
-    wanted = "\n".join(_requirements())
-    with open(ROOT / ".venv-pypot.lock", "w") as lock:  # one builder at a time
-        fcntl.flock(lock, fcntl.LOCK_EX)
-        if not (python.exists() and stamp.exists() and stamp.read_text() == wanted):
-            for cmd in ([sys.executable, "-m", "venv", "--clear", str(PYPOT_VENV)],
-                        [str(python), "-m", "pip", "install", "--quiet", "--disable-pip-version-check", "--no-deps", *_requirements()]):
-                done = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
-                assert done.returncode == 0, f"building {PYPOT_VENV} failed: {' '.join(cmd)}\n{done.stdout}\n{done.stderr}"
-            stamp.write_text(wanted)
-    return python
+    """The python of ``.venv-pypot`` (tests/pypot_venv.py), built on first use when ``make test`` has not built it."""
+    return build()
 
 
 def _run_pypot(python: Path, script: Path, mode: str) -> tuple[dict, RigTruth]:
