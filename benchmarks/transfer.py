@@ -619,6 +619,32 @@ def loop_case(rig_name: str, morph: str, args: argparse.Namespace, save: Callabl
     return out
 
 
+LOOP_PICK_TRIAL = 940_000  # --loop-pick: each run's best-walking claim walked 3 more times, trials 940 001 on
+
+
+def loop_pick(loop: dict, morph: str) -> list[dict]:
+    """Another use of the same rig trials: of each run's claims (walked once, logged), keep the one the rig walked fastest and
+    walk it 3 more times (fresh trial numbers): the transfer of "walk the twin's best few, keep the rig's best"."""
+    rig, out, n = outside(loop["rig"]), [], 0
+    for rnd in loop["rounds"]:
+        runs: dict = {}
+        for cl in rnd["claims"]:
+            runs.setdefault(cl.get("seed", cl.get("run")), []).append(cl)
+        for run, claims in runs.items():
+            pick = max(claims, key=lambda c: c["rig_speed"])
+            walker = RealityEvaluator(morph, TrialConfig(), rig, LOOP_PICK_TRIAL + 1 + 3 * n)
+            try:
+                walks = [float(walker(np.asarray(pick["genome"], dtype=float)).speed) for _ in range(3)]
+            finally:
+                walker.close()
+            n += 1
+            out.append({"round": rnd["round"], "run": run, "claim_walks": [c["rig_speed"] for c in claims], "picked_twin_speed": pick["twin_speed"],
+                        "picked_first_walk": pick["rig_speed"], "rig_speeds": walks, "genome": pick["genome"]})
+            print(f"  round {rnd['round']} run {run}: claims walk {[round(c['rig_speed'], 3) for c in claims]}; the fastest re-walks {np.mean(walks):.3f}",
+                  flush=True)
+    return out
+
+
 BENCH_MOVE_S = 1.5  # the bench's move into each trial's start pose (docs/twin.md), servo time the log does not hold
 
 
@@ -713,8 +739,14 @@ def main() -> None:
                     help="--loop: the folder of round 0's GA runs on the fitted ensemble (twin_study.py --outside's)")
     ap.add_argument("--rounds", type=int, default=1, help="--loop: refits after round 0")
     ap.add_argument("--claims", type=int, default=3, help="--loop: each run's best distinct gaits walked once with logs")
+    ap.add_argument("--loop-pick", type=Path, default=None, metavar="LOOP_JSON", help="each loop run's fastest-walking claim walked 3 more times")
     args = ap.parse_args()
     started = time.monotonic()
+    if args.loop_pick:
+        loops = json.loads(args.loop_pick.read_text())
+        picks = [{"rig": x["rig"], "morphology": x["morphology"], "picks": loop_pick(x, x["morphology"])} for x in loops]
+        (args.out or args.loop_pick.with_name(f"{args.loop_pick.stem}-pick.json")).write_text(json.dumps(picks, indent=1, default=float) + "\n")
+        return
     if args.loop:
         args.out = args.out or Path(__file__).parent / "results" / "transfer-loop.json"
         for rig in args.rigs.split(","):
