@@ -645,6 +645,23 @@ def loop_pick(loop: dict, morph: str) -> list[dict]:
     return out
 
 
+def loop_unseen(loop: dict, morph: str, args: argparse.Namespace) -> dict:
+    """Each refitted ensemble of ``--loop`` on the first pass's 30 unseen gaits (their saved 3 rig walks): the members' mean's
+    Spearman and errors, and how often the rig's mean falls inside the members' range (round 0: the first pass's numbers)."""
+    first = next(x for x in json.loads((Path(__file__).parent / "results" / "transfer-ensemble.json").read_text())
+                 if (x["rig"], x["morphology"]) == (loop["rig"], morph))
+    genomes = np.random.default_rng(args.seed + 1000).uniform(size=(args.unseen, genome_length(morphology(morph))))
+    measured = np.array(first["rig_walks"]).mean(axis=0)
+    out = {"round 0": first["unseen_by_twin"]["ensemble"]}
+    for rnd in loop["rounds"][1:]:
+        per = member_speeds(load_physics(args.loop_unseen.with_name(rnd["twin"])), morph, genomes)
+        out[f"round {rnd['round']}"] = {**compare(per.mean(axis=0), measured), "inside_range": coverage(per, measured),
+                                        "median_range_m_s": float(np.median(np.ptp(per, axis=0))),
+                                        "member_spearman": [float(spearmanr(p, measured).statistic) for p in per]}
+        print(f"  round {rnd['round']}: {out['round ' + str(rnd['round'])]}", flush=True)
+    return out
+
+
 BENCH_MOVE_S = 1.5  # the bench's move into each trial's start pose (docs/twin.md), servo time the log does not hold
 
 
@@ -740,8 +757,14 @@ def main() -> None:
     ap.add_argument("--rounds", type=int, default=1, help="--loop: refits after round 0")
     ap.add_argument("--claims", type=int, default=3, help="--loop: each run's best distinct gaits walked once with logs")
     ap.add_argument("--loop-pick", type=Path, default=None, metavar="LOOP_JSON", help="each loop run's fastest-walking claim walked 3 more times")
+    ap.add_argument("--loop-unseen", type=Path, default=None, metavar="LOOP_JSON", help="each refitted ensemble on the 30 unseen gaits")
     args = ap.parse_args()
     started = time.monotonic()
+    if args.loop_unseen:
+        loops = json.loads(args.loop_unseen.read_text())
+        res = [{"rig": x["rig"], "morphology": x["morphology"], "unseen": loop_unseen(x, x["morphology"], args)} for x in loops]
+        (args.out or args.loop_unseen.with_name(f"{args.loop_unseen.stem}-unseen.json")).write_text(json.dumps(res, indent=1, default=float) + "\n")
+        return
     if args.loop_pick:
         loops = json.loads(args.loop_pick.read_text())
         picks = [{"rig": x["rig"], "morphology": x["morphology"], "picks": loop_pick(x, x["morphology"])} for x in loops]
