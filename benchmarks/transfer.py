@@ -59,6 +59,17 @@ gaits and every claim walked so far, the wider statistics on those gaits, and GA
 ensemble``, ``calibrated staged``, or the earlier twins). Results: ``benchmarks/results/transfer-calibrated.json``.
 
     nice -n 10 .venv/bin/python benchmarks/transfer.py --calibrated --morphologies active --optimizers ga --twins "calibrated ensemble"
+
+``--loop`` (the fourth pass, docs/benchmarks.md "The outside rig, fourth pass"): the sim-to-real loop. Round 0 is
+``twin_study.py --outside``'s GA runs on the fitted ensemble (``--loop-from``); each run's ``--claims`` best distinct gaits
+are walked once on the rig with trial logs, ``twin fit --ensemble`` runs again on the 50 + those logs, the GA (seeds
+1..``--transfer-seeds``) runs on the refitted ensemble, its bests walked 3 times; ``--rounds`` refits. ``--loop-pick FILE``
+re-walks each run's fastest-walking claim 3 times, ``--loop-unseen FILE`` puts each refitted ensemble on the 30 unseen
+gaits. Results: ``benchmarks/results/transfer-loop*.json``.
+
+    nice -n 10 .venv/bin/python benchmarks/twin_study.py --outside --morphologies active,static --walks 3 --workers 2
+    nice -n 10 .venv/bin/python benchmarks/transfer.py --loop --morphologies active --evaluations 60 --rounds 1 --workers 2
+    nice -n 10 .venv/bin/python benchmarks/transfer.py --loop-pick benchmarks/results/transfer-loop.json
 """
 
 from __future__ import annotations
