@@ -24,7 +24,8 @@ heat) per trial. Every method gets ``--budget`` rig trials (default 100):
 * ``ga16``, ``cmaes`` (pycma's default population), ``random`` (pop 16),
   ``optuna-tpe`` (batch 4) and ``optuna-cmaes``: Optuna as it ships.
 
-BO asks batches of 4 and learns the prior's weight (``y = a prior + b + GP``;
+BO asks batches of 4 and learns the prior's weight (``y = a prior + b + GP``; by the walked points' leave-one-out
+likelihood, ``loo_weight``, recorded per run;
 ``--full-weight``: the prior at weight 1, the optimizer before issue 22). A prior
 is ``--candidates`` Latin-hypercube genomes (400; a session's default is 2,000)
 walked on the prior's twin before any run, the same set for every seed and
