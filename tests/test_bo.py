@@ -498,7 +498,7 @@ def shuffled_top_prior(seed: int) -> Prior:
     return Prior(genomes, f, source="shuffled-top")
 
 
-@pytest.mark.slow  # 3 seeds x 2 runs of 60 evaluations: ~12 s of CPU
+@pytest.mark.slow  # 3 seeds x 2 runs of 60 evaluations: ~10 s of CPU with one BLAS thread (make test's; ~60 s with two)
 def test_a_prior_that_misranks_its_top_ends_within_noise_of_no_prior():
     """Criterion: the claim's true value at 60 trials, mean over 3 seeds, within 0.1 of bo without a prior (the seeds'
     spread is ~0.05-0.1). With the weight by marginal likelihood (before ``loo_weight``) it was 0.65 / 0.82 / 0.81 against
