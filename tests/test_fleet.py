@@ -199,7 +199,7 @@ def test_a_rig_killed_mid_trial_loses_nothing_and_its_slot_is_walked_by_another(
 
 def test_a_session_resumes_with_one_rig_fewer(cluster: str, tmp_path: Path) -> None:
     folder = tmp_path / "r"
-    p = hilgait("dry-run", "--rigs", "2", "--gens", "2", *SHORT, "--ray", cluster, "--out", str(folder))
+    p = hilgait("dry-run", "--rigs", "2", "--gens", "3", *SHORT, "--ray", cluster, "--out", str(folder))  # 3: SIGINT lands before the end
     while p.poll() is None:
         if (folder / "journal.sqlite").exists() and sqlite3.connect(folder / "journal.sqlite").execute("SELECT count(*) FROM generations").fetchone()[0]:
             p.send_signal(signal.SIGINT)
@@ -207,10 +207,10 @@ def test_a_session_resumes_with_one_rig_fewer(cluster: str, tmp_path: Path) -> N
         time.sleep(0.05)
     p.communicate(timeout=120)
     before = valid_slots(folder)
-    assert before and len(before) < 8  # cut before its end
+    assert before and len(before) < 12  # cut before its end
     out = finish(hilgait("evolve", "--resume", str(folder), "--rigs", "v2", "--ray", cluster, "--no-live"))
     db = sqlite3.connect(folder / "journal.sqlite")
-    assert valid_slots(folder) == {(g, s): 1 for g in range(2) for s in range(4)}, out
+    assert valid_slots(folder) == {(g, s): 1 for g in range(3) for s in range(4)}, out
     n_before = sum(before.values())
     after = [r[0] for r in db.execute("SELECT rig FROM trials ORDER BY id").fetchall()][n_before:]
     assert after and set(after) == {"v2"}, after  # v1 is gone: its share went to v2
