@@ -176,7 +176,7 @@ def _rig_processes() -> list[int]:
 
 def test_a_rig_killed_mid_trial_loses_nothing_and_its_slot_is_walked_by_another(cluster: str, tmp_path: Path) -> None:
     folder = tmp_path / "k"
-    p = hilgait("dry-run", "--rigs", "2", "--gens", "1", *SHORT, "--periods", "4", "--ray", cluster, "--out", str(folder))
+    p = hilgait("dry-run", "--rigs", "2", "--gens", "2", *SHORT, "--periods", "4", "--ray", cluster, "--out", str(folder))
     victim = None
     while victim is None and p.poll() is None:
         walking = _rig_processes()
@@ -192,7 +192,7 @@ def test_a_rig_killed_mid_trial_loses_nothing_and_its_slot_is_walked_by_another(
     g, slot, gone, _ = lost[0]
     again = db.execute("SELECT rig FROM trials WHERE generation = ? AND slot = ? AND valid = 1", (g, slot)).fetchall()
     assert len(again) == 1 and again[0][0] != gone  # walked by another rig
-    assert valid_slots(folder) == {(g, s): 1 for g in range(1) for s in range(4)}  # nothing lost, nothing twice
+    assert valid_slots(folder) == {(g, s): 1 for g in range(2) for s in range(4)}  # nothing lost, nothing twice
     later = db.execute("SELECT rig FROM trials WHERE id > (SELECT id FROM trials WHERE valid = 0)").fetchall()
     assert gone not in {r[0] for r in later}
 
