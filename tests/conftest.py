@@ -17,10 +17,18 @@ from __future__ import annotations
 
 import os
 import resource
+import signal
 import time
 from collections.abc import Generator
 
 import pytest
+
+
+def pytest_configure(config: pytest.Config) -> None:
+    """A suite started in the background of a non-interactive shell (``make test &`` in a script) inherits an ignored
+    SIGINT, and so would every process a test starts: the tests that Ctrl-C a session or a served rig need it to act."""
+    if signal.getsignal(signal.SIGINT) is signal.SIG_IGN:
+        signal.signal(signal.SIGINT, signal.default_int_handler)
 
 
 def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:

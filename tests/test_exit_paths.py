@@ -91,6 +91,17 @@ def test_exception(rig) -> None:
     assert_all_off(rig)
 
 
+def test_a_torque_on_while_on_restores_the_callers_signal_handlers_at_exit(rig) -> None:
+    """A session turns torque on again before a trial (a lost one may have left the legs limp): at the exit the caller's
+    SIGTERM and SIGINT handlers are back, not the driver's (its SIGTERM handler had leaked into the test process)."""
+    term, interrupt = signal.getsignal(signal.SIGTERM), signal.getsignal(signal.SIGINT)
+    with DynamixelRobot(rig.port, STATIC, clock=rig.clock) as robot:
+        assert signal.getsignal(signal.SIGTERM) is not term  # the driver's: torque off, then exit
+        robot.torque_on()
+    assert signal.getsignal(signal.SIGTERM) is term and signal.getsignal(signal.SIGINT) is interrupt
+    assert_all_off(rig)
+
+
 def test_bus_loss(rig) -> None:
     with pytest.raises(BusError):
         with DynamixelRobot(rig.port, STATIC, clock=rig.clock) as robot:

@@ -160,18 +160,17 @@ def test_the_same_seed_on_two_virtual_rigs_gives_the_same_journal(cluster: str, 
 
 
 def _rig_processes() -> list[int]:
-    """The pids of this user's Ray workers that hold a virtual rig and are walking (their title names the call)."""
+    """The pids of the Ray workers of this process's cluster (the module's) that hold a virtual rig and are walking (their
+    title names the call): not another test process's, whose cluster walks its own rigs at the same time."""
     found = []
-    for pid in filter(str.isdigit, os.listdir("/proc")):
+    for pid in _descendants(os.getpid()) - {os.getpid()}:
         try:
-            if os.stat(f"/proc/{pid}").st_uid != os.getuid():
-                continue
             cmd = Path(f"/proc/{pid}/cmdline").read_bytes().replace(b"\0", b" ").decode(errors="replace")
         except OSError:
             continue
         if cmd.startswith("ray::RigWorker.walk"):
-            found.append(int(pid))
-    return found
+            found.append(pid)
+    return sorted(found)
 
 
 def test_a_rig_killed_mid_trial_loses_nothing_and_its_slot_is_walked_by_another(cluster: str, tmp_path: Path) -> None:
@@ -296,5 +295,9 @@ def test_a_served_rig_ends_torque_off_when_its_session_head_is_killed(cluster: s
         assert not any(ray.get(actor.torque.remote())), "the served rig kept torque on 60 s after its head was killed"
     finally:
         server.send_signal(signal.SIGINT)
-        out, _ = server.communicate(timeout=60)
+        try:
+            out, _ = server.communicate(timeout=60)
+        except subprocess.TimeoutExpired:
+            server.kill()  # not left serving: the failure is the test's
+            raise
     assert "watchdog: no word from the session's head" in out and "Traceback" not in out, out

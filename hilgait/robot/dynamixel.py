@@ -262,8 +262,8 @@ class DynamixelRobot:
             clock.sleep_until(clock.now() + 0.02)
 
     def _install_signals(self) -> None:
-        if threading.current_thread() is not threading.main_thread():
-            return
+        if threading.current_thread() is not threading.main_thread() or self._signals:
+            return  # off the main thread, or installed already (a torque-on while on): the handlers to restore are kept
 
         def on_term(signum: int, frame: object) -> None:
             raise SystemExit(128 + signum)
