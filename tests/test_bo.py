@@ -294,6 +294,18 @@ def test_a_state_saved_before_the_weight_and_observe_resumes_as_the_old_code_ask
         assert bo.prior_weight == 1.0 and bo.learn_weight is False
 
 
+def _replays_as_recorded(bo: BayesOpt, data: dict, flag: str) -> None:
+    """A state saved before ``flag`` existed asks what it asked then (within LAPACK's tolerance), is told what it was, never
+    gains the flag, and ends at the recorded best and weight."""
+    for k, asked in enumerate(data["asks"]):
+        np.testing.assert_allclose(bo.ask(), np.array(asked), rtol=0, atol=LAPACK_TOLERANCE)
+        if k < len(data["fitnesses"]):
+            bo.tell(np.array(asked), np.array(data["fitnesses"][k]))
+            assert flag not in json.loads(json.dumps(bo.state()))
+    assert bo.best()[1] == pytest.approx(data["best"], abs=1e-9)
+    assert bo.prior_weight == pytest.approx(data["weight"], abs=1e-9)
+
+
 def run_peak(prior: Prior | None, seed: int, budget: int = 40, **kw) -> BayesOpt:
     """bo on the 6-d peak, noise sd 0.05, batches of 4."""
     noise = np.random.default_rng(100 + seed)
@@ -446,13 +458,7 @@ def test_a_state_saved_before_fresh_candidates_resumes_as_the_old_code_asked():
     assert "fresh_with_prior" not in data["state"] and data["state"]["learn_weight"] is True
     bo = restore(data["state"])
     assert isinstance(bo, BayesOpt) and not bo.fresh_with_prior and len(bo.explore) == 0
-    for k, asked in enumerate(data["asks"]):
-        np.testing.assert_allclose(bo.ask(), np.array(asked), rtol=0, atol=LAPACK_TOLERANCE)
-        if k < len(data["fitnesses"]):
-            bo.tell(np.array(asked), np.array(data["fitnesses"][k]))
-            assert "fresh_with_prior" not in json.loads(json.dumps(bo.state()))
-    assert bo.best()[1] == pytest.approx(data["best"], abs=1e-9)
-    assert bo.prior_weight == pytest.approx(data["weight"], abs=1e-9)
+    _replays_as_recorded(bo, data, "fresh_with_prior")
 
 
 def test_exploration_grows_as_the_weight_falls_and_the_prior_off_its_set_reverts_to_its_mean():
@@ -552,13 +558,7 @@ def test_a_state_saved_before_the_loo_weight_resumes_as_the_old_code_asked():
     assert "loo_weight" not in data["state"] and data["state"]["fresh_with_prior"] is True
     bo = restore(data["state"])
     assert isinstance(bo, BayesOpt) and not bo.loo_weight
-    for k, asked in enumerate(data["asks"]):
-        np.testing.assert_allclose(bo.ask(), np.array(asked), rtol=0, atol=LAPACK_TOLERANCE)
-        if k < len(data["fitnesses"]):
-            bo.tell(np.array(asked), np.array(data["fitnesses"][k]))
-            assert "loo_weight" not in json.loads(json.dumps(bo.state()))
-    assert bo.best()[1] == pytest.approx(data["best"], abs=1e-9)
-    assert bo.prior_weight == pytest.approx(data["weight"], abs=1e-9)
+    _replays_as_recorded(bo, data, "loo_weight")
     loo = restore(data["state"])
     loo.loo_weight = True
     loo._refresh()
