@@ -242,7 +242,7 @@ def _serve(
     except Exception as exc:  # report, do not hang the parent
         conn.send(("error", f"{type(exc).__name__}: {exc}"))
         return
-    described = [a.describe() if hasattr(a, "describe") else {} for a in rig.attachments]
+    described: list[dict[str, Any]] = [a.describe() if hasattr(a, "describe") else {} for a in rig.attachments]
     conn.send(("ready", (rig.port, described)))
     fds = [rig.master, conn.fileno()]
     try:
