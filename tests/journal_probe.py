@@ -1,4 +1,5 @@
-"""Reading a running session's journal from a test, beside the writer (a subprocess about to be SIGKILLed)."""
+"""Reading a running session's journal from a test, beside the writer (a subprocess about to be SIGKILLed), and cutting a
+finished one back to where a crash would have left it."""
 
 from __future__ import annotations
 
@@ -34,3 +35,18 @@ def sigkill_after(cmd: list[str], folder: Path, generation: int, trials: int, ti
         proc.send_signal(signal.SIGKILL)
     finally:
         proc.wait(timeout=30)
+
+
+def cut_after(folder: Path, trials: int) -> None:
+    """Leave ``folder``'s journal as a crash after its first ``trials`` trials would have: the later trials and the checks
+    made after them gone, and the statistics of the generations those trials ended and the states after them (a
+    generation's end and the next state are one transaction in the journal)."""
+    with sqlite3.connect(folder / "journal.sqlite") as db:
+        last, = db.execute("SELECT id FROM trials ORDER BY id LIMIT 1 OFFSET ?", (trials - 1,)).fetchone()
+        g, = db.execute("SELECT generation FROM trials WHERE id > ? ORDER BY id LIMIT 1", (last,)).fetchone()
+        db.execute("DELETE FROM trials WHERE id > ?", (last,))
+        db.execute("DELETE FROM checks WHERE after_trial > ?", (last,))
+        db.execute("DELETE FROM generations WHERE generation >= ?", (g,))
+        db.execute("DELETE FROM states WHERE generation > ?", (g,))
+        db.execute("DELETE FROM meta WHERE key = 'rewalk_candidates'")
+    db.close()

@@ -25,6 +25,7 @@ from typing import Any
 
 import numpy as np
 import pytest
+from journal_probe import cut_after
 
 from hilgait.calibration.file import Calibration, HubCal, save_calibration
 from hilgait.cli import main
@@ -279,8 +280,16 @@ def test_a_dry_run_resumes_on_simulated_time_as_it_started(tmp_path: Path, capsy
     assert "simulated time" in capsys.readouterr().out
     with Journal.open(out) as journal:
         assert journal.meta(CLOCK) == SIMULATED and journal.count_trials()[0] == 2
+    cut_after(out, 1)  # a crash after the first trial
     assert main(["evolve", "--resume", str(out), "--no-live"]) == 0
-    assert f"resuming the dry run in {out} on simulated time, as it started" in capsys.readouterr().out
+    said = capsys.readouterr().out
+    assert f"resuming the dry run in {out} on simulated time, as it started" in said and "simulated time: " in said, said
+    with Journal.open(out) as journal:
+        assert journal.count_trials()[0] == 2
+    assert main(["evolve", "--resume", str(out), "--no-live"]) == 0  # ended: said so, the summary again, no rig opened
+    said = capsys.readouterr().out
+    assert f"{out}: the session has ended, nothing is left to walk (the rig was not opened)" in said and "simulated time: " not in said, said
+    assert "stopped: generations: 1 >= 1; 2 valid and 0 invalid trials" in said
 
 
 def test_a_bus_too_slow_on_simulated_time_names_the_modeled_usb_time_and_how_to_resume(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
@@ -383,9 +392,13 @@ def test_a_real_time_dry_run_resumes_in_real_time(tmp_path: Path, capsys: pytest
     assert "real time (the rig process on ptys)" in said
     with Journal.open(out) as journal:
         assert journal.meta(CLOCK) == WALL
-    assert main(["evolve", "--resume", str(out), "--no-live"]) in (0, 2)  # 2: the busy host's refusal, said in one line
+    cut_after(out, 1)  # a crash after the first trial
+    code = main(["evolve", "--resume", str(out), "--no-live"])
     said = capsys.readouterr()
     assert f"resuming the dry run in {out} on real time, as it started" in said.out, said
+    assert code == 2 and "too slow" in said.err or code == 0 and "simulated time: " not in said.out, said  # 2: a busy host's refusal
+    with Journal.open(out) as journal:
+        assert journal.count_trials()[0] == (2 if code == 0 else 1)
 
 
 def _until_not_busy(argv: list[str], env: dict[str, str], tries: int = 4, wait_s: float = 15.0) -> subprocess.CompletedProcess:

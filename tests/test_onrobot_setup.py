@@ -6,6 +6,7 @@ import os
 from pathlib import Path
 
 import pytest
+from journal_probe import cut_after
 
 from hilgait.calibration.file import Calibration, HubCal, save_calibration
 from hilgait.cli import main
@@ -63,6 +64,7 @@ def test_resume_from_elsewhere_uses_the_journaled_calibration(tmp_path: Path, mo
         elsewhere = tmp_path / "elsewhere"
         elsewhere.mkdir()
         monkeypatch.chdir(elsewhere)
+        cut_after(out, 1)  # a crash after the first trial
         assert main(["evolve", "--resume", str(out), "--no-live"]) == 0  # opens the rig again with the journal's copy
     with Journal.open(out) as journal:
         assert journal.count_trials()[0] == 2

@@ -5,6 +5,7 @@ from __future__ import annotations
 import contextlib
 import csv
 import json
+import sqlite3
 from collections.abc import Iterator, Sequence
 
 import numpy as np
@@ -236,6 +237,20 @@ def test_an_on_robot_session_ends_by_rewalking_its_top_candidates(tmp_path, caps
     assert [c["walks"] for c in summary] == [2, 2]
     assert summary[0]["fitness_mean"] >= summary[1]["fitness_mean"]
     assert summary[0]["speed_mean"] == pytest.approx(top["speed"], rel=0.05)  # the twin walks a gait (almost) the same way twice
+
+    from hilgait.trials.session.loop import finished_optimizer
+
+    with Journal.open(out) as journal:
+        assert finished_optimizer(journal) is not None  # ended: a resume would only print its summary
+    with sqlite3.connect(out / "journal.sqlite") as db:  # a crash before the last re-walk was journaled
+        db.execute("DELETE FROM checks WHERE id = (SELECT max(id) FROM checks)")
+    db.close()
+    with Journal.open(out) as journal:
+        assert finished_optimizer(journal) is None
+    assert main(["evolve", "--resume", str(out), "--no-live"]) == 0
+    assert "nothing is left to walk" not in capsys.readouterr().out  # the rig opened for the missing re-walk
+    with Journal.open(out) as journal:
+        assert len(journal.checks(REWALK)) == 4 and finished_optimizer(journal) is not None
 
 
 @pytest.mark.parametrize("cut", [2, 6, 10])

@@ -11,6 +11,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from journal_probe import cut_after
 
 from hilgait.cli import main
 from hilgait.gait.genome import default_genome, genome_length
@@ -307,12 +308,7 @@ def test_evolve_on_a_twin_file_stores_its_physics_and_resumes_exactly_without_th
         assert physics_from_setting(journal.settings.twin_physics) == physics
     with Journal.open(tmp_path / "default") as journal:
         assert journal.settings.twin_physics == {}
-    db = sqlite3.connect(tmp_path / "cut" / "journal.sqlite")  # a crash in generation 1, after its first trial
-    with db:
-        db.execute("DELETE FROM trials WHERE id > 5")
-        db.execute("DELETE FROM generations WHERE generation = 1")
-        db.execute("DELETE FROM states WHERE generation = 2")
-    db.close()
+    cut_after(tmp_path / "cut", 5)  # a crash in generation 1, after its first trial
     twin.unlink()
     assert main(["evolve", "--resume", str(tmp_path / "cut"), "--twin", str(twin)]) == 2  # the session's own physics only
 
@@ -363,4 +359,7 @@ def test_a_dry_run_on_a_reality_file_stores_it_and_its_resume_faces_the_same_rig
         assert stored_reality(journal) == load_physics(REALITY / "soft.toml")
         assert journal.meta(META)["servo"] == "ax18" and journal.count_trials()[0] >= 2
         assert journal.settings.twin_physics == {}  # the optimizer's twin is another matter
-    assert main(["evolve", "--resume", str(out), "--no-live"]) == 0  # finished: nothing walked, the stored reality read back
+    cut_after(out, 1)  # a crash after the first trial: the resume opens the virtual rig again
+    assert main(["evolve", "--resume", str(out), "--no-live"]) == 0  # the stored reality read back, the second trial walked on it
+    with Journal.open(out) as journal:
+        assert journal.count_trials()[0] == 2

@@ -31,11 +31,13 @@ from hilgait.sim_twin.reality import describe_reality
 from hilgait.trials.app import fleet as fleets
 from hilgait.trials.app import onrobot
 from hilgait.trials.app.evolve import twin_session
+from hilgait.trials.app.export import export_session
 from hilgait.trials.app.hardware import DRY_RUN_FAULTS
 from hilgait.trials.app.physics_files import read_reality, reality_meta, stored_reality, with_config_twin
 from hilgait.trials.app.summary import summary_lines
 from hilgait.trials.session.config import Config, merged_config, parse_config
 from hilgait.trials.session.journal import Journal, check_new_folder, session_folder
+from hilgait.trials.session.loop import finished_optimizer
 from hilgait.trials.session.settings import SessionSettings
 from hilgait.trials.session.warmstart import with_seeds
 
@@ -208,10 +210,30 @@ def _on_fleet(spec: SessionSpec, live: bool) -> list[str]:
 RUNNERS: dict[str, Runner] = {TWIN: _on_twin, RIG: _on_rig, FLEET: _on_fleet}  # who walks the trials -> how its session runs
 
 
+def _finished(spec: SessionSpec) -> list[str] | None:
+    """A resumed rig or fleet session with nothing left to walk: its summary, without opening a rig (no servo powered, no
+    Ray started for nothing), and its journal closed. None for every other session (its runner takes the journal open)."""
+    journal = spec.journal
+    if journal is None or spec.walker == TWIN:
+        return None
+    try:
+        opt = finished_optimizer(journal)
+        if opt is None:
+            return None
+        export_session(journal)  # as the session's end did (again, in case it was cut between its last walk and its export)
+        lines = summary_lines(journal, opt, [f"report: hilgait report {spec.folder}"])
+    except BaseException:
+        journal.close()
+        raise
+    journal.close()
+    return [f"{spec.folder}: the session has ended, nothing is left to walk (the rig was not opened)", *lines]
+
+
 def launch(spec: SessionSpec, live: bool = True) -> int:
     """Run the session ``spec`` describes to its end (or its stop), export, and print its summary."""
     for note in spec.notes:
         print(note)
-    for line in RUNNERS[spec.walker](spec, live):
+    lines = _finished(spec)
+    for line in lines if lines is not None else RUNNERS[spec.walker](spec, live):
         print(line)
     return 0

@@ -34,7 +34,7 @@ from hilgait.optimizer.base import Observer
 from hilgait.trial.outcome import Evaluator, Invalid, Outcome
 from hilgait.trial.result import standing_result
 from hilgait.trials.session.journal import Journal, JournalError
-from hilgait.trials.session.rewalk import rewalk_phase
+from hilgait.trials.session.rewalk import rewalk_phase, rewalks_done
 
 _OPERATOR = (Invalid.PAUSED, Invalid.SKIPPED, Invalid.ABORTED)
 MAX_UNCOUNTED = 10  # re-runs per slot for reasons that are not the genome's (host overruns) before the session gives up
@@ -86,6 +86,13 @@ def open_optimizer(journal: Journal) -> Optimizer:
         opt = journal.settings.new_optimizer(prior)  # with the warm start's genomes injected: part of state 0
         journal.save_state(0, optimizer_state(opt, prior))
     return opt
+
+
+def finished_optimizer(journal: Journal) -> Optimizer | None:
+    """The optimizer of a session with nothing left to walk (its last state stops, its final re-walks are in), else None:
+    resuming such a session needs no rig."""
+    opt = last_optimizer(journal)
+    return opt if opt is not None and opt.stop() and rewalks_done(journal) else None
 
 
 def run_session(

@@ -197,6 +197,13 @@ def rewalk_summary(journal: Journal) -> list[dict[str, Any]]:
     return sorted(out, key=lambda c: -c["fitness_mean"] if c["walks"] else float("inf"))
 
 
+def rewalks_done(journal: Journal) -> bool:
+    """Whether the final re-walk phase has nothing left to walk: none asked for, or every candidate re-walked ``rewalk`` times."""
+    s = journal.settings
+    chosen = journal.meta(CANDIDATES)
+    return s.rewalk == 0 or (chosen is not None and all(len(_rewalks(journal, g)) >= s.rewalk for g in chosen))
+
+
 def _rewalks(journal: Journal, genome: list[float]) -> list[dict[str, float]]:
     g = [float(x) for x in genome]
     return [{k: c[k] for k in ("fitness", "speed", "distance")} for c in journal.checks(REWALK) if c["valid"] and [float(x) for x in c["genome"]] == g]
