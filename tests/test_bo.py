@@ -266,7 +266,13 @@ def test_state_json_size_with_a_2000_point_prior():
 # ---------------------------------------------------------------- the prior's weight (issue 22 item 1)
 
 BEFORE_WEIGHT = Path(__file__).parent / "data" / "bo_state_before_weight.json"
-LAPACK_TOLERANCE = 1e-9  # the fixture was computed on another run (maybe another machine): genes compared within this
+# The fixtures were made on another machine. An ask is one of bo's candidates, copied (an rng draw, or a walked genome plus a
+# drawn step, clipped), so it is the same to the bit unless the GP's expected improvement (LAPACK) changes its argmax,
+# which moves the ask by more than 1e-2 (what the LOO test below sees a real change do). best and the weight are GP
+# posterior means and a GLS fit: they differ from the fixtures by <= 1.6e-15 here, and telling every fitness one ulp
+# higher moves them by <= 1.7e-15 (measured 25 Dec on all three fixtures). 1e-9 is far above that noise and far below
+# a change of behaviour.
+LAPACK_TOLERANCE = 1e-9
 
 
 @pytest.mark.parametrize("case", ["prior", "no_prior"])
@@ -289,7 +295,7 @@ def test_a_state_saved_before_the_weight_and_observe_resumes_as_the_old_code_ask
             bo.tell(np.array(asked), np.array(data["fitnesses"][k]))
             again = json.loads(json.dumps(bo.state()))
             assert again["learn_weight"] is False and "X_seen" not in again  # saved again, still a state from before
-    assert bo.best()[1] == pytest.approx(data["best"], abs=1e-9)
+    assert bo.best()[1] == pytest.approx(data["best"], abs=LAPACK_TOLERANCE)
     if case == "prior":
         assert bo.prior_weight == 1.0 and bo.learn_weight is False
 
@@ -302,8 +308,8 @@ def _replays_as_recorded(bo: BayesOpt, data: dict, flag: str) -> None:
         if k < len(data["fitnesses"]):
             bo.tell(np.array(asked), np.array(data["fitnesses"][k]))
             assert flag not in json.loads(json.dumps(bo.state()))
-    assert bo.best()[1] == pytest.approx(data["best"], abs=1e-9)
-    assert bo.prior_weight == pytest.approx(data["weight"], abs=1e-9)
+    assert bo.best()[1] == pytest.approx(data["best"], abs=LAPACK_TOLERANCE)
+    assert bo.prior_weight == pytest.approx(data["weight"], abs=LAPACK_TOLERANCE)
 
 
 def run_peak(prior: Prior | None, seed: int, budget: int = 40, **kw) -> BayesOpt:
