@@ -337,12 +337,14 @@ def trials_to(curve: list[dict[str, Any]], target: float) -> float:
 
 
 def best_known(results: dict[str, dict[str, Any]], known: dict[str, dict[str, list[float]]], walks: int, budget: int) -> tuple[float, str]:
-    """The best known gait's speed and how it was measured: the best mean of the top claims' confirmed walks, else (runs
-    made before the confirmation) the best re-walked claim any run had at the end."""
-    top = [k for k in top_claims(results, known, walks) if len(known[k]["speeds"]) >= walks + CONFIRM_WALKS] if known else []
-    if top:
-        best = max(float(np.mean(known[k]["speeds"][: walks + CONFIRM_WALKS])) for k in top)
-        return best, f"the best of the {len(top)} best claims' means over {walks + CONFIRM_WALKS} walks"
+    """The best known gait's speed and how it was measured: the best mean over the confirming walks of any claim confirmed
+    (each grid confirms its top claims, so a gait confirmed once stays known when later runs push it out of the top),
+    else (runs made before the confirmation) the best re-walked claim any run had at the end."""
+    claims = {json.dumps(c["genome"]) for r in results.values() for c in r["curve"]}
+    confirmed = [k for k in claims if len(known.get(k, {}).get("speeds", [])) >= walks + CONFIRM_WALKS]
+    if confirmed:
+        best = max(float(np.mean(known[k]["speeds"][: walks + CONFIRM_WALKS])) for k in confirmed)
+        return best, f"the best of the {len(confirmed)} confirmed claims' means over {walks + CONFIRM_WALKS} walks"
     return max(at(r["curve"], budget) for r in results.values()), f"the best re-walked speed any run's claimed best had at {budget} trials"
 
 
