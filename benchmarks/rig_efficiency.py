@@ -239,10 +239,11 @@ def rewalked(checker: RealityEvaluator, genome: np.ndarray, walks: int, known: d
 
 def run(
     method: str, seed: int, rig: str, morph: str, prior: Prior | None, budget: int = BUDGET, walks: int = REWALKS,
-    known: dict[str, dict[str, list[float]]] | None = None, learn_weight: bool = True,
+    known: dict[str, dict[str, list[float]]] | None = None, learn_weight: bool = True, initial: int | None = None,
 ) -> dict[str, Any]:
     """One method, one seed: ``budget`` rig trials, the claimed best re-walked at every batch boundary; the re-walks it
-    made are returned under ``"rewalks"`` (``known``: re-walks already made, not repeated)."""
+    made are returned under ``"rewalks"`` (``known``: re-walks already made, not repeated; ``initial``: bo without a
+    prior's design size, None for BayesOpt's default)."""
     kind, pop, _ = METHODS[method]
     m = morphology(morph)
     dim = genome_length(m)
@@ -250,7 +251,10 @@ def run(
     config = TrialConfig()
     physics = rig_physics(rig)
     if kind == "bo":
-        opt: Any = BayesOpt(dim, np.random.default_rng(seed), pop=pop, budget=budget, prior=prior, learn_weight=learn_weight)
+        opt: Any = BayesOpt(
+            dim, np.random.default_rng(seed), pop=pop, budget=budget, prior=prior, learn_weight=learn_weight,
+            initial=initial if prior is None else None,
+        )
     else:
         opt = make_optimizer(kind, dim, seed, pop, math.ceil(budget / pop))
     walker = LoggedReality(morph, config, physics, first_trial=seed * 100_000 + 1)  # type: ignore[arg-type]  # either kind walks
@@ -293,6 +297,7 @@ def run(
     return {
         "method": method, "seed": seed, "rig": rig, "morphology": morph, "pop": pop, "curve": curve, "budget": budget,
         "invalid": int(sum(h["invalid"] for h in history)), "trials": len(history), "learn_weight": learn_weight,
+        "initial": int(opt.initial) if kind == "bo" else None,
         "fresh_with_prior": bool(kind == "bo" and prior is not None and opt.fresh_with_prior),
         "loo_weight": bool(kind == "bo" and prior is not None and opt.loo_weight),
         "best_single_walk_speed": float(max(h["speed"] for h in history)),
@@ -301,10 +306,10 @@ def run(
     }
 
 
-def _run_task(task: tuple[str, int, str, str, dict | None, int, int, dict, bool]) -> dict[str, Any]:
-    method, seed, rig, morph, prior, budget, walks, known, learn = task
+def _run_task(task: tuple[str, int, str, str, dict | None, int, int, dict, bool, int | None]) -> dict[str, Any]:
+    method, seed, rig, morph, prior, budget, walks, known, learn, initial = task
     with threadpool_limits(1):  # one BLAS thread per worker: the workers are the parallelism
-        return run(method, seed, rig, morph, None if prior is None else Prior.from_json(prior), budget, walks, known, learn)
+        return run(method, seed, rig, morph, None if prior is None else Prior.from_json(prior), budget, walks, known, learn, initial)
 
 
 def confirm(results: dict[str, dict[str, Any]], rig: str, morph: str, known: dict[str, dict[str, list[float]]], walks: int) -> None:
@@ -443,6 +448,7 @@ def main() -> None:
     ap.add_argument("--best-of", type=Path, nargs="*", default=[], help="earlier runs files of this rig: their claims join the best known gait")
     ap.add_argument("--out", type=Path, default=RESULTS / "rig_efficiency")
     ap.add_argument("--img", type=Path, default=None, help="default docs/img/rig_efficiency-RIG-MORPH-BUDGET.png")
+    ap.add_argument("--bo-initial", type=int, default=None, help="bo without a prior's initial design (default: BayesOpt's, 2 dim in whole batches)")
     ap.add_argument("--report-only", action="store_true")
     args = ap.parse_args()
     args.out.mkdir(parents=True, exist_ok=True)
@@ -468,7 +474,10 @@ def main() -> None:
             while tasks or running:
                 while tasks and len(running) < args.workers:  # submitted one by one: each run starts with the re-walks made so far
                     m, s = tasks.pop(0)
-                    task = (m, s, args.rig, args.morphology, priors.get(str(METHODS[m][2])), args.budget, args.rewalks, known, not args.full_weight)
+                    task = (
+                        m, s, args.rig, args.morphology, priors.get(str(METHODS[m][2])), args.budget, args.rewalks, known,
+                        not args.full_weight, args.bo_initial,
+                    )
                     running[pool.submit(_run_task, task)] = (m, s)
                 done, _ = wait(running, return_when=FIRST_COMPLETED)
                 for f in done:
