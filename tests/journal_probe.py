@@ -10,6 +10,8 @@ import subprocess
 import time
 from pathlib import Path
 
+from hilgait.trials.session.rewalk import CANDIDATES
+
 
 def trials_journaled(folder: Path, generation: int | None) -> int:
     """Trial rows of ``generation`` (None: of every generation) journaled so far (read-only; 0 before the journal exists)."""
@@ -48,5 +50,5 @@ def cut_after(folder: Path, trials: int) -> None:
         db.execute("DELETE FROM checks WHERE after_trial > ?", (last,))
         db.execute("DELETE FROM generations WHERE generation >= ?", (g,))
         db.execute("DELETE FROM states WHERE generation > ?", (g,))
-        db.execute("DELETE FROM meta WHERE key = 'rewalk_candidates'")
+        db.execute("DELETE FROM meta WHERE key = ?", (CANDIDATES,))
     db.close()

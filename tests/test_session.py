@@ -18,7 +18,7 @@ from hilgait.trial.result import TrialResult
 from hilgait.trials.app.export import export_session
 from hilgait.trials.evaluation.twin import SerialEvaluator
 from hilgait.trials.session.journal import Journal, JournalError
-from hilgait.trials.session.loop import MAX_UNCOUNTED, TrialError, run_session
+from hilgait.trials.session.loop import MAX_UNCOUNTED, TrialError, finished_optimizer, run_session
 from hilgait.trials.session.settings import SessionSettings, SettingsError
 
 
@@ -237,8 +237,6 @@ def test_an_on_robot_session_ends_by_rewalking_its_top_candidates(tmp_path, caps
     assert [c["walks"] for c in summary] == [2, 2]
     assert summary[0]["fitness_mean"] >= summary[1]["fitness_mean"]
     assert summary[0]["speed_mean"] == pytest.approx(top["speed"], rel=0.05)  # the twin walks a gait (almost) the same way twice
-
-    from hilgait.trials.session.loop import finished_optimizer
 
     with Journal.open(out) as journal:
         assert finished_optimizer(journal) is not None  # ended: a resume would only print its summary
